@@ -106,9 +106,8 @@ def balance_baseline(
     history = [err]
     step = alpha
     it = 0
-    for it in range(1, max_iter + 1):
-        if err < tol:
-            break
+    while it < max_iter and err >= tol:
+        it += 1
         a = p.areas[:-1]
         mean = float(np.mean(a))
         trial = h + sign * step * float(np.mean(h)) * (a - mean) / mean

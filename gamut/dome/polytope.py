@@ -152,7 +152,7 @@ def polytope(normals: FloatArray, offsets: FloatArray) -> Polytope:
     fb = simplices[t_idx, (k_idx + 2) % 3]
     edge_faces = np.stack([fa, fb], axis=1)
     edge_vertices = np.stack([t_idx, nb], axis=1)
-    lengths = np.linalg.norm(vertices[t_idx] - vertices[nb], axis=1)
+    lengths = np.asarray(np.linalg.norm(vertices[t_idx] - vertices[nb], axis=1), dtype=np.float64)
 
     # Lasserre's area formula from the edges (see module docstring).
     cos = np.einsum("ij,ij->i", n[fa], n[fb])
@@ -162,7 +162,7 @@ def polytope(normals: FloatArray, offsets: FloatArray) -> Polytope:
     areas = 0.5 * (np.bincount(fa, lengths * dist_a, minlength=len(n)) + np.bincount(fb, lengths * dist_b, minlength=len(n)))
     present = np.zeros(len(n), dtype=bool)
     present[hull.vertices] = True
-    areas = np.where(present, np.clip(areas, 0.0, None), 0.0)
+    areas = np.asarray(np.where(present, np.clip(areas, 0.0, None), 0.0), dtype=np.float64)
     volume = float(np.dot(h, areas) / 3.0)
     if not volume > 0.0:
         raise GeometryError("empty polytope")

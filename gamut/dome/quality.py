@@ -12,12 +12,11 @@ loses nothing).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
+from gamut.dome.build import Dome
 from gamut.ndf import NDF, fold_azimuth
-from gamut.ndf.base import FloatArray, azimuth
+from gamut.ndf.base import FloatArray, azimuth, ks_distance
 
 
 def triangle_normals_areas(vertices: FloatArray, triangles: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -42,17 +41,6 @@ def edge_manifold_defects(triangles: np.ndarray) -> int:
     return dup + missing
 
 
-def weighted_ks(values: FloatArray, weights: FloatArray, cdf: Callable[[FloatArray], FloatArray]) -> float:
-    """Return the KS distance sup |F_w(x) - F(x)| of a weighted sample from a CDF."""
-    order = np.argsort(values)
-    v = values[order]
-    w = weights[order] / np.sum(weights)
-    upper = np.cumsum(w)
-    lower = upper - w
-    f = cdf(v)
-    return float(max(np.max(np.abs(upper - f)), np.max(np.abs(f - lower))))
-
-
 def mesh_facet_distribution(vertices: FloatArray, triangles: np.ndarray) -> tuple[FloatArray, FloatArray]:
     """Return the normals and areas of a dome mesh's triangles that face up (n_z > 0)."""
     n, a = triangle_normals_areas(vertices, triangles)
@@ -63,10 +51,41 @@ def mesh_facet_distribution(vertices: FloatArray, triangles: np.ndarray) -> tupl
 def ks_cos_theta(vertices: FloatArray, triangles: np.ndarray, ndf: NDF) -> float:
     """KS distance of the mesh's area-weighted cos theta from the NDF's [dimensionless]."""
     n, a = mesh_facet_distribution(vertices, triangles)
-    return weighted_ks(n[:, 2], a, ndf.cdf_cos_theta)
+    return ks_distance(n[:, 2], ndf.cdf_cos_theta, a)
 
 
 def ks_phi(vertices: FloatArray, triangles: np.ndarray, ndf: NDF) -> float:
     """KS distance of the mesh's area-weighted folded azimuth from the NDF's [dimensionless]."""
     n, a = mesh_facet_distribution(vertices, triangles)
-    return weighted_ks(fold_azimuth(azimuth(n)), a, ndf.cdf_phi_folded)
+    return ks_distance(fold_azimuth(azimuth(n)), ndf.cdf_phi_folded, a)
+
+
+def dome_report(dome: Dome, seconds: float) -> dict[str, object]:
+    """Return the dome's report (the JSON ``gamut dome --report`` writes).
+
+    Keys: ``ndf`` and its parameters, ``facets`` (faces of non-zero area,
+    base excluded), ``requested_facets``, ``area_cv``, ``ks_cos_theta``,
+    ``ks_phi`` (folded azimuth; ``None`` for isotropic NDFs), ``radius_mm``,
+    ``height_mm``, ``footprint_area_mm2``, ``vanished_facets``,
+    ``watertight``, ``balancer``, ``iterations``, ``seconds``.
+    """
+    params = dome.ndf.params()
+    anisotropic = "nu" in params
+    defects = edge_manifold_defects(dome.triangles)
+    return {
+        "ndf": dome.ndf.name,
+        **params,
+        "facets": dome.facets,
+        "requested_facets": dome.requested_facets,
+        "vanished_facets": int(np.count_nonzero(dome.areas <= 0.0)),
+        "area_cv": dome.area_cv,
+        "ks_cos_theta": ks_cos_theta(dome.vertices, dome.triangles, dome.ndf),
+        "ks_phi": ks_phi(dome.vertices, dome.triangles, dome.ndf) if anisotropic else None,
+        "radius_mm": dome.radius_mm,
+        "height_mm": dome.height_mm,
+        "footprint_area_mm2": dome.footprint_area_mm2,
+        "watertight": defects == 0,
+        "balancer": dome.balancer,
+        "iterations": dome.iterations,
+        "seconds": seconds,
+    }

@@ -44,7 +44,7 @@ def make_ndf(name: str, **params: float) -> NDF:
     extra = [k for k, v in params.items() if k not in names and v is not None]
     if extra:
         raise InvalidParameterError(extra[0], f"not a parameter of the {name} NDF (it takes {', '.join(names)})")
-    return cls(**{n: float(params[n]) for n in names})  # type: ignore[arg-type]
+    return cls(**{n: float(params[n]) for n in names})
 
 
 __all__ = ["NDF", "NDF_MODELS", "AshikhminShirley", "BlinnPhong", "Normalisation", "fold_azimuth", "make_ndf"]

@@ -16,6 +16,7 @@ it returns:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
@@ -31,7 +32,10 @@ FloatArray = NDArray[np.float64]
 class NDF(Protocol):
     """A normal distribution function over the upper hemisphere."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The model's name in :data:`gamut.ndf.NDF_MODELS`."""
+        ...
 
     def evaluate(self, h: ArrayLike, normalisation: Normalisation = "area") -> FloatArray:
         """Return D(h) [1/sr] under the named normalisation; 0 below the horizon."""
@@ -56,6 +60,23 @@ class NDF(Protocol):
     def params(self) -> dict[str, float]:
         """Return the model's parameters by name (for reports and recipes)."""
         ...
+
+
+def ks_distance(
+    values: ArrayLike, cdf: Callable[[FloatArray], FloatArray], weights: ArrayLike | None = None
+) -> float:
+    """Return the Kolmogorov-Smirnov distance sup |F_n(x) - F(x)| of a (weighted) sample from a CDF.
+
+    With ``weights`` the empirical CDF steps by each value's weight share
+    (area-weighted facet distributions); without, by 1/n.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    w = np.ones_like(v) if weights is None else np.asarray(weights, dtype=np.float64)
+    order = np.argsort(v, kind="stable")
+    v, w = v[order], w[order] / np.sum(w)
+    upper = np.cumsum(w)
+    f = cdf(v)
+    return float(max(np.max(np.abs(upper - f)), np.max(np.abs(f - (upper - w)))))
 
 
 def as_unit_vectors(h: ArrayLike) -> FloatArray:

@@ -53,7 +53,7 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from gamut.errors import InvalidParameterError
-from gamut.ndf.base import NDF, FloatArray, azimuth, fold_azimuth
+from gamut.ndf.base import NDF, FloatArray, azimuth, fold_azimuth, ks_distance
 
 log = logging.getLogger(__name__)
 
@@ -288,12 +288,8 @@ def blue_noise_normals(
 
 def marginal_ks(normals: FloatArray, ndf: NDF) -> tuple[float, float]:
     """Return the KS distances of the normals' cos theta and folded azimuth from ``ndf``'s marginals."""
-    from scipy.stats import kstest
-
     tilted = normals[:, 2] < 1.0 - 1e-15
-    ks_c = kstest(normals[:, 2], ndf.cdf_cos_theta).statistic
-    ks_p = kstest(fold_azimuth(azimuth(normals[tilted])), ndf.cdf_phi_folded).statistic
-    return float(ks_c), float(ks_p)
+    return ks_distance(normals[:, 2], ndf.cdf_cos_theta), ks_distance(fold_azimuth(azimuth(normals[tilted])), ndf.cdf_phi_folded)
 
 
 def _invert_cdf(cdf: Callable[[FloatArray], FloatArray], levels: FloatArray, lo: float, hi: float) -> FloatArray:

@@ -1,0 +1,1 @@
+"""The ``gamut`` command line (typer). Entry point: :func:`gamut.cli.main.main`."""

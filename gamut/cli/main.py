@@ -1,0 +1,48 @@
+"""The ``gamut`` console script.
+
+Commands: ``gamut dome`` (one dome), ``gamut demo`` (the main job until the
+matching service exists). Usage errors print one line naming the option and
+exit with status 2.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import typer
+
+from gamut import __version__
+from gamut.cli.demo import demo_command
+from gamut.cli.dome import dome_command
+
+app = typer.Typer(
+    name="gamut",
+    help="The realisable BRDF gamut of 3D printers.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    add_completion=False,
+)
+app.command("dome")(dome_command)
+app.command("demo")(demo_command)
+
+
+@app.callback()
+def _root(
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress to stderr."),
+    version: bool = typer.Option(False, "--version", help="Print the version and exit."),
+) -> None:
+    """Set up logging; handle --version."""
+    if version:
+        typer.echo(__version__)
+        raise typer.Exit(0)
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the CLI (exit status 2 with a message on bad input)."""
+    app(args=argv, prog_name="gamut")
+
+
+if __name__ == "__main__":
+    main()
