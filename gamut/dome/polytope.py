@@ -159,10 +159,10 @@ def polytope(normals: FloatArray, offsets: FloatArray) -> Polytope:
     sin = np.sqrt(np.clip(1.0 - cos * cos, 1e-300, None))
     dist_a = (h[fb] - h[fa] * cos) / sin  # in-plane distance of face a's foot point to the edge
     dist_b = (h[fa] - h[fb] * cos) / sin
-    areas = 0.5 * (np.bincount(fa, lengths * dist_a, minlength=len(n)) + np.bincount(fb, lengths * dist_b, minlength=len(n)))
+    raw = 0.5 * (np.bincount(fa, lengths * dist_a, minlength=len(n)) + np.bincount(fb, lengths * dist_b, minlength=len(n)))
     present = np.zeros(len(n), dtype=bool)
     present[hull.vertices] = True
-    areas = np.asarray(np.where(present, np.clip(areas, 0.0, None), 0.0), dtype=np.float64)
+    areas = np.asarray(np.where(present, np.clip(raw, 0.0, None), 0.0), dtype=np.float64)
     volume = float(np.dot(h, areas) / 3.0)
     if not volume > 0.0:
         raise GeometryError("empty polytope")
