@@ -15,7 +15,8 @@ with the base fixed at z = 0, and a step control that keeps the area error
 falling: a step that does not lower the RMS relative area error
 sqrt(mean(((a_i - M) / M)^2)) is rejected and alpha halved; an accepted step
 grows alpha by 1.25. A face that vanished has a_i = 0 < M, so its plane moves
-inward until it appears.
+inward until it appears; we move it at once to just inside the polytope
+(the same device as the Newton solver's), else the step control stalls on it.
 
 This converges linearly at best; :mod:`gamut.dome.minkowski` solves the same
 problem by Newton's method and is what :func:`gamut.dome.build_dome` uses by
@@ -111,6 +112,12 @@ def balance_baseline(
         a = p.areas[:-1]
         mean = float(np.mean(a))
         trial = h + sign * step * float(np.mean(h)) * (a - mean) / mean
+        dead = a <= 0.0
+        if sign > 0.0 and np.any(dead):
+            # a vanished face's plane moves inward; skip the steps in which it
+            # would still miss the polytope: put it just inside
+            support = p.support(n[dead]) + n[dead, 2] * lift
+            trial[dead] = np.minimum(trial[dead], support - 1e-3 * float(np.mean(h)))
         try:
             if np.any(trial <= 0.0):
                 raise GeometryError("a plane crossed the origin")

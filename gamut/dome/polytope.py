@@ -212,10 +212,11 @@ def face_triangles(p: Polytope) -> tuple[IntArray, IntArray]:
         The face each triangle belongs to.
     """
     order, face_of, starts = face_polygons(p)
-    first = np.repeat(order[starts[:-1]], np.diff(starts))
-    pos = np.arange(len(order)) - np.repeat(starts[:-1], np.diff(starts))
-    nxt = np.roll(np.arange(len(order)), -1)
-    # the entry after a face's last vertex wraps to a different face: drop those
-    valid = (pos >= 1) & (nxt < len(order)) & (np.concatenate([face_of[1:], [-1]]) == face_of)
-    tri = np.stack([first[valid], order[valid], order[nxt[valid]]], axis=1)
+    # fan from each face's first vertex: triangles (v0, v_k, v_k+1), k = 1 .. count - 2
+    start = starts[face_of]
+    pos = np.arange(len(order)) - start
+    count = starts[face_of + 1] - start
+    valid = (pos >= 1) & (pos <= count - 2)
+    idx = np.flatnonzero(valid)
+    tri = np.stack([order[start[idx]], order[idx], order[idx + 1]], axis=1)
     return tri, face_of[valid]
