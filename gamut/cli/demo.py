@@ -8,6 +8,7 @@ reports and facet tables under the output folder, and prints a table.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Annotated
@@ -47,7 +48,7 @@ def demo_command(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         fail("--out", f"cannot create {out}: {exc.strerror}")
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 160)  # no wrapping when piped
     table = Table(title=f"gamut demo: domes with {facets} facets, radius {radius_mm:g} mm")
     for col in ("NDF", "params", "facets", "area CV", "KS cos θ", "KS φ", "height mm", "seconds", "mesh"):
         table.add_column(col)

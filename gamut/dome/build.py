@@ -15,7 +15,11 @@ The footprint radius is the largest distance of a base vertex from the axis:
 the dome fits inside the circle of that radius, which is what the hexagonal
 lattice of DESIGN section 4.2 needs for domes not to overlap. The base polygon
 has about sqrt(N) sides, so its area is slightly less than pi R^2; the dome
-reports both.
+reports both. An anisotropic dome's footprint is elongated along the axis of
+the larger exponent (the flatter direction), with an aspect ratio close to
+sqrt((n_u + 1) / (n_v + 1)) (the affine picture of :mod:`gamut.dome.smooth`),
+so it covers less of its circle: ``footprint_extent_mm`` reports both
+half-widths.
 """
 
 from __future__ import annotations
@@ -105,6 +109,12 @@ class Dome:
     def footprint_area_mm2(self) -> float:
         """Area of the base polygon [mm^2]."""
         return self.base_area
+
+    @property
+    def footprint_extent_mm(self) -> tuple[float, float]:
+        """Half-widths of the footprint along x and y [mm]."""
+        xy = self.vertices[self.vertices[:, 2] == 0.0, :2]
+        return float(np.abs(xy[:, 0]).max()), float(np.abs(xy[:, 1]).max())
 
 
 def check_facets(facets: int) -> None:

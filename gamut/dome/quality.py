@@ -84,6 +84,7 @@ def dome_report(dome: Dome, seconds: float) -> dict[str, object]:
         "radius_mm": dome.radius_mm,
         "height_mm": dome.height_mm,
         "footprint_area_mm2": dome.footprint_area_mm2,
+        "footprint_extent_mm": list(dome.footprint_extent_mm),
         "watertight": defects == 0,
         "balancer": dome.balancer,
         "iterations": dome.iterations,

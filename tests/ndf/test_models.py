@@ -1,5 +1,7 @@
 """NDF models: normalisation by quadrature, sampler against pdf, limits and identities."""
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -19,7 +21,7 @@ def hemisphere_quadrature(width: float, n_theta: int = 200, n_phi: int = 2048):
     x, w = np.polynomial.legendre.leggauss(n_theta)
     edges = np.unique(np.clip([0.0, 3 * width, 10 * width, 30 * width, np.pi / 2], 0, np.pi / 2))
     th, wt = [], []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for a, b in itertools.pairwise(edges):
         th.append(0.5 * (b - a) * (x + 1) + a)
         wt.append(0.5 * (b - a) * w)
     th, wt = np.concatenate(th), np.concatenate(wt)
@@ -63,8 +65,8 @@ def test_sampler_matches_pdf_chi_square(ndf):
         # composite rule: pieces shrinking geometrically towards b resolve mu^e for large e
         cuts = 1.0 - (1.0 - b) * 2.0 ** np.arange(0, 40)
         sub = np.unique(np.concatenate([[a, b], cuts[(cuts > a) & (cuts < b)]]))
-        mu = np.concatenate([0.5 * (q - p) * (gx + 1) + p for p, q in zip(sub[:-1], sub[1:], strict=True)])
-        wm = np.concatenate([0.5 * (q - p) * gw for p, q in zip(sub[:-1], sub[1:], strict=True)])
+        mu = np.concatenate([0.5 * (q - p) * (gx + 1) + p for p, q in itertools.pairwise(sub)])
+        wm = np.concatenate([0.5 * (q - p) * gw for p, q in itertools.pairwise(sub)])
         for j in range(n_phi):
             ph = 0.5 * (phi_edges[j + 1] - phi_edges[j]) * (gx + 1) + phi_edges[j]
             wp = 0.5 * (phi_edges[j + 1] - phi_edges[j]) * gw
