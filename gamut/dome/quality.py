@@ -60,12 +60,35 @@ def ks_phi(vertices: FloatArray, triangles: np.ndarray, ndf: NDF) -> float:
     return ks_distance(fold_azimuth(azimuth(n)), ndf.cdf_phi_folded, a)
 
 
+def ks_2d(vertices: FloatArray, triangles: np.ndarray, ndf: NDF, grid: int = 64) -> float:
+    """Two-dimensional KS distance of the mesh's area-weighted normals from the NDF [dimensionless].
+
+    Each facet normal maps to (u_phi, u_theta) = (F_phi(folded phi),
+    cos(theta)^(e(phi) + 1)), the NDF's marginal CDF of the azimuth and its
+    conditional CDF of cos theta given the azimuth; under the NDF that pair
+    is uniform on the unit square. The figure is the largest difference, over
+    the anchored boxes [0, a] x [0, b] on a ``grid`` x ``grid`` lattice,
+    between the facets' area fraction in the box and a b. Unlike the 1D
+    figures it sees the joint distribution, which the marginal
+    stratification of :mod:`gamut.ndf.blue_noise` does not touch.
+    """
+    n, a = mesh_facet_distribution(vertices, triangles)
+    u_phi = ndf.cdf_phi_folded(fold_azimuth(azimuth(n)))
+    u_theta = np.clip(n[:, 2], 0.0, 1.0) ** (ndf.exponent(n) + 1.0)
+    edges = np.linspace(0.0, 1.0, grid + 1)
+    hist, _, _ = np.histogram2d(u_phi, u_theta, bins=[edges, edges], weights=a / a.sum())
+    cum = hist.cumsum(axis=0).cumsum(axis=1)
+    expected = np.outer(edges[1:], edges[1:])
+    return float(np.max(np.abs(cum - expected)))
+
+
 def dome_report(dome: Dome, seconds: float) -> dict[str, object]:
     """Return the dome's report (the JSON ``gamut dome --report`` writes).
 
     Keys: ``ndf`` and its parameters, ``facets`` (faces of non-zero area,
     base excluded), ``requested_facets``, ``area_cv``, ``ks_cos_theta``,
-    ``ks_phi`` (folded azimuth; ``None`` for isotropic NDFs), ``radius_mm``,
+    ``ks_phi`` (folded azimuth; ``None`` for isotropic NDFs), ``ks_2d``
+    (:func:`ks_2d`, the joint distribution), ``radius_mm``,
     ``height_mm``, ``footprint_area_mm2``, ``vanished_facets``,
     ``watertight``, ``balancer``, ``iterations``, ``seconds``.
     """
@@ -81,6 +104,7 @@ def dome_report(dome: Dome, seconds: float) -> dict[str, object]:
         "area_cv": dome.area_cv,
         "ks_cos_theta": ks_cos_theta(dome.vertices, dome.triangles, dome.ndf),
         "ks_phi": ks_phi(dome.vertices, dome.triangles, dome.ndf) if anisotropic else None,
+        "ks_2d": ks_2d(dome.vertices, dome.triangles, dome.ndf),
         "radius_mm": dome.radius_mm,
         "height_mm": dome.height_mm,
         "footprint_area_mm2": dome.footprint_area_mm2,

@@ -49,6 +49,10 @@ class NDF(Protocol):
         """Map uniform numbers ``u`` (..., 2) in [0, 1) to normals (..., 3) with density :meth:`pdf`."""
         ...
 
+    def exponent(self, h: FloatArray) -> FloatArray:
+        """Return the lobe exponent e along h's azimuth: P(cos theta <= mu | phi) = mu^(e + 1)."""
+        ...
+
     def cdf_cos_theta(self, mu: ArrayLike) -> FloatArray:
         """Return P(cos theta <= mu) for normals drawn from :meth:`pdf`."""
         ...

@@ -65,6 +65,10 @@ class BlinnPhong:
         k = self.m + 2.0 if normalisation == "area" else self.m + 1.0
         return np.where(hv[..., 2] > 0.0, k / (2.0 * np.pi) * mu**self.m, 0.0)
 
+    def exponent(self, h: FloatArray) -> FloatArray:
+        """Return m for every direction (the lobe is isotropic)."""
+        return np.full(np.shape(h)[:-1], float(self.m))
+
     def pdf(self, h: ArrayLike) -> FloatArray:
         """Return the per-solid-angle density [1/sr] of :meth:`sample`."""
         return self.evaluate(h, "solid_angle")

@@ -55,6 +55,15 @@ def test_normals_follow_the_ndf(dome):
     np.testing.assert_allclose(n[~up], [[0, 0, -1]] * int((~up).sum()), atol=1e-12)
 
 
+def test_joint_distribution_fits_and_beats_iid(dome):
+    """The 2D KS distance sees the joint (phi, theta) law, which the marginal stratification does not fix.
+    Measured at 1000 facets, seed 0: 0.011 to 0.015 (CCVT) against 0.079 (i.i.d.)."""
+    ccvt = dome_report(dome, 0.0)["ks_2d"]
+    iid = build_dome(dome.ndf, 1000, 2.0, seed=0, sampling="iid")
+    assert ccvt <= 0.03
+    assert ccvt < 0.5 * dome_report(iid, 0.0)["ks_2d"]
+
+
 def test_footprint_and_base(dome):
     on_base = np.unique(dome.triangles[dome.triangle_facet == 1000])
     assert np.all(dome.vertices[on_base, 2] == 0.0)
