@@ -122,7 +122,7 @@ def solve_minkowski(
     ------
     InvalidParameterError
         If a target is not positive or the targets do not close
-        (|sum A_i n_i| > 1e-6 sum A_i).
+        (|sum A_i n_i| > 1e-9 sum A_i: Newton could not reach its tolerance).
     SolverError
         If the tolerance is not reached within ``max_iter`` iterations.
     """
@@ -132,7 +132,7 @@ def solve_minkowski(
         raise InvalidParameterError("target_areas", "every target area must be > 0")
     a = a / a.sum()
     defect = closure_defect(n, a)
-    if defect > 1e-6:
+    if defect > 1e-9:
         raise InvalidParameterError(
             "normals",
             f"area-weighted normals do not sum to zero (defect {defect:.2e}); "

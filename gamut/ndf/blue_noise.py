@@ -304,40 +304,34 @@ def _invert_cdf(cdf: Callable[[FloatArray], FloatArray], levels: FloatArray, lo:
     return 0.5 * (a + b)
 
 
-def _rank_levels(values: FloatArray, n_total: int, offset: int) -> FloatArray:
-    """Stratified levels (k + 1/2) / n_total for the ranks of ``values``; ties (mirror pairs) share their mean."""
-    order = np.argsort(values, kind="stable")
-    levels = np.empty(len(values))
-    levels[order] = (np.arange(len(values)) + offset + 0.5) / n_total
-    # mirror images have equal values: give both the mean of their two levels
-    uniq, inverse = np.unique(np.round(values, 12), return_inverse=True)
-    sums = np.bincount(inverse, levels, minlength=len(uniq))
-    counts = np.bincount(inverse, minlength=len(uniq))
-    return np.asarray((sums / counts)[inverse], dtype=np.float64)
-
-
 def stratify_marginals(normals: FloatArray, ndf: NDF) -> FloatArray:
     """Replace cos theta and the folded azimuth by the NDF's exact quantiles, rank for rank.
 
-    The pole (0, 0, 1) of an odd count stays where it is; it takes the top
-    cos theta level and no azimuth. Quadrants, and so mirror pairs, are kept.
+    ``normals`` must have the layout :func:`ccvt_sites` returns: k sites,
+    their k mirror images, and for an odd count the pole last. Only the
+    first k are ranked (a pair shares its cos theta and folded azimuth, so
+    pair j in rank order takes the mean (2j + 1) / N of its two levels); the
+    mirror images are rebuilt exactly, and the pole stays where it is.
+    Quadrants are kept.
     """
     nrm = np.asarray(normals, dtype=np.float64)
-    pole = nrm[:, 2] >= 1.0 - 1e-15
-    tilted = ~pole
     total = len(nrm)
-    mu = nrm[tilted, 2]
-    mu_new = _invert_cdf(ndf.cdf_cos_theta, _rank_levels(mu, total, 0), 0.0, 1.0)
-    phi = azimuth(nrm[tilted])
+    k = total // 2
+    half = nrm[:k]
+    levels = np.empty(k)
+    levels[np.argsort(half[:, 2], kind="stable")] = (2.0 * np.arange(k) + 1.0) / total
+    mu_new = _invert_cdf(ndf.cdf_cos_theta, levels, 0.0, 1.0)
+    phi = azimuth(half)
     folded = fold_azimuth(phi)
-    f_new = _invert_cdf(ndf.cdf_phi_folded, _rank_levels(folded, int(tilted.sum()), 0), 0.0, 0.5 * np.pi)
+    levels = np.empty(k)
+    levels[np.argsort(folded, kind="stable")] = (2.0 * np.arange(k) + 1.0) / (2 * k)
+    f_new = _invert_cdf(ndf.cdf_phi_folded, levels, 0.0, 0.5 * np.pi)
     half_turns = np.floor(phi / np.pi) * np.pi
     in_first = np.mod(phi, np.pi) <= 0.5 * np.pi
     phi_new = np.where(in_first, half_turns + f_new, half_turns + np.pi - f_new)
-    out = nrm.copy()
     sin = np.sqrt(np.clip(1.0 - mu_new**2, 0.0, None))
-    out[tilted] = np.stack([sin * np.cos(phi_new), sin * np.sin(phi_new), mu_new], axis=1)
-    return out
+    new_half = np.stack([sin * np.cos(phi_new), sin * np.sin(phi_new), mu_new], axis=1)
+    return np.concatenate([new_half, new_half * np.array([-1.0, -1.0, 1.0]), nrm[2 * k :]])
 
 
 def iid_normals(ndf: NDF, n: int, *, seed: int = 0) -> FloatArray:

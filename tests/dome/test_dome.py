@@ -93,6 +93,13 @@ def test_sharper_lobe_gives_flatter_dome():
     assert all(a > b for a, b in itertools.pairwise(heights))
 
 
+@pytest.mark.parametrize("ndf", [AshikhminShirley(0.0, 0.0), AshikhminShirley(1500.0, 1.0), BlinnPhong(1e-3), BlinnPhong(1e4)],
+                         ids=repr)
+def test_extreme_lobes_balance(ndf):
+    d = build_dome(ndf, 1000, 2.0)
+    assert d.facets == 1000 and d.area_cv < 1e-6 and edge_manifold_defects(d.triangles) == 0
+
+
 def test_odd_and_small_counts():
     for n in (8, 9, 101):
         d = build_dome(BlinnPhong(30.0), n, 1.5)

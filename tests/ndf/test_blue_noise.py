@@ -61,6 +61,14 @@ def test_stratified_marginals_and_small_moves():
     assert (fixed.ks_cos_theta_ccvt, fixed.ks_phi_ccvt) == pytest.approx(marginal_ks(raw.normals, ndf))
 
 
+@pytest.mark.parametrize("ndf", [AshikhminShirley(0.0, 0.0), AshikhminShirley(1500.0, 1.0), BlinnPhong(1500.0)], ids=repr)
+def test_stratified_normals_stay_exactly_symmetric(ndf):
+    """Regression: ranking mirror images separately broke the symmetry by ~1e-6, and Newton stalled."""
+    n = blue_noise_normals(ndf, 1000, seed=0).normals
+    np.testing.assert_array_equal(n[500:], n[:500] * [-1, -1, 1])
+    assert np.abs(n[:, :2].sum(axis=0)).max() < 1e-12
+
+
 def test_deterministic_per_seed():
     ndf = BlinnPhong(50.0)
     a = blue_noise_normals(ndf, 200, seed=5).normals
