@@ -19,8 +19,10 @@ from rich.progress import Progress
 from rich.table import Table
 
 from gamut.cli.dome import facet_table_csv
-from gamut.cli.errors import fail
+from gamut.cli.errors import fail, fail_invalid
 from gamut.dome import build_dome, dome_report
+from gamut.dome.build import check_facets
+from gamut.errors import InvalidParameterError
 from gamut.io import write_3mf, write_stl
 from gamut.io.atomic import atomic_write
 from gamut.ndf import make_ndf
@@ -40,8 +42,10 @@ def demo_command(
     radius_mm: Annotated[float, typer.Option("--radius-mm", help="Footprint radius [mm].")] = 2.0,
 ) -> None:
     """Build the demo set of domes and print their figures."""
-    if facets < 8:
-        fail("--facets", f"must be >= 8, got {facets}")
+    try:
+        check_facets(facets)
+    except InvalidParameterError as exc:
+        fail_invalid(exc)
     if not radius_mm > 0.0:
         fail("--radius-mm", f"must be > 0, got {radius_mm:g}")
     try:

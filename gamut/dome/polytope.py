@@ -58,8 +58,6 @@ class Polytope:
         The three faces through each vertex (Qhull's triangulated dual).
     edge_faces : (E, 2) int
         The two faces on either side of each edge.
-    edge_vertices : (E, 2) int
-        The edge's two end vertices (equal positions for a degenerate edge).
     edge_lengths : (E,) float [length]
     areas : (F,) float [length^2]
         Face areas; 0 for a face that vanished (its plane does not touch P).
@@ -71,7 +69,6 @@ class Polytope:
     vertices: FloatArray
     vertex_faces: IntArray
     edge_faces: IntArray
-    edge_vertices: IntArray
     edge_lengths: FloatArray
     areas: FloatArray
     volume: float
@@ -151,7 +148,6 @@ def polytope(normals: FloatArray, offsets: FloatArray) -> Polytope:
     fa = simplices[t_idx, (k_idx + 1) % 3]
     fb = simplices[t_idx, (k_idx + 2) % 3]
     edge_faces = np.stack([fa, fb], axis=1)
-    edge_vertices = np.stack([t_idx, nb], axis=1)
     lengths = np.asarray(np.linalg.norm(vertices[t_idx] - vertices[nb], axis=1), dtype=np.float64)
 
     # Lasserre's area formula from the edges (see module docstring).
@@ -166,7 +162,7 @@ def polytope(normals: FloatArray, offsets: FloatArray) -> Polytope:
     volume = float(np.dot(h, areas) / 3.0)
     if not volume > 0.0:
         raise GeometryError("empty polytope")
-    return Polytope(n, h, vertices, simplices, edge_faces, edge_vertices, lengths, areas, volume)
+    return Polytope(n, h, vertices, simplices, edge_faces, lengths, areas, volume)
 
 
 def face_polygons(p: Polytope) -> tuple[IntArray, IntArray, IntArray]:

@@ -137,7 +137,7 @@ def _neighbour_pairs(sites: FloatArray, has_pole: bool) -> np.ndarray:
     return np.unique(e, axis=0)
 
 
-def _matching_rounds(edges: np.ndarray, n_sites: int, rng: np.random.Generator) -> list[np.ndarray]:
+def _matching_rounds(edges: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
     """Split edges into rounds in which no site appears twice (greedy colouring, random order)."""
     order = rng.permutation(len(edges))
     rounds: list[list[int]] = []
@@ -210,7 +210,7 @@ def ccvt_sites(
     for it in range(1, max_iterations + 1):
         swapped = 0
         edges = _neighbour_pairs(sites, has_pole)
-        for batch in _matching_rounds(edges, rows, rng):
+        for batch in _matching_rounds(edges, rng):
             a, b = batch[:, 0], batch[:, 1]
             xa, xb = pts_padded[own[a]], pts_padded[own[b]]
             ga = _quotient_d2(xa, sites[a]) - _quotient_d2(xa, sites[b])  # gain of moving a's points to b
