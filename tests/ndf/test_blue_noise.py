@@ -39,7 +39,7 @@ def test_equal_capacities_symmetry_and_fixed_point(ndf, n):
 @pytest.mark.parametrize(("ndf", "n"), CASES, ids=repr)
 def test_blue_noise_beats_iid_nearest_neighbour_distance(ndf, n):
     """Measured ratios of the minimum density-scaled NN distance, CCVT / i.i.d., seeds 0 to 2:
-    3.6 to 14 (stratified) at 1000 facets; we demand 3."""
+    6.7 to 17.8 at 999-1000 facets (after stratification); we demand 3."""
     ratios = []
     for seed in range(3):
         ccvt = blue_noise_normals(ndf, n, seed=seed).normals
