@@ -37,3 +37,7 @@ class SolverError(GamutError):
 
 class GeometryError(GamutError):
     """A geometric construction is degenerate (empty or unbounded polytope...)."""
+
+
+class BackendError(GamutError):
+    """The ray-tracing backend (Mitsuba 3 / Dr.Jit) is missing or cannot run; the message says how to fix it."""

@@ -1,0 +1,227 @@
+"""Periodic tiles of printable microgeometry for the simulator (DESIGN sections 4.2, 5 and 6).
+
+A :class:`Tile` is one period ``[0, Lx) x [0, Ly)`` of a surface that repeats
+in x and y, as a triangle mesh in *tile units* (chosen per tile so the
+numbers stay near 1 in float32), with a material index per face. The mesh
+extends a little beyond the cell so that a segment that ends exactly on a
+wall still finds the surface; the kernel wraps paths at the walls
+(:mod:`gamut.simulate.kernel`), so no neighbour tiles are replicated.
+
+Builders:
+
+* :func:`flat_tile`: a plane (the analytic references);
+* :func:`heightfield_tile`: a periodic height field on a square grid of
+  pitch ``P`` (DLP surfaces, random-cosine Beckmann surfaces), each grid
+  square split into two triangles;
+* :func:`dome_lattice_tile`: the PolyJet hexagonal dome lattice at density
+  ``alpha`` over the base plane (DESIGN section 4.2), optionally
+  stair-stepped at the printer's layer thickness.
+
+Density. ``alpha`` is the fraction of the base covered by dome footprints:
+``alpha = 2 A_fp / (Lx Ly)`` for the rectangular cell of two domes. The hex
+lattice is stretched by the footprint's half-widths (an affine hex lattice),
+so elongated anisotropic footprints pack as densely as round ones, and
+``alpha = pi / (2 sqrt 3) = 0.9069`` makes the footprints' circumscribing
+ellipses touch. The dome's base polygon is slightly smaller than that
+ellipse, so even at the maximum the domes do not overlap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gamut.dome.build import Dome
+from gamut.errors import InvalidParameterError
+from gamut.ndf.base import FloatArray
+from gamut.simulate.materials import Material
+
+ALPHA_MAX = float(np.pi / (2.0 * np.sqrt(3.0)))
+
+
+@dataclass(frozen=True)
+class Tile:
+    """One period of a periodic surface, with its materials.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float [tile units]
+    faces : (F, 3) int
+        Counter-clockwise seen from above the surface (normals point out).
+    face_material : (F,) int
+        Index into ``materials``.
+    materials : tuple of Material
+    period : (float, float) [tile units]
+        ``Lx, Ly``.
+    z_top : float [tile units]
+        A plane above every vertex where paths start and end.
+    unit_um : float [um]
+        Length of one tile unit.
+    description : dict
+        What the tile is (kind, parameters), recorded in the table's attributes.
+    """
+
+    vertices: FloatArray
+    faces: np.ndarray
+    face_material: np.ndarray
+    materials: tuple[Material, ...]
+    period: tuple[float, float]
+    z_top: float
+    unit_um: float
+    description: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_faces(self) -> int:
+        """Number of triangles."""
+        return len(self.faces)
+
+    def face_normals(self) -> FloatArray:
+        """Unit normals of the faces (F, 3)."""
+        a = self.vertices[self.faces[:, 1]] - self.vertices[self.faces[:, 0]]
+        b = self.vertices[self.faces[:, 2]] - self.vertices[self.faces[:, 0]]
+        n = np.cross(a, b)
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def _rectangle(x0: float, x1: float, y0: float, y1: float, z: float) -> tuple[FloatArray, np.ndarray]:
+    v = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], float)
+    return v, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def flat_tile(material: Material) -> Tile:
+    """A flat surface of ``material`` (unit square cell, 1 tile unit = 1 um)."""
+    v, f = _rectangle(-0.25, 1.25, -0.25, 1.25, 0.0)
+    return Tile(v, f, np.zeros(len(f), int), (material,), (1.0, 1.0), 1e-3, 1.0, {"kind": "flat"})
+
+
+def check_heights(heights_um: FloatArray, pitch_um: float) -> FloatArray:
+    """Validate a height field (2D, finite, at least 2 x 2) and its pitch (> 0); return it as float64."""
+    h = np.asarray(heights_um)
+    if h.ndim != 2:
+        raise InvalidParameterError("heights", f"must be a 2D array of heights in um, got {h.ndim} dimensions")
+    if min(h.shape) < 2:
+        raise InvalidParameterError("heights", f"needs at least 2 x 2 samples, got {h.shape}")
+    if not np.issubdtype(h.dtype, np.number) or np.issubdtype(h.dtype, np.complexfloating):
+        raise InvalidParameterError("heights", f"must hold real numbers, got dtype {h.dtype}")
+    h = h.astype(float)
+    if not np.all(np.isfinite(h)):
+        raise InvalidParameterError("heights", f"holds {int(np.count_nonzero(~np.isfinite(h)))} NaN or infinite values")
+    if not (np.isfinite(pitch_um) and pitch_um > 0.0):
+        raise InvalidParameterError("pitch_um", f"must be > 0, got {pitch_um!r}")
+    return h
+
+
+def heightfield_tile(heights_um: FloatArray, pitch_um: float, material: Material) -> Tile:
+    """The periodic surface ``z = h[j, i]`` at ``(i P, j P)``, repeating every ``nx P`` by ``ny P``.
+
+    Parameters
+    ----------
+    heights_um : (ny, nx) float [um]
+        Heights on a square grid; row ``j`` is ``y = j P``, column ``i`` is ``x = i P``.
+        The field is taken as periodic (the last column neighbours the first).
+    pitch_um : float [um]
+        Grid pitch P, > 0.
+    material : Material
+
+    Notes
+    -----
+    One tile unit is one pitch. Each grid square is split along the same
+    diagonal; the mesh carries one extra ring of samples (wrapped) beyond the
+    cell.
+    """
+    h = check_heights(heights_um, pitch_um)
+    ny, nx = h.shape
+    z = h / pitch_um
+    z = z - z.min()
+    jj = np.arange(-1, ny + 2)
+    ii = np.arange(-1, nx + 2)
+    zz = z[np.ix_(jj % ny, ii % nx)]
+    X, Y = np.meshgrid(ii.astype(float), jj.astype(float))
+    v = np.stack([X.ravel(), Y.ravel(), zz.ravel()], axis=1)
+    w = len(ii)
+    q = (np.arange(len(jj) - 1)[:, None] * w + np.arange(w - 1)[None, :]).ravel()
+    f = np.concatenate([np.stack([q, q + 1, q + w + 1], 1), np.stack([q, q + w + 1, q + w], 1)])
+    z_top = float(z.max()) + 1e-3
+    desc = {"kind": "heightfield", "shape": [ny, nx], "pitch_um": float(pitch_um)}
+    return Tile(v, f, np.zeros(len(f), int), (material,), (float(nx), float(ny)), z_top, float(pitch_um), desc)
+
+
+def lattice_cell(dome: Dome, alpha: float) -> tuple[float, float]:
+    """Cell size ``(Lx, Ly)`` [mm] of the two-dome rectangular cell of the hex lattice at density ``alpha``."""
+    check_alpha(alpha)
+    ax, ay = dome.footprint_extent_mm
+    d = np.sqrt(2.0 * dome.footprint_area_mm2 / (alpha * np.sqrt(3.0) * ax * ay))
+    return float(d * ax), float(d * np.sqrt(3.0) * ay)
+
+
+def check_alpha(alpha: float) -> None:
+    """Raise unless ``0 < alpha <= pi / (2 sqrt 3)``."""
+    if not (np.isfinite(alpha) and 0.0 < alpha <= ALPHA_MAX + 1e-12):
+        raise InvalidParameterError("alpha", f"must be in (0, {ALPHA_MAX:.4f}] (hexagonal circle packing), got {alpha!r}")
+
+
+def dome_lattice_tile(
+    dome: Dome, alpha: float, dome_material: Material, base_material: Material, *,
+    layer_mm: float | None = None, dome_mesh: tuple[FloatArray, np.ndarray] | None = None,
+) -> Tile:
+    """The hexagonal lattice of ``dome`` at density ``alpha`` over a base plane.
+
+    Parameters
+    ----------
+    dome : Dome
+        Base on z = 0, axis at the origin [mm].
+    alpha : float
+        Covered fraction of the base, in (0, 0.9069].
+    dome_material, base_material : Material
+        f_s on the domes, f_b on the base between them.
+    layer_mm : float, optional [mm]
+        Stair-step the domes at this layer thickness (see
+        :func:`gamut.dome.terrace.terraced_dome`).
+    dome_mesh : (vertices [mm], triangles), optional
+        Use this dome surface (no base face) instead of the dome's own.
+
+    Notes
+    -----
+    One tile unit is the dome's footprint radius. Material 0 is the base, 1 the domes.
+    """
+    lx_mm, ly_mm = lattice_cell(dome, alpha)
+    scale = dome.radius_mm
+    if dome_mesh is None:
+        if layer_mm is not None:
+            from gamut.dome.terrace import terraced_dome
+
+            dome_mesh = terraced_dome(dome, layer_mm)
+        else:
+            keep = dome.triangle_facet < len(dome.normals)
+            dome_mesh = (dome.vertices, dome.triangles[keep])
+    dv, dt = dome_mesh
+    dv = np.asarray(dv, float) / scale
+    lx, ly = lx_mm / scale, ly_mm / scale
+    ax, ay = (e / scale for e in dome.footprint_extent_mm)
+    margin = 0.05 * min(lx, ly)
+    verts, faces, mats = [], [], []
+    bv, bf = _rectangle(-margin - ax, lx + margin + ax, -margin - ay, ly + margin + ay, 0.0)
+    verts.append(bv)
+    faces.append(bf)
+    mats.append(np.zeros(len(bf), int))
+    count = 4
+    for cx0, cy0 in ((0.0, 0.0), (0.5 * lx, 0.5 * ly)):
+        for i in (-1, 0, 1):
+            for j in (-1, 0, 1):
+                cx, cy = cx0 + i * lx, cy0 + j * ly
+                if cx + ax < -margin or cx - ax > lx + margin or cy + ay < -margin or cy - ay > ly + margin:
+                    continue
+                verts.append(dv + np.array([cx, cy, 0.0]))
+                faces.append(dt + count)
+                mats.append(np.ones(len(dt), int))
+                count += len(dv)
+    v = np.concatenate(verts)
+    desc = {
+        "kind": "dome_lattice", "alpha": float(alpha), "ndf": dome.ndf.name, "ndf_params": dome.ndf.params(),
+        "facets": dome.facets, "radius_mm": dome.radius_mm, "height_mm": dome.height_mm,
+        "cell_mm": [lx_mm, ly_mm], "layer_mm": layer_mm,
+    }
+    return Tile(v, np.concatenate(faces), np.concatenate(mats), (base_material, dome_material), (lx, ly),
+                float(dv[:, 2].max()) + 1e-4, scale * 1000.0, desc)

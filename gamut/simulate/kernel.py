@@ -1,0 +1,352 @@
+"""The path-tracing kernel: one vectorised Dr.Jit computation per batch (DESIGN section 6).
+
+Each path starts at a uniform point over the periodic cell ``[0, Lx) x [0, Ly)``
+just above the tile's highest point, heading along ``-wi``. One iteration of
+the symbolic loop casts one segment with Mitsuba's
+``scene.ray_intersect_preliminary``, limited to the cell: if the segment hits
+a face, the face's material (a per-face index into a table of
+:data:`gamut.simulate.materials.PARAMETERS` vectors) is sampled right there as
+Dr.Jit arithmetic and the path bounces; if it leaves through a side wall it
+is wrapped to the opposite wall (the surface is periodic, so the neighbours
+are seen exactly, with no replicated tiles); if it rises above the top plane
+it has left the surface, and its direction and weight are returned. The whole
+loop compiles to one kernel (symbolic loop); kernels are cached by Dr.Jit
+across batches and incidences because every scalar is passed opaque.
+
+Material sampling (the mixture of DESIGN section 6): a part is chosen in
+proportion to its albedo estimate, ``mirror``, ``kd``, ``ks_l``, the coat's
+Fresnel reflectance ``F(cos theta_i)`` and its diffuse albedo; delta parts
+reflect with weight ``C`` (the sum of the estimates), the others draw
+``wo`` from the cosine lobe or from the Blinn-Phong half-vector density
+``(m + 1) / (2 pi) (n.h)^m`` and are weighted by ``f cos / pdf`` of the
+mixture of all non-delta parts.
+
+Self-intersection is avoided by offsetting each bounce along the face
+normal by ``2^-16 (1 + |p|_inf)`` tile units (about 500 float32 ulps).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gamut.simulate.backend import load_mitsuba
+
+mi = load_mitsuba()
+import drjit as dr  # noqa: E402  (after the variant is set)
+
+INV_PI = 1.0 / math.pi
+OFFSET = 2.0**-16
+
+
+def _sample_material(P: list[Any], wi: Any, u0: Any, u1: Any, u2: Any) -> tuple[Any, Any]:
+    """Sample the parametric material ``P`` (gathered parameters) for local ``wi``; return (wo, weight)."""
+    r_m, kd, ks1, m1, ks2, m2, eta, rho, f_int = P
+    cos_i = wi.z
+    # Fresnel of the coat at incidence (0 where there is no coat)
+    coated = eta > 1.0
+    sin_t2 = (1.0 - cos_i * cos_i) / (eta * eta)
+    cos_t = dr.safe_sqrt(1.0 - sin_t2)
+    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    f_i = dr.select(coated, 0.5 * (rs * rs + rp * rp), 0.0)
+    c_cd = dr.select(coated, (1.0 - f_i) * rho * (1.0 - f_int) / (1.0 - rho * f_int), 0.0)
+    c_delta = r_m + f_i
+    c_cos = kd + c_cd
+    total = c_delta + c_cos + ks1 + ks2
+    x = u0 * total
+    pick_delta = x < c_delta
+    pick_cos = ~pick_delta & (x < c_delta + c_cos)
+    pick_l1 = ~pick_delta & ~pick_cos & (x < c_delta + c_cos + ks1)
+    # candidate directions
+    mirror_dir = mi.Vector3f(-wi.x, -wi.y, wi.z)
+    cos_dir = mi.warp.square_to_cosine_hemisphere(mi.Point2f(u1, u2))
+    m = dr.select(pick_l1, m1, m2)
+    cos_h = dr.power(u1, 1.0 / (m + 1.0))
+    sin_h = dr.safe_sqrt(1.0 - cos_h * cos_h)
+    sp, cp = dr.sincos(2.0 * math.pi * u2)
+    h = mi.Vector3f(sin_h * cp, sin_h * sp, cos_h)
+    lobe_dir = 2.0 * dr.dot(wi, h) * h - wi
+    wo = dr.select(pick_delta, mirror_dir, dr.select(pick_cos, cos_dir, lobe_dir))
+    # mixture pdf and non-delta BRDF at wo
+    cos_o = wo.z
+    hv = dr.normalize(wi + wo)
+    ch = dr.maximum(hv.z, 0.0)
+    oh = dr.maximum(dr.dot(wo, hv), 1e-12)
+    d1 = dr.power(ch, m1)
+    d2 = dr.power(ch, m2)
+    pdf = c_cos * cos_o * INV_PI + ks1 * (m1 + 1.0) * d1 / (8.0 * math.pi * oh) + ks2 * (m2 + 1.0) * d2 / (8.0 * math.pi * oh)
+    sin_t2o = (1.0 - cos_o * cos_o) / (eta * eta)
+    cos_to = dr.safe_sqrt(1.0 - sin_t2o)
+    rso = (cos_o - eta * cos_to) / (cos_o + eta * cos_to)
+    rpo = (eta * cos_o - cos_to) / (eta * cos_o + cos_to)
+    f_o = 0.5 * (rso * rso + rpo * rpo)
+    f_coat = dr.select(coated, (1.0 - f_i) * (1.0 - f_o) * rho * INV_PI / (eta * eta * (1.0 - rho * f_int)), 0.0)
+    f = kd * INV_PI + ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1 + ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2 + f_coat
+    weight = dr.select(pick_delta, total, f * cos_o * total / dr.maximum(pdf, 1e-30))
+    ok = (cos_i > 0.0) & (cos_o > 0.0) & (total > 0.0)
+    return wo, dr.select(ok, weight, 0.0)
+
+
+def _bin_index(d: Any, n: Any) -> Any:
+    """Exit bin of unit directions ``d`` on the ``n x n`` grid; the Dr.Jit twin of :meth:`HemisphereGrid.bin_index`."""
+    q = math.pi / 4.0
+    s = dr.rsqrt(1.0 + dr.clip(d.z, 0.0, 1.0))
+    px, py = d.x * s, d.y * s
+    r = dr.sqrt(px * px + py * py)
+    phi = dr.atan2(py, px)
+    phi = dr.select(phi < -q, phi + 2.0 * math.pi, phi)
+    s1 = phi < q
+    s2 = ~s1 & (phi < 3.0 * q)
+    s3 = ~s1 & ~s2 & (phi < 5.0 * q)
+    a = dr.select(s1, r, dr.select(s2, r * (2.0 * q - phi) / q, dr.select(s3, -r, -r * (6.0 * q - phi) / q)))
+    b = dr.select(s1, r * phi / q, dr.select(s2, r, dr.select(s3, -r * (phi - 4.0 * q) / q, -r)))
+    nf = mi.Float(n)
+    col = mi.UInt32(dr.clip(dr.floor((a + 1.0) * 0.5 * nf), 0.0, nf - 1.0))
+    row = mi.UInt32(dr.clip(dr.floor((b + 1.0) * 0.5 * nf), 0.0, nf - 1.0))
+    return row * n + col
+
+
+def _compact_bits(x: Any) -> Any:
+    """Every second bit of ``x`` (the x or y coordinate of a Morton code)."""
+    x = x & 0x55555555
+    x = (x | (x >> 1)) & 0x33333333
+    x = (x | (x >> 2)) & 0x0F0F0F0F
+    x = (x | (x >> 4)) & 0x00FF00FF
+    return (x | (x >> 8)) & 0x0000FFFF
+
+
+def _origins(rng: Any, idx: Any, strata: Any, level: Any, size: list[Any]) -> Any:
+    """Path origins on the top plane: stratified along a Morton curve, uniform for the remainder.
+
+    Paths ``idx < strata_blocks * 4^level`` (``strata`` of them) fall in the
+    Morton-ordered ``2^level x 2^level`` strata of the cell, one path per
+    stratum per block of ``4^level`` consecutive paths, jittered uniformly
+    inside the stratum: each complete block is an unbiased stratified sample,
+    and neighbouring lanes start close together, which keeps the BVH
+    traversal coherent. The remaining paths start uniformly at random.
+    """
+    lx, ly, ztop = size
+    ux, uy = rng.next_float32(), rng.next_float32()
+    code = mi.UInt32(idx & ((mi.UInt64(1) << mi.UInt64(2 * level)) - 1))
+    res = mi.Float(mi.UInt32(1) << level)
+    sx = (mi.Float(_compact_bits(code)) + ux) / res
+    sy = (mi.Float(_compact_bits(code >> 1)) + uy) / res
+    stratified = idx < strata
+    return mi.Point3f(dr.select(stratified, sx, ux) * lx, dr.select(stratified, sy, uy) * ly, ztop)
+
+
+def _gather_material(table: Any, index: Any) -> list[Any]:
+    base = index * 9
+    return [dr.gather(mi.Float, table, base + k) for k in range(9)]
+
+
+@dr.syntax
+def _trace(
+    scene: Any, normals: Any, face_material: Any, table: Any, size: Any, wi: Any,
+    seed: Any, offset: Any, n: int, strata: Any, level: Any, max_bounces: Any, max_segments: Any,
+) -> tuple[Any, Any, Any, Any, Any]:
+    lx, ly, ztop = size
+    idx = dr.arange(mi.UInt64, n) + offset
+    rng = mi.PCG32(size=n, initstate=seed, initseq=idx)
+    o = _origins(rng, idx, strata, level, size)
+    d = mi.Vector3f(-wi)
+    w = mi.Float(1.0)
+    active = mi.Bool(True)
+    escaped = mi.Bool(False)
+    bounces = mi.UInt32(0)
+    segments = mi.UInt32(0)
+    inf = mi.Float(math.inf)
+    while active:
+        tx = dr.select(d.x > 0, (lx - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, inf))
+        ty = dr.select(d.y > 0, (ly - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, inf))
+        tz = dr.select(d.z > 0, (ztop - o.z) / d.z, inf)
+        twall = dr.minimum(tx, ty)
+        tmax = dr.maximum(dr.minimum(twall, tz), 0.0)
+        ray = mi.Ray3f(o, d, tmax, 0.0, [])
+        pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active)
+        segments += 1
+        if pi.is_valid():
+            p = ray(pi.t)
+            nrm = mi.Vector3f(dr.gather(mi.Vector3f, normals, pi.prim_index))
+            frame = mi.Frame3f(nrm)
+            wo, weight = _sample_material(
+                _gather_material(table, dr.gather(mi.UInt32, face_material, pi.prim_index)),
+                frame.to_local(-d), rng.next_float32(), rng.next_float32(), rng.next_float32(),
+            )
+            d = frame.to_world(wo)
+            w *= weight
+            bounces += 1
+            eps = OFFSET * (1.0 + dr.max(dr.abs(p)))
+            o = mi.Point3f(p + nrm * eps)
+            active &= (weight > 0.0) & (bounces < max_bounces)
+        else:
+            if (d.z > 0) & (tz <= twall):
+                escaped = mi.Bool(True)
+                active = mi.Bool(False)
+            else:
+                p = ray(twall)
+                wrap_x = tx <= ty
+                wrap_y = ty <= tx
+                px = dr.select(wrap_x, dr.select(d.x > 0, 0.0, lx), dr.clip(p.x, 0.0, lx))
+                py = dr.select(wrap_y, dr.select(d.y > 0, 0.0, ly), dr.clip(p.y, 0.0, ly))
+                o = mi.Point3f(px, py, p.z)
+        active &= segments < max_segments
+    return d, w, escaped, segments, bounces
+
+
+MAX_LEVEL = 10
+
+
+def stratification(total: int) -> tuple[int, int]:
+    """(level, stratified paths) for ``total`` paths: ``4^level <= total`` strata (level <= 10), whole blocks only."""
+    level = 0
+    while level < MAX_LEVEL and 4 ** (level + 1) <= total:
+        level += 1
+    block = 4**level
+    return level, (total // block) * block
+
+
+@dataclass(frozen=True)
+class Batch:
+    """One batch of traced paths (numpy, float64).
+
+    Attributes
+    ----------
+    bin : (n,) int
+        Exit bin on the hemisphere grid (meaningful where ``escaped``).
+    weight : (n,) float
+        Path throughput at exit; 0 for absorbed paths.
+    escaped : (n,) bool
+        The path left the surface (False: absorbed, or truncated with its weight in ``weight``).
+    segments : int
+        Ray segments cast (intersection queries), the throughput unit.
+    bounces : (n,) int
+    """
+
+    bin: np.ndarray
+    weight: np.ndarray
+    escaped: np.ndarray
+    segments: int
+    bounces: np.ndarray
+
+
+class SceneKernel:
+    """A tile loaded into Mitsuba with its per-face normals and materials, ready to trace.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float [tile units]
+    faces : (F, 3) int
+        Triangles wound counter-clockwise seen from outside (front faces up).
+    face_material : (F,) int
+        Index into ``materials`` of each face.
+    materials : (M, 9) float
+        :meth:`Material.parameter_vector` rows.
+    period : (Lx, Ly) [tile units]
+    z_top : float [tile units]
+        Above every vertex.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_material: np.ndarray, materials: np.ndarray,
+                 period: tuple[float, float], z_top: float) -> None:
+        v = np.ascontiguousarray(vertices, dtype=np.float32)
+        f = np.ascontiguousarray(faces, dtype=np.uint32)
+        mesh = mi.Mesh("tile", len(v), len(f), has_vertex_normals=False, has_vertex_texcoords=False)
+        params = mi.traverse(mesh)
+        params["vertex_positions"] = mi.Float(v.ravel())
+        params["faces"] = mi.UInt32(f.ravel())
+        params.update()
+        self.scene = mi.load_dict({"type": "scene", "tile": mesh})
+        a = vertices[faces[:, 1]] - vertices[faces[:, 0]]
+        b = vertices[faces[:, 2]] - vertices[faces[:, 0]]
+        nrm = np.cross(a, b)
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+        self.normals = mi.Vector3f(*[mi.Float(np.ascontiguousarray(nrm[:, k], dtype=np.float32)) for k in range(3)])
+        self.face_material = mi.UInt32(np.ascontiguousarray(face_material, dtype=np.uint32))
+        self.table = mi.Float(np.ascontiguousarray(materials, dtype=np.float32).ravel())
+        self.size = [dr.opaque(mi.Float, float(period[0])), dr.opaque(mi.Float, float(period[1])), dr.opaque(mi.Float, float(z_top))]
+        self.n_faces = len(f)
+
+    def trace(self, wi: np.ndarray, n: int, seed: int, offset: int, total: int, bins: int = 64, max_bounces: int = 100,
+              max_segments: int = 4096) -> Batch:
+        """Trace paths ``offset .. offset + n`` of ``total`` in the stream ``seed`` for incidence ``wi`` (unit, z > 0).
+
+        Exit directions are binned on the ``bins x bins`` hemisphere grid inside the kernel.
+        """
+        level, strata = stratification(total)
+        wi_dr = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi])
+        d, w, esc, seg, bnc = _trace(
+            self.scene, self.normals, self.face_material, self.table, self.size, wi_dr,
+            dr.opaque(mi.UInt64, seed), dr.opaque(mi.UInt64, offset), n, dr.opaque(mi.UInt64, strata),
+            dr.opaque(mi.UInt32, level), dr.opaque(mi.UInt32, max_bounces), dr.opaque(mi.UInt32, max_segments),
+        )
+        k = _bin_index(d, dr.opaque(mi.UInt32, bins))
+        dr.eval(k, w, esc, seg, bnc)
+        return Batch(
+            bin=np.asarray(k, dtype=np.int64), weight=np.asarray(w, dtype=np.float64), escaped=np.asarray(esc, dtype=bool),
+            segments=int(np.asarray(seg, dtype=np.int64).sum()), bounces=np.asarray(bnc),
+        )
+
+    def raycast_ceiling(self, wi: np.ndarray, n: int, seed: int = 0, full: bool = False) -> float:
+        """Seconds to intersect ``n`` rays of the incident beam with the tile, intersection alone.
+
+        The rays are the paths' first segments: uniform origins over the cell
+        on the top plane, direction ``-wi``, limited to the cell. ``full``
+        uses ``scene.ray_intersect`` (a full surface interaction) instead of
+        ``ray_intersect_preliminary`` (what the kernel calls). This is the
+        ceiling the kernel's segment rate is compared with.
+        """
+        import time
+
+        lx, ly, ztop = self.size
+        idx = dr.arange(mi.UInt64, n)
+        rng = mi.PCG32(size=n, initstate=dr.opaque(mi.UInt64, seed), initseq=idx)
+        level, strata = stratification(n)
+        o = _origins(rng, idx, dr.opaque(mi.UInt64, strata), dr.opaque(mi.UInt32, level), self.size)
+        d = mi.Vector3f(*[dr.opaque(mi.Float, -float(c)) for c in wi])
+        tx = dr.select(d.x > 0, (lx - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, math.inf))
+        ty = dr.select(d.y > 0, (ly - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, math.inf))
+        ray = mi.Ray3f(o, d, dr.minimum(tx, ty), 0.0, [])
+        dr.eval(ray)
+        dr.sync_thread()
+        t0 = time.perf_counter()
+        if full:
+            si = self.scene.ray_intersect(ray)
+            dr.eval(si.t, si.p, si.n, si.prim_index)
+        else:
+            pi = self.scene.ray_intersect_preliminary(ray, coherent=False)
+            dr.eval(pi.t, pi.prim_index)
+        dr.sync_thread()
+        return time.perf_counter() - t0
+
+
+@dr.syntax
+def _sample_facets_kernel(normals: Any, table: Any, material: Any, wi: Any, seed: Any, offset: Any, n: int) -> tuple[Any, Any]:
+    idx = dr.arange(mi.UInt64, n) + offset
+    rng = mi.PCG32(size=n, initstate=seed, initseq=idx)
+    frame = mi.Frame3f(normals)
+    wo, weight = _sample_material(_gather_material(table, material), frame.to_local(wi), rng.next_float32(),
+                                  rng.next_float32(), rng.next_float32())
+    return frame.to_world(wo), weight
+
+
+def sample_on_normals(normals: np.ndarray, material_index: np.ndarray, materials: np.ndarray, wi: np.ndarray,
+                      seed: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
+    """One scattering event per given normal with no geometry: (wo (n, 3), weight (n,)).
+
+    Used for the paper's Eq. 1 (facets that neither shadow nor see each other)
+    with the same material sampling as :class:`SceneKernel`.
+    """
+    n = len(normals)
+    nrm = mi.Vector3f(*[mi.Float(np.ascontiguousarray(normals[:, k], dtype=np.float32)) for k in range(3)])
+    d, w = _sample_facets_kernel(
+        nrm, mi.Float(np.ascontiguousarray(materials, dtype=np.float32).ravel()),
+        mi.UInt32(np.ascontiguousarray(material_index, dtype=np.uint32)), mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi]),
+        dr.opaque(mi.UInt64, seed), dr.opaque(mi.UInt64, offset), n,
+    )
+    dr.eval(d, w)
+    return np.stack([np.asarray(d.x), np.asarray(d.y), np.asarray(d.z)], axis=1).astype(np.float64), np.asarray(w, dtype=np.float64)
