@@ -13,12 +13,12 @@ import numpy as np
 import typer
 
 from gamut.cli.errors import check_writable, fail, fail_invalid
+from gamut.cli.options import ndf_from_options
 from gamut.dome import Dome, build_dome, dome_report
 from gamut.dome.build import check_facets
 from gamut.errors import InvalidParameterError
 from gamut.io import MESH_FORMATS, write_mesh
 from gamut.io.atomic import atomic_write
-from gamut.ndf import NDF_MODELS, make_ndf
 
 
 def facet_table_csv(dome: Dome) -> str:
@@ -46,26 +46,7 @@ def dome_command(
 ) -> None:
     """Build a dome whose facet normals follow an NDF, with equal facet areas."""
     # every check before any work, so that bad input writes nothing
-    if ndf not in NDF_MODELS:
-        fail("--ndf", f"unknown NDF {ndf!r}; choose one of {', '.join(NDF_MODELS)}")
-    if ndf == "blinn-phong":
-        if m is None:
-            fail("--m", "required with --ndf blinn-phong")
-        if not m > 0.0:
-            fail("--m", f"must be > 0, got {m:g}")
-        params = {"m": m}
-        for name, val in (("--nu", nu), ("--nv", nv)):
-            if val is not None:
-                fail(name, "only applies to --ndf ashikhmin-shirley")
-    else:
-        for name, val in (("--nu", nu), ("--nv", nv)):
-            if val is None:
-                fail(name, "required with --ndf ashikhmin-shirley")
-            if not val >= 0.0:
-                fail(name, f"must be >= 0, got {val:g}")
-        if m is not None:
-            fail("--m", "only applies to --ndf blinn-phong")
-        params = {"nu": nu, "nv": nv}  # type: ignore[dict-item]
+    model = ndf_from_options(ndf, m, nu, nv)
     if balancer not in ("newton", "baseline"):
         fail("--balancer", f"must be newton or baseline, got {balancer!r}")
     if not (np.isfinite(radius_mm) and radius_mm > 0.0):
@@ -77,7 +58,6 @@ def dome_command(
             check_writable(option, path)
     try:
         check_facets(facets)
-        model = make_ndf(ndf, **params)
     except InvalidParameterError as exc:
         fail_invalid(exc)
 
@@ -85,7 +65,7 @@ def dome_command(
     dome = build_dome(model, facets, radius_mm, seed=seed, balancer=balancer)  # type: ignore[arg-type]
     seconds = time.perf_counter() - t0
     rep = dome_report(dome, seconds)
-    write_mesh(out, dome.vertices, dome.triangles, name=f"gamut dome {ndf} {model.params()}")
+    write_mesh(out, dome.vertices, dome.triangles, name=f"gamut dome {model.name} {model.params()}")
     text = json.dumps(rep, indent=2) + "\n"
     if report is not None:
         with atomic_write(report, "w") as fh:

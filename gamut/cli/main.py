@@ -1,7 +1,8 @@
 """The ``gamut`` console script.
 
-Commands: ``gamut dome`` (one dome), ``gamut demo`` (the main job until the
-matching service exists). Usage errors print one line naming the option and
+Commands: ``gamut dome`` (one dome), ``gamut simulate heightfield|domes`` and
+``gamut fit`` (BRDF tables), ``gamut dlp`` (DLP patterns and layers), ``gamut
+demo`` (the main job until the matching service exists). Usage errors print one line naming the option and
 exit with status 2.
 """
 
@@ -13,7 +14,9 @@ import typer
 
 from gamut import __version__
 from gamut.cli.demo import demo_command
+from gamut.cli.dlp import dlp_app
 from gamut.cli.dome import dome_command
+from gamut.cli.simulate import fit_command, simulate_app
 
 app = typer.Typer(
     name="gamut",
@@ -25,6 +28,9 @@ app = typer.Typer(
 )
 app.command("dome")(dome_command)
 app.command("demo")(demo_command)
+app.add_typer(dlp_app, name="dlp")
+app.add_typer(simulate_app, name="simulate")
+app.command("fit")(fit_command)
 
 
 def _print_version(value: bool) -> None:

@@ -1,0 +1,189 @@
+"""Fit analytic BRDF models to a BRDF table or to measured samples (DESIGN section 6, issue 3 item 4).
+
+Models (one front door, :func:`fit_table` / :func:`fit_samples` with ``model=``):
+
+``blinn-phong``
+    ``f = kd / pi + ks (m + 8) / (8 pi) (n.h)^m``, the energy-normalised
+    Blinn-Phong lobe of DESIGN section 6 [BlinnPhong1977]_; parameters
+    ``kd``, ``ks``, ``m``.
+``ashikhmin-shirley``
+    ``f = kd / pi + ks sqrt((nu + 1)(nv + 1)) / (8 pi) (n.h)^e / ((h.k) max(cos theta_i, cos theta_o))``,
+    ``e = (nu (h.u)^2 + nv (h.v)^2) / (1 - (n.h)^2)``, the specular lobe of
+    Ashikhmin and Shirley 2000 [Ashikhmin2000]_ with ``u`` = +x. Deviation
+    from the paper: no Schlick Fresnel factor (``ks`` takes its place) and a
+    Lambertian diffuse term instead of the paper's coupled one, so that ``kd``
+    and ``ks`` mean the same in both models.
+
+Error measure. Values are compared after a cube root, which compresses the
+range between a sharp peak and the diffuse floor (the same ``cuberoot``
+metric the matching service uses), weighted by each sample's projected solid
+angle for tables; the reported ``relative_l1`` is
+``sum |f_model - f| Omega_perp / sum f Omega_perp`` (power-weighted). Model
+values for a table are bin averages, by quadrature on 4 x 4 equal-area
+sub-cells a bin, so sharp lobes are compared with what the bins hold, not
+with their value at the centre.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from gamut.errors import InvalidParameterError
+from gamut.ndf.base import FloatArray
+from gamut.simulate.table import BRDFTable
+
+MAX_EXPONENT = 1.0e5
+SUB = 4
+
+
+def _half(wi: FloatArray, wo: FloatArray) -> FloatArray:
+    h = wi + wo
+    return np.asarray(h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300))
+
+
+def blinn_phong_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float, m: float) -> FloatArray:
+    """Lambert + energy-normalised Blinn-Phong [1/sr] for local unit vectors (..., 3)."""
+    ch = np.clip(_half(wi, wo)[..., 2], 0.0, 1.0)
+    f = kd / np.pi + ks * (m + 8.0) / (8.0 * np.pi) * ch**m
+    return np.where((wi[..., 2] > 0) & (wo[..., 2] > 0), f, 0.0)
+
+
+def ashikhmin_shirley_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float, nu: float, nv: float) -> FloatArray:
+    """Lambert + Ashikhmin-Shirley specular lobe without Fresnel [1/sr] (u = +x)."""
+    h = _half(wi, wo)
+    ch = np.clip(h[..., 2], 0.0, 1.0)
+    s2 = np.maximum(1.0 - ch * ch, 1e-300)
+    e = (nu * h[..., 0] ** 2 + nv * h[..., 1] ** 2) / s2
+    hk = np.maximum(np.sum(h * wi, axis=-1), 1e-12)
+    denom = hk * np.maximum(wi[..., 2], wo[..., 2])
+    f = kd / np.pi + ks * np.sqrt((nu + 1.0) * (nv + 1.0)) / (8.0 * np.pi) * np.where(ch > 0, ch**e, 0.0) / denom
+    return np.where((wi[..., 2] > 0) & (wo[..., 2] > 0), f, 0.0)
+
+
+@dataclass(frozen=True)
+class _Model:
+    names: tuple[str, ...]
+    evaluate: Callable[..., FloatArray]
+    log_params: tuple[str, ...]
+    starts: tuple[dict[str, float], ...]
+
+
+MODELS: dict[str, _Model] = {
+    "blinn-phong": _Model(("kd", "ks", "m"), blinn_phong_brdf, ("m",),
+                          tuple({"m": m} for m in (3.0, 30.0, 300.0, 3000.0))),
+    "ashikhmin-shirley": _Model(("kd", "ks", "nu", "nv"), ashikhmin_shirley_brdf, ("nu", "nv"),
+                                tuple({"nu": a, "nv": b} for a, b in ((10.0, 10.0), (100.0, 100.0), (1000.0, 1000.0),
+                                                                      (30.0, 300.0), (300.0, 30.0)))),
+}
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The best parameters of a model and how well they fit.
+
+    Attributes
+    ----------
+    model : str
+    params : dict of str to float
+    relative_l1 : float [dimensionless]
+        Power-weighted relative L1 error (tables) or plain relative L1 (samples).
+    rms_cuberoot : float [sr^-1/3]
+        Weighted RMS of the cube-root residuals.
+    success : bool
+    evaluations : int
+    """
+
+    model: str
+    params: dict[str, float]
+    relative_l1: float
+    rms_cuberoot: float
+    success: bool
+    evaluations: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (JSON)."""
+        return {"model": self.model, "params": self.params, "relative_l1": self.relative_l1,
+                "rms_cuberoot": self.rms_cuberoot, "success": self.success, "evaluations": self.evaluations}
+
+
+def _model(name: str) -> _Model:
+    if name not in MODELS:
+        raise InvalidParameterError("model", f"unknown model {name!r}; known: {', '.join(MODELS)}")
+    return MODELS[name]
+
+
+def _fit(model: str, predict: Callable[[dict[str, float]], FloatArray], data: FloatArray, weights: FloatArray,
+         albedo_hint: float) -> FitResult:
+    spec = _model(model)
+    target = np.cbrt(data)
+    sw = np.sqrt(weights)
+
+    def unpack(x: FloatArray) -> dict[str, float]:
+        return {k: float(np.exp(v) if k in spec.log_params else v) for k, v in zip(spec.names, x, strict=True)}
+
+    def residual(x: FloatArray) -> FloatArray:
+        return np.asarray((np.cbrt(predict(unpack(x))) - target) * sw)
+
+    lo = [0.0 if k not in spec.log_params else 0.0 for k in spec.names]
+    hi = [1.0 if k == "kd" else (4.0 if k == "ks" else float(np.log(MAX_EXPONENT))) for k in spec.names]
+    best = None
+    for start in spec.starts:
+        x0 = [min(max(albedo_hint * 0.2, 1e-3), 0.9) if k == "kd" else (min(max(albedo_hint * 0.8, 1e-3), 3.9) if k == "ks"
+              else float(np.log(start[k]))) for k in spec.names]
+        res = least_squares(residual, x0, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=400)
+        if best is None or res.cost < best.cost:
+            best = res
+    assert best is not None  # noqa: S101 - the start list is never empty
+    params = unpack(best.x)
+    pred = predict(params)
+    rel = float(np.sum(weights * np.abs(pred - data)) / max(float(np.sum(weights * data)), 1e-300))
+    rms = float(np.sqrt(np.sum(weights * (np.cbrt(pred) - target) ** 2) / np.sum(weights)))
+    return FitResult(model, params, rel, rms, bool(best.success), int(best.nfev))
+
+
+def fit_table(table: BRDFTable, model: str = "blinn-phong") -> FitResult:
+    """Fit ``model`` to every incidence of ``table`` at once (bin averages compared with bin averages)."""
+    spec = _model(model)
+    grid = table.grid
+    sub = grid.subcell_directions(SUB)  # (n_wo, SUB^2, 3)
+    wi = table.wi_dir
+
+    def predict(p: dict[str, float]) -> FloatArray:
+        rows = [grid.bin_average(spec.evaluate(np.broadcast_to(w, sub.shape), sub, **p), SUB) for w in wi]
+        return np.concatenate(rows)
+
+    data = table.brdf.ravel()
+    weights = np.tile(grid.projected_solid_angle, len(wi))
+    return _fit(model, predict, data, weights, float(np.mean(table.albedo())))
+
+
+def fit_samples(wi: FloatArray, wo: FloatArray, value: FloatArray, model: str = "blinn-phong") -> FitResult:
+    """Fit ``model`` to measured samples ``value[n] = f(wi[n], wo[n])`` [1/sr] (local unit vectors (n, 3)).
+
+    Raises
+    ------
+    InvalidParameterError
+        For mismatched shapes, too few samples, directions below the surface
+        or negative / non-finite values.
+    """
+    wi = np.asarray(wi, float)
+    wo = np.asarray(wo, float)
+    v = np.asarray(value, float)
+    if wi.shape != wo.shape or wi.ndim != 2 or wi.shape[1] != 3 or v.shape != (len(wi),):
+        raise InvalidParameterError("samples", f"need wi (n, 3), wo (n, 3), value (n,), got {wi.shape}, {wo.shape}, {v.shape}")
+    if len(v) < len(_model(model).names) + 1:
+        raise InvalidParameterError("samples", f"need more than {len(_model(model).names)} samples, got {len(v)}")
+    if np.any(wi[:, 2] <= 0) or np.any(wo[:, 2] <= 0):
+        raise InvalidParameterError("samples", "every wi and wo must be above the surface (z > 0)")
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise InvalidParameterError("samples", "values must be finite and >= 0")
+    spec = _model(model)
+    wi = wi / np.linalg.norm(wi, axis=1, keepdims=True)
+    wo = wo / np.linalg.norm(wo, axis=1, keepdims=True)
+    albedo_hint = float(np.pi * np.median(v))
+    return _fit(model, lambda p: spec.evaluate(wi, wo, **p), v, np.ones(len(v)), max(albedo_hint, 0.05))
