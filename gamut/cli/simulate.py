@@ -201,21 +201,24 @@ def domes_command(
 def fit_command(
     table_path: Annotated[Path, typer.Argument(help="A gamut.brdf/1 table (.zarr).")],
     model: Annotated[str, typer.Option("--model", help="blinn-phong or ashikhmin-shirley.")] = "blinn-phong",
+    metric: Annotated[str, typer.Option("--metric", help="linear (power per bin) or cuberoot.")] = "linear",
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Fit Lambert + Blinn-Phong or Lambert + Ashikhmin-Shirley to a BRDF table."""
     from gamut.io.brdf_zarr import FormatError, read_brdf_table
-    from gamut.simulate.fit import MODELS, fit_table
+    from gamut.simulate.fit import METRICS, MODELS, fit_table
 
     if model not in MODELS:
         fail("--model", f"unknown model {model!r}; choose one of {', '.join(MODELS)}")
+    if metric not in METRICS:
+        fail("--metric", f"unknown metric {metric!r}; choose one of {', '.join(METRICS)}")
     if not table_path.exists():
         fail("TABLE", f"{table_path} does not exist")
     try:
         table = read_brdf_table(table_path)
     except FormatError as exc:
         fail("TABLE", str(exc))
-    res = fit_table(table, model)
+    res = fit_table(table, model, metric)
     if as_json:
         typer.echo(json.dumps(res.to_dict(), indent=2))
     else:

@@ -60,7 +60,7 @@ def square_to_disk(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray
     a = np.asarray(a, float)
     b = np.asarray(b, float)
     horiz = np.abs(a) > np.abs(b)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r = np.where(horiz, a, b)
         phi = np.where(horiz, QUARTER_PI * b / a, np.pi / 2.0 - QUARTER_PI * a / b)
     phi = np.where(r == 0.0, 0.0, phi)

@@ -14,10 +14,11 @@ Models (one front door, :func:`fit_table` / :func:`fit_samples` with ``model=``)
     Lambertian diffuse term instead of the paper's coupled one, so that ``kd``
     and ``ks`` mean the same in both models.
 
-Error measure. Values are compared after a cube root, which compresses the
-range between a sharp peak and the diffuse floor (the same ``cuberoot``
-metric the matching service uses), weighted by each sample's projected solid
-angle for tables; the reported ``relative_l1`` is
+Error measure. Tables are compared bin by bin, weighted by each bin's
+projected solid angle, either linearly (the default for tables: the power in
+each bin) or after a cube root, which compresses the range between a sharp
+peak and the diffuse floor (the default for measured samples, and the
+``cuberoot`` metric of the matching service). The reported ``relative_l1`` is
 ``sum |f_model - f| Omega_perp / sum f Omega_perp`` (power-weighted). Model
 values for a table are bin averages, by quadrature on 4 x 4 equal-area
 sub-cells a bin, so sharp lobes are compared with what the bins hold, not
@@ -117,17 +118,23 @@ def _model(name: str) -> _Model:
     return MODELS[name]
 
 
+METRICS: dict[str, Callable[[FloatArray], FloatArray]] = {"cuberoot": np.cbrt, "linear": lambda x: np.asarray(x)}
+
+
 def _fit(model: str, predict: Callable[[dict[str, float]], FloatArray], data: FloatArray, weights: FloatArray,
-         albedo_hint: float) -> FitResult:
+         albedo_hint: float, metric: str) -> FitResult:
     spec = _model(model)
-    target = np.cbrt(data)
+    if metric not in METRICS:
+        raise InvalidParameterError("metric", f"unknown metric {metric!r}; known: {', '.join(METRICS)}")
+    g = METRICS[metric]
+    target = g(data)
     sw = np.sqrt(weights)
 
     def unpack(x: FloatArray) -> dict[str, float]:
         return {k: float(np.exp(v) if k in spec.log_params else v) for k, v in zip(spec.names, x, strict=True)}
 
     def residual(x: FloatArray) -> FloatArray:
-        return np.asarray((np.cbrt(predict(unpack(x))) - target) * sw)
+        return np.asarray((g(predict(unpack(x))) - target) * sw)
 
     lo = [0.0 if k not in spec.log_params else 0.0 for k in spec.names]
     hi = [1.0 if k == "kd" else (4.0 if k == "ks" else float(np.log(MAX_EXPONENT))) for k in spec.names]
@@ -142,12 +149,18 @@ def _fit(model: str, predict: Callable[[dict[str, float]], FloatArray], data: Fl
     params = unpack(best.x)
     pred = predict(params)
     rel = float(np.sum(weights * np.abs(pred - data)) / max(float(np.sum(weights * data)), 1e-300))
-    rms = float(np.sqrt(np.sum(weights * (np.cbrt(pred) - target) ** 2) / np.sum(weights)))
+    rms = float(np.sqrt(np.sum(weights * (np.cbrt(pred) - np.cbrt(data)) ** 2) / np.sum(weights)))
     return FitResult(model, params, rel, rms, bool(best.success), int(best.nfev))
 
 
-def fit_table(table: BRDFTable, model: str = "blinn-phong") -> FitResult:
-    """Fit ``model`` to every incidence of ``table`` at once (bin averages compared with bin averages)."""
+def fit_table(table: BRDFTable, model: str = "blinn-phong", metric: str = "linear") -> FitResult:
+    """Fit ``model`` to every incidence of ``table`` at once (bin averages compared with bin averages).
+
+    ``metric="linear"`` (default) compares the power in each bin: the best
+    smooth lobe through a spiky table (mirror facets of a dome give one spike
+    a facet) is then its local average. ``"cuberoot"`` weighs the diffuse
+    floor more, for smooth tables.
+    """
     spec = _model(model)
     grid = table.grid
     sub = grid.subcell_directions(SUB)  # (n_wo, SUB^2, 3)
@@ -159,10 +172,10 @@ def fit_table(table: BRDFTable, model: str = "blinn-phong") -> FitResult:
 
     data = table.brdf.ravel()
     weights = np.tile(grid.projected_solid_angle, len(wi))
-    return _fit(model, predict, data, weights, float(np.mean(table.albedo())))
+    return _fit(model, predict, data, weights, float(np.mean(table.albedo())), metric)
 
 
-def fit_samples(wi: FloatArray, wo: FloatArray, value: FloatArray, model: str = "blinn-phong") -> FitResult:
+def fit_samples(wi: FloatArray, wo: FloatArray, value: FloatArray, model: str = "blinn-phong", metric: str = "cuberoot") -> FitResult:
     """Fit ``model`` to measured samples ``value[n] = f(wi[n], wo[n])`` [1/sr] (local unit vectors (n, 3)).
 
     Raises
@@ -186,4 +199,4 @@ def fit_samples(wi: FloatArray, wo: FloatArray, value: FloatArray, model: str = 
     wi = wi / np.linalg.norm(wi, axis=1, keepdims=True)
     wo = wo / np.linalg.norm(wo, axis=1, keepdims=True)
     albedo_hint = float(np.pi * np.median(v))
-    return _fit(model, lambda p: spec.evaluate(wi, wo, **p), v, np.ones(len(v)), max(albedo_hint, 0.05))
+    return _fit(model, lambda p: spec.evaluate(wi, wo, **p), v, np.ones(len(v)), max(albedo_hint, 0.05), metric)

@@ -68,6 +68,12 @@ def stream_seed(seed: int, incidence: int) -> int:
     return x ^ (x >> 31)
 
 
+def variance(second_moment: FloatArray, mean: FloatArray) -> FloatArray:
+    """``E[W^2] - E[W]^2``, 0 where it is lost in rounding (bins whose paths all carry the same weight)."""
+    v = second_moment - mean * mean
+    return np.where(v > 1e-12 * second_moment, v, 0.0)
+
+
 def check_paths(paths: int) -> int:
     """Validate a path count (integer >= 1000)."""
     if not (isinstance(paths, int | np.integer) and paths >= 1000):
@@ -164,9 +170,9 @@ def simulate_brdf(
         omega = grid.projected_solid_angle
         p = s1 / paths
         brdf[i] = p / omega
-        stderr[i] = np.sqrt(np.clip(s2 / paths - p * p, 0.0, None) / (paths - 1)) / omega
+        stderr[i] = np.sqrt(variance(s2 / paths, p) / (paths - 1)) / omega
         mean = a1 / paths
-        albedo_se[i] = np.sqrt(max(a2 / paths - mean * mean, 0.0) / (paths - 1))
+        albedo_se[i] = np.sqrt(float(variance(np.asarray(a2 / paths), np.asarray(mean))) / (paths - 1))
         truncated[i] = lost / paths
     seconds = time.perf_counter() - t0
     log.info("simulated %d x %d paths on %d faces: %.3g segments/s", len(wi), paths, tile.n_faces, segments / max(t_trace, 1e-9))

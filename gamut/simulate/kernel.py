@@ -151,7 +151,8 @@ def _trace(
 ) -> tuple[Any, Any, Any, Any, Any]:
     lx, ly, ztop = size
     idx = dr.arange(mi.UInt64, n) + offset
-    rng = mi.PCG32(size=n, initstate=seed, initseq=idx)
+    # lane i of a PCG32 array uses (initstate + i, initseq + i): path p = offset + i gets (seed + p, p) whatever the batch
+    rng = mi.PCG32(size=n, initstate=seed + offset, initseq=offset)
     o = _origins(rng, idx, strata, level, size)
     d = mi.Vector3f(-wi)
     w = mi.Float(1.0)
@@ -304,7 +305,7 @@ class SceneKernel:
 
         lx, ly, ztop = self.size
         idx = dr.arange(mi.UInt64, n)
-        rng = mi.PCG32(size=n, initstate=dr.opaque(mi.UInt64, seed), initseq=idx)
+        rng = mi.PCG32(size=n, initstate=dr.opaque(mi.UInt64, seed), initseq=dr.opaque(mi.UInt64, 0))
         level, strata = stratification(n)
         o = _origins(rng, idx, dr.opaque(mi.UInt64, strata), dr.opaque(mi.UInt32, level), self.size)
         d = mi.Vector3f(*[dr.opaque(mi.Float, -float(c)) for c in wi])
@@ -326,8 +327,7 @@ class SceneKernel:
 
 @dr.syntax
 def _sample_facets_kernel(normals: Any, table: Any, material: Any, wi: Any, seed: Any, offset: Any, n: int) -> tuple[Any, Any]:
-    idx = dr.arange(mi.UInt64, n) + offset
-    rng = mi.PCG32(size=n, initstate=seed, initseq=idx)
+    rng = mi.PCG32(size=n, initstate=seed + offset, initseq=offset)
     frame = mi.Frame3f(normals)
     wo, weight = _sample_material(_gather_material(table, material), frame.to_local(wi), rng.next_float32(),
                                   rng.next_float32(), rng.next_float32())

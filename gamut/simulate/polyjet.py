@@ -32,7 +32,7 @@ from gamut.ndf import NDF
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
 from gamut.simulate.geometry import check_alpha, dome_lattice_tile
-from gamut.simulate.gonio import Progress, simulate_brdf, stream_seed
+from gamut.simulate.gonio import Progress, simulate_brdf, stream_seed, variance
 from gamut.simulate.materials import Material
 from gamut.simulate.table import BRDFTable, relative_l1
 
@@ -89,7 +89,7 @@ def eq1_table(dome: Dome, alpha: float, dome_material: Material, base_material: 
         s2 = np.bincount(k[up], weight[up] ** 2, minlength=grid.size)
         p = s1 / paths
         brdf[i] = p / grid.projected_solid_angle
-        stderr[i] = np.sqrt(np.clip(s2 / paths - p * p, 0.0, None) / (paths - 1)) / grid.projected_solid_angle
+        stderr[i] = np.sqrt(variance(s2 / paths, p) / (paths - 1)) / grid.projected_solid_angle
     return BRDFTable(brdf, stderr, wi, grid, {"model": "Rouiller2013 Eq. 1", "alpha": float(alpha), "paths": paths, "seed": seed})
 
 
