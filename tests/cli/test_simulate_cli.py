@@ -1,0 +1,102 @@
+"""``gamut simulate`` and ``gamut fit`` as a user runs them (subprocesses, real Mitsuba)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gamut.io.brdf_zarr import read_brdf_table
+from gamut.simulate.reference import random_cosine_heightfield
+from tests.cli.test_cli import run
+
+
+@pytest.fixture(scope="module")
+def heights(tmp_path_factory):
+    path = tmp_path_factory.mktemp("hf") / "hf.npy"
+    # Beckmann roughness 0.2 on a 5 um grid (heights in um)
+    np.save(path, random_cosine_heightfield(0.2, n=128, k_min=4, k_max=8, seed=0) * 5.0)
+    return path
+
+
+def test_heightfield_table_then_fit(heights, tmp_path):
+    out = tmp_path / "brdf.zarr"
+    r = run("simulate", "heightfield", str(heights), "--pitch-um", "5", "--material", "mirror",
+            "--theta-i-deg", "0,30,60", "--paths", "200000", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["theta_i_deg"] == [0.0, 30.0, 60.0]
+    table = read_brdf_table(out)
+    assert table.brdf.shape == (3, 4096)
+    assert np.allclose(table.albedo(), 1.0, atol=1e-4)  # a mirror surface keeps all the light
+    assert table.attrs["geometry"]["pitch_um"] == 5.0 and table.attrs["paths"] == 200000
+    f = run("fit", str(out), "--model", "blinn-phong", "--json")
+    assert f.returncode == 0, f.stderr
+    fit = json.loads(f.stdout)
+    # Beckmann alpha 0.2 corresponds to a Blinn-Phong exponent near 2 / alpha^2 - 2 = 48 (Walter et al. 2007)
+    assert 25 < fit["params"]["m"] < 100
+    assert fit["params"]["ks"] > 0.8
+    text = run("fit", str(out), "--model", "ashikhmin-shirley")
+    assert text.returncode == 0 and "relative L1" in text.stdout
+
+
+def test_domes_table_has_eq1_beside_it(tmp_path):
+    out = tmp_path / "domes.zarr"
+    r = run("simulate", "domes", "--profile", "polyjet-black", "--ndf", "blinn-phong", "--m", "100", "--alpha", "0.7",
+            "--facets", "200", "--theta-i-deg", "0,30", "--paths", "100000", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert len(summary["eq1_relative_l1"]) == 2
+    import xarray as xr
+
+    ds = xr.open_zarr(out)
+    assert ds["brdf_eq1"].dims == ("wi", "wo")
+    assert ds.attrs["profile"] == "polyjet-black" and ds.attrs["geometry"]["alpha"] == 0.7
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["--pitch-um", "0"], "--pitch-um"),
+        (["--pitch-um", "5", "--material", "gold"], "--material"),
+        (["--pitch-um", "5", "--theta-i-deg", "0,90"], "--theta-i-deg"),
+        (["--pitch-um", "5", "--paths", "10"], "--paths"),
+    ],
+)
+def test_heightfield_bad_options_exit_2_and_write_nothing(heights, tmp_path, args, option):
+    out = tmp_path / "b.zarr"
+    r = run("simulate", "heightfield", str(heights), *args, "--out", str(out))
+    assert r.returncode == 2
+    assert r.stderr.startswith(f"error: {option}:")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content", ["rank", "nan"])
+def test_bad_height_files_exit_2(tmp_path, content):
+    path = tmp_path / "h.npy"
+    if content == "rank":
+        np.save(path, np.zeros(10))
+    else:
+        a = np.zeros((8, 8))
+        a[3, 3] = np.nan
+        np.save(path, a)
+    r = run("simulate", "heightfield", str(path), "--pitch-um", "5", "--out", str(tmp_path / "b.zarr"))
+    assert r.returncode == 2 and r.stderr.startswith("error: HEIGHTS:")
+    assert not (tmp_path / "b.zarr").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [(["--alpha", "0.95", "--m", "10"], "--alpha"), (["--alpha", "0", "--m", "10"], "--alpha"),
+     (["--alpha", "0.5"], "--m"), (["--alpha", "0.5", "--m", "10", "--profile", "dlp"], "--profile"),
+     (["--alpha", "0.5", "--m", "10", "--theta-i-deg", "-5"], "--theta-i-deg")],
+)
+def test_domes_bad_options_exit_2(tmp_path, args, option):
+    r = run("simulate", "domes", *args, "--out", str(tmp_path / "d.zarr"))
+    assert r.returncode == 2
+    assert r.stderr.startswith(f"error: {option}:")
+    assert not (tmp_path / "d.zarr").exists()
+
+
+def test_fit_refuses_a_non_table(tmp_path):
+    r = run("fit", str(tmp_path / "none.zarr"))
+    assert r.returncode == 2 and "does not exist" in r.stderr
