@@ -42,26 +42,57 @@ INV_PI = 1.0 / math.pi
 OFFSET = 2.0**-16
 
 
-def _sample_material(P: list[Any], wi: Any, u0: Any, u1: Any, u2: Any) -> tuple[Any, Any]:
-    """Sample the parametric material ``P`` (gathered parameters) for local ``wi``; return (wo, weight)."""
-    r_m, kd, ks1, m1, ks2, m2, eta, rho, f_int = P
-    cos_i = wi.z
-    # Fresnel of the coat at incidence (0 where there is no coat)
+def _fresnel(cos: Any, eta: Any) -> Any:
+    """Unpolarised Fresnel reflectance of a smooth interface of relative index ``eta`` from outside."""
+    cos_t = dr.safe_sqrt(1.0 - (1.0 - cos * cos) / (eta * eta))
+    rs = (cos - eta * cos_t) / (cos + eta * cos_t)
+    rp = (eta * cos - cos_t) / (eta * cos + cos_t)
+    return 0.5 * (rs * rs + rp * rp)
+
+
+def _weights(P: list[Any], cos_i: Any) -> tuple[Any, Any, Any]:
+    """Albedo estimates of the parts at incidence ``cos_i``: (delta, cosine-lobe, coat Fresnel F_i)."""
+    r_m, kd, _ks1, _m1, _ks2, _m2, eta, rho, f_int = P
     coated = eta > 1.0
-    sin_t2 = (1.0 - cos_i * cos_i) / (eta * eta)
-    cos_t = dr.safe_sqrt(1.0 - sin_t2)
-    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-    f_i = dr.select(coated, 0.5 * (rs * rs + rp * rp), 0.0)
+    f_i = dr.select(coated, _fresnel(cos_i, eta), 0.0)
     c_cd = dr.select(coated, (1.0 - f_i) * rho * (1.0 - f_int) / (1.0 - rho * f_int), 0.0)
-    c_delta = r_m + f_i
-    c_cos = kd + c_cd
+    return r_m + f_i, kd + c_cd, f_i
+
+
+def eval_material(P: list[Any], wi: Any, wo: Any) -> tuple[Any, Any]:
+    """Non-delta BRDF [1/sr] of ``P`` and its sampling density [1/sr] at local ``wi``, ``wo``.
+
+    The density is that of :func:`sample_material` restricted to its non-delta
+    parts (it integrates to the non-delta share of the mixture).
+    """
+    _r_m, kd, ks1, m1, ks2, m2, eta, rho, f_int = P
+    c_delta, c_cos, f_i = _weights(P, wi.z)
+    total = c_delta + c_cos + ks1 + ks2
+    cos_o = wo.z
+    hv = dr.normalize(wi + wo)
+    ch = dr.maximum(hv.z, 0.0)
+    oh = dr.maximum(dr.dot(wo, hv), 1e-12)
+    d1 = dr.power(ch, m1)
+    d2 = dr.power(ch, m2)
+    pdf = c_cos * cos_o * INV_PI + ks1 * (m1 + 1.0) * d1 / (8.0 * math.pi * oh) + ks2 * (m2 + 1.0) * d2 / (8.0 * math.pi * oh)
+    f_coat = dr.select(eta > 1.0, (1.0 - f_i) * (1.0 - _fresnel(cos_o, eta)) * rho * INV_PI / (eta * eta * (1.0 - rho * f_int)), 0.0)
+    f = kd * INV_PI + ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1 + ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2 + f_coat
+    ok = (wi.z > 0.0) & (cos_o > 0.0) & (total > 0.0)
+    return dr.select(ok, f, 0.0), dr.select(ok, pdf / dr.maximum(total, 1e-30), 0.0)
+
+
+def sample_material(P: list[Any], wi: Any, u0: Any, u1: Any, u2: Any) -> tuple[Any, Any, Any]:
+    """Sample the parametric material ``P`` (gathered parameters) for local ``wi``: (wo, weight, delta?).
+
+    ``weight`` is ``f cos / pdf`` of the mixture (``C`` for the delta parts).
+    """
+    _r_m, _kd, ks1, m1, ks2, m2, _eta, _rho, _f_int = P
+    c_delta, c_cos, _ = _weights(P, wi.z)
     total = c_delta + c_cos + ks1 + ks2
     x = u0 * total
     pick_delta = x < c_delta
     pick_cos = ~pick_delta & (x < c_delta + c_cos)
     pick_l1 = ~pick_delta & ~pick_cos & (x < c_delta + c_cos + ks1)
-    # candidate directions
     mirror_dir = mi.Vector3f(-wi.x, -wi.y, wi.z)
     cos_dir = mi.warp.square_to_cosine_hemisphere(mi.Point2f(u1, u2))
     m = dr.select(pick_l1, m1, m2)
@@ -71,24 +102,10 @@ def _sample_material(P: list[Any], wi: Any, u0: Any, u1: Any, u2: Any) -> tuple[
     h = mi.Vector3f(sin_h * cp, sin_h * sp, cos_h)
     lobe_dir = 2.0 * dr.dot(wi, h) * h - wi
     wo = dr.select(pick_delta, mirror_dir, dr.select(pick_cos, cos_dir, lobe_dir))
-    # mixture pdf and non-delta BRDF at wo
-    cos_o = wo.z
-    hv = dr.normalize(wi + wo)
-    ch = dr.maximum(hv.z, 0.0)
-    oh = dr.maximum(dr.dot(wo, hv), 1e-12)
-    d1 = dr.power(ch, m1)
-    d2 = dr.power(ch, m2)
-    pdf = c_cos * cos_o * INV_PI + ks1 * (m1 + 1.0) * d1 / (8.0 * math.pi * oh) + ks2 * (m2 + 1.0) * d2 / (8.0 * math.pi * oh)
-    sin_t2o = (1.0 - cos_o * cos_o) / (eta * eta)
-    cos_to = dr.safe_sqrt(1.0 - sin_t2o)
-    rso = (cos_o - eta * cos_to) / (cos_o + eta * cos_to)
-    rpo = (eta * cos_o - cos_to) / (eta * cos_o + cos_to)
-    f_o = 0.5 * (rso * rso + rpo * rpo)
-    f_coat = dr.select(coated, (1.0 - f_i) * (1.0 - f_o) * rho * INV_PI / (eta * eta * (1.0 - rho * f_int)), 0.0)
-    f = kd * INV_PI + ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1 + ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2 + f_coat
-    weight = dr.select(pick_delta, total, f * cos_o * total / dr.maximum(pdf, 1e-30))
-    ok = (cos_i > 0.0) & (cos_o > 0.0) & (total > 0.0)
-    return wo, dr.select(ok, weight, 0.0)
+    f, pdf = eval_material(P, wi, wo)
+    weight = dr.select(pick_delta, total, f * wo.z / dr.maximum(pdf, 1e-30))
+    ok = (wi.z > 0.0) & (wo.z > 0.0) & (total > 0.0)
+    return wo, dr.select(ok, weight, 0.0), pick_delta
 
 
 def _bin_index(d: Any, n: Any) -> Any:
@@ -174,7 +191,7 @@ def _trace(
             p = ray(pi.t)
             nrm = mi.Vector3f(dr.gather(mi.Vector3f, normals, pi.prim_index))
             frame = mi.Frame3f(nrm)
-            wo, weight = _sample_material(
+            wo, weight, _ = sample_material(
                 _gather_material(table, dr.gather(mi.UInt32, face_material, pi.prim_index)),
                 frame.to_local(-d), rng.next_float32(), rng.next_float32(), rng.next_float32(),
             )
@@ -329,7 +346,7 @@ class SceneKernel:
 def _sample_facets_kernel(normals: Any, table: Any, material: Any, wi: Any, seed: Any, offset: Any, n: int) -> tuple[Any, Any]:
     rng = mi.PCG32(size=n, initstate=seed + offset, initseq=offset)
     frame = mi.Frame3f(normals)
-    wo, weight = _sample_material(_gather_material(table, material), frame.to_local(wi), rng.next_float32(),
+    wo, weight, _ = sample_material(_gather_material(table, material), frame.to_local(wi), rng.next_float32(),
                                   rng.next_float32(), rng.next_float32())
     return frame.to_world(wo), weight
 

@@ -136,3 +136,26 @@ def test_bad_arguments():
         simulate_brdf(tile, np.array([[0.0, 0.0, -1.0]]))
     with pytest.raises(InvalidParameterError, match="theta_i_deg"):
         incidence_directions([95.0])
+
+
+def test_mitsuba_plugin_renders_the_same_brdf():
+    """The gamut_material plugin under Mitsuba's own path tracer: radiance / (E cos theta_i) = f on a flat plane."""
+    from gamut.simulate.kernel import mi
+    from gamut.simulate.mitsuba_bsdf import bsdf_dict
+
+    mat = blinn_phong(0.2, [(0.5, 100.0), (0.2, 10.0)])
+    wi = np.array([0.5, 0.0, np.sqrt(0.75)])
+    for wo in (np.array([-0.3, 0.2, 5.0]), np.array([-0.5, 0.05, 0.9])):
+        wo = wo / np.linalg.norm(wo)
+        scene = mi.load_dict({
+            "type": "scene", "integrator": {"type": "path", "max_depth": 4},
+            "light": {"type": "directional", "direction": (-wi).tolist(), "irradiance": {"type": "rgb", "value": [1.0] * 3}},
+            "plane": {"type": "rectangle", "bsdf": bsdf_dict(mat)},
+            "sensor": {"type": "orthographic",
+                       "to_world": mi.ScalarTransform4f().look_at(origin=(5 * wo).tolist(), target=[0, 0, 0], up=[0, 1, 0])
+                       @ mi.ScalarTransform4f().scale([0.3, 0.3, 1.0]),
+                       "film": {"type": "hdrfilm", "width": 8, "height": 8, "rfilter": {"type": "box"}},
+                       "sampler": {"type": "independent", "sample_count": 4}},
+        })
+        img = np.asarray(mi.render(scene))[..., 0]
+        assert img.mean() / wi[2] == pytest.approx(float(mat.eval(wi, wo)), rel=1e-4)
