@@ -34,7 +34,15 @@ import numpy as np
 from gamut.dome import build_dome
 from gamut.ndf import make_ndf
 from gamut.profiles import load_profile
-from gamut.simulate import HemisphereGrid, dome_lattice_tile, heightfield_tile, incidence_directions, lambert, mirror, simulate_brdf
+from gamut.simulate import (
+    HemisphereGrid,
+    dome_lattice_tile,
+    heightfield_tile,
+    incidence_directions,
+    lambert,
+    mirror,
+    simulate_brdf,
+)
 from gamut.simulate.kernel import SceneKernel, dr, mi
 from gamut.simulate.mitsuba_bsdf import bsdf_dict
 from gamut.simulate.reference import random_cosine_heightfield
@@ -170,7 +178,8 @@ def time_to_noise(name, tile, paths):
           f"relative stderr {r_base:.4f}; 1 spp: {t_floor * 1e3:.1f} ms (the floor of a view)")
     print(f"   at the table's noise {rel_ours:.4f}: per-view {t_view_at_noise * 1e3:.1f} ms a view x {grid.size} views = "
           f"{t_base:.1f} s -> speed-up {t_base / t_ours:.1f}x")
-    print(f"   at the per-view noise {r_base:.4f}: per-view {t_view * grid.size:.1f} s, gonioreflectometer {t_ours_at_base:.1f} s "
+    print(f"   at the per-view noise {r_base:.4f}: per-view {t_view * grid.size:.1f} s, "
+          f"gonioreflectometer {t_ours_at_base:.1f} s "
           f"-> speed-up {t_view * grid.size / t_ours_at_base:.1f}x")
     print(f"   check, per-view / gonioreflectometer on the sampled bins: {', '.join(f'{a:.3f}' for a in agree)}")
 
@@ -190,7 +199,8 @@ def main():
     time_to_noise("PolyJet dome lattice a=0.7, m=100, polyjet-black materials (glossy lobes m=3000 and 150 on a matte base)",
                   dome_lattice_tile(dome, 0.7, prof["dome"], prof["base"]), 4_000_000)
     time_to_noise("Lambertian (0.8) random-cosine height field, 33k triangles",
-                  heightfield_tile(random_cosine_heightfield(0.3, n=128, k_min=4, k_max=10, seed=4), 1.0, lambert(0.8)), 4_000_000)
+                  heightfield_tile(random_cosine_heightfield(0.3, n=128, k_min=4, k_max=10, seed=4), 1.0, lambert(0.8)),
+                  4_000_000)
 
 
 if __name__ == "__main__":

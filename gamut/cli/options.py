@@ -10,7 +10,7 @@ from gamut.ndf import NDF, NDF_MODELS, make_ndf
 
 
 def ndf_from_options(ndf: str, m: float | None, nu: float | None, nv: float | None) -> NDF:
-    """The NDF named by ``--ndf`` with ``--m`` (Blinn-Phong) or ``--nu``/``--nv`` (Ashikhmin-Shirley)."""
+    """Return the NDF named by ``--ndf`` with ``--m`` (Blinn-Phong) or ``--nu``/``--nv`` (Ashikhmin-Shirley)."""
     if ndf not in NDF_MODELS:
         fail("--ndf", f"unknown NDF {ndf!r}; choose one of {', '.join(NDF_MODELS)}")
     params: dict[str, float]

@@ -55,8 +55,9 @@ def _check_common(out: Path, paths: int, seed: int, bins: int) -> None:
 def _run(label: str, work: Any) -> Any:
     """Run ``work(progress_callback)`` under a rich progress bar on stderr; map backend errors to exit 1."""
     console = Console(stderr=True)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,}/{task.total:,} paths"), TimeRemainingColumn(),
-                  console=console, transient=not console.is_terminal) as bar:
+    columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,}/{task.total:,} paths"),
+               TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
         task = bar.add_task(label, total=1)
 
         def progress(done: int, total: int) -> None:
@@ -87,7 +88,7 @@ def heightfield_command(
     heights: Annotated[Path, typer.Argument(help="2D float .npy of heights [um] on a square periodic grid.")],
     pitch_um: Annotated[float, typer.Option("--pitch-um", help="Grid pitch [um], > 0.")],
     out: Annotated[Path, typer.Option("--out", help="The BRDF table (gamut.brdf/1 Zarr folder, .zarr).")],
-    material: Annotated[str, typer.Option("--material", help="mirror, lambert, dielectric or resin (the dlp profile's).")] = "mirror",
+    material: Annotated[str, typer.Option("--material", help="mirror, lambert, dielectric or resin (dlp profile).")] = "mirror",
     albedo: Annotated[float, typer.Option("--albedo", help="Albedo of lambert, body albedo of dielectric, in [0, 1].")] = 1.0,
     eta: Annotated[float, typer.Option("--eta", help="Index of refraction of dielectric, in (1, 4].")] = 1.5,
     theta_i_deg: Annotated[str, typer.Option("--theta-i-deg", help="Incidence polar angles [deg], e.g. 0,30,60.")] = "0,30,60",
@@ -153,7 +154,7 @@ def domes_command(
     nv: Annotated[float | None, typer.Option("--nv", help="Ashikhmin-Shirley exponent along y (>= 0).")] = None,
     base_albedo: Annotated[float | None, typer.Option("--base-albedo", help="Albedo of a coloured base (polyjet-clear).")] = None,
     facets: Annotated[int | None, typer.Option("--facets", help="Facets per dome (default: the profile's).")] = None,
-    quantise: Annotated[bool, typer.Option("--quantise/--no-quantise", help="Stair-step the domes at the profile's layer thickness.")] = False,
+    quantise: Annotated[bool, typer.Option("--quantise/--no-quantise", help="Stair-step domes at the layer thickness.")] = False,
     eq1: Annotated[bool, typer.Option("--eq1/--no-eq1", help="Also evaluate the paper's Eq. 1 (stored as brdf_eq1).")] = True,
     theta_i_deg: Annotated[str, typer.Option("--theta-i-deg", help="Incidence polar angles [deg], e.g. 0,30,60.")] = "0,30,60",
     phi_i_deg: Annotated[str, typer.Option("--phi-i-deg", help="Incidence azimuth(s) [deg].")] = "0",

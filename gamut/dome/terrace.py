@@ -29,7 +29,7 @@ MAX_LAYERS = 5000
 
 
 def facet_planes(dome: Dome) -> tuple[FloatArray, FloatArray]:
-    """Unit normals (N, 3) and offsets (N,) [mm] of the dome's non-vanished facets, ``n . x <= h``."""
+    """Return unit normals (N, 3) and offsets (N,) [mm] of the dome's non-vanished facets, ``n . x <= h``."""
     n_facets = len(dome.normals)
     normals, offsets = [], []
     for j in range(n_facets):
@@ -42,7 +42,7 @@ def facet_planes(dome: Dome) -> tuple[FloatArray, FloatArray]:
 
 
 def section(normals: FloatArray, offsets: FloatArray, z: float) -> FloatArray | None:
-    """The dome's cross-section at height ``z`` [mm]: a counter-clockwise convex polygon (K, 2), or None above the dome."""
+    """Return the dome's cross-section at height ``z`` [mm]: a counter-clockwise convex polygon (K, 2), or None above the dome."""
     a = normals[:, :2]
     b = offsets - normals[:, 2] * z
     lateral = np.linalg.norm(a, axis=1) > 1e-12
@@ -62,7 +62,7 @@ def section(normals: FloatArray, offsets: FloatArray, z: float) -> FloatArray | 
 
 
 def terraced_dome(dome: Dome, layer_mm: float) -> tuple[FloatArray, np.ndarray]:
-    """The stair-stepped surface of ``dome`` at layer thickness ``layer_mm``: (vertices [mm], triangles).
+    """Return the stair-stepped surface of ``dome`` at layer thickness ``layer_mm``: (vertices [mm], triangles).
 
     The surface has no base face (it stands on z = 0). Layers whose mid-height
     is above the dome are not printed; a dome lower than half a layer raises.
@@ -77,7 +77,8 @@ def terraced_dome(dome: Dome, layer_mm: float) -> tuple[FloatArray, np.ndarray]:
         raise InvalidParameterError("layer_mm", f"must be > 0, got {layer_mm!r}")
     n_layers = int(np.floor(dome.height_mm / layer_mm + 0.5))
     if n_layers > MAX_LAYERS:
-        raise InvalidParameterError("layer_mm", f"gives {n_layers} layers for a {dome.height_mm:.3g} mm dome (at most {MAX_LAYERS})")
+        raise InvalidParameterError("layer_mm", f"gives {n_layers} layers for a {dome.height_mm:.3g} mm dome "
+                                                f"(at most {MAX_LAYERS})")
     normals, offsets = facet_planes(dome)
     verts: list[FloatArray] = []
     tris: list[np.ndarray] = []

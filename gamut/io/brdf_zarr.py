@@ -126,13 +126,21 @@ def read_brdf_table(path: str | os.PathLike[str]) -> BRDFTable:
     attrs = dict(root.attrs)
     if attrs.get("format") != FORMAT:
         raise FormatError(f"{path} has format {attrs.get('format')!r}; expected {FORMAT}")
-    try:
-        grid = HemisphereGrid(int(attrs["bins"]))
-        brdf = np.asarray(root["brdf"][...])
-        stderr = np.asarray(root["brdf_stderr"][...])
-        wi = np.asarray(root["wi_dir"][...])
-    except KeyError as exc:
-        raise FormatError(f"{path} lacks {exc} of the {FORMAT} format") from exc
+    bins = attrs.get("bins")
+    if not isinstance(bins, int):
+        raise FormatError(f"{path}: attribute 'bins' must be an integer, got {bins!r}")
+    grid = HemisphereGrid(bins)
+
+    def array(name: str) -> FloatArray:
+        try:
+            a = root[name]
+        except KeyError as exc:
+            raise FormatError(f"{path} lacks the array {name!r} of the {FORMAT} format") from exc
+        if not isinstance(a, zarr.Array):
+            raise FormatError(f"{path}: {name!r} is not an array")
+        return np.asarray(a[...])
+
+    brdf, stderr, wi = array("brdf"), array("brdf_stderr"), array("wi_dir")
     if brdf.shape != (len(wi), grid.size):
         raise FormatError(f"{path}: brdf has shape {brdf.shape}, expected ({len(wi)}, {grid.size})")
     return BRDFTable(brdf, stderr, wi, grid, attrs)

@@ -51,7 +51,7 @@ class Profile:
     raw_materials: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def materials(self, base_albedo: float | None = None) -> dict[str, Material]:
-        """The profile's materials, with ``$base_albedo`` replaced by ``base_albedo`` (or the default)."""
+        """Return the profile's materials, with ``$base_albedo`` replaced by ``base_albedo`` (or the default)."""
         if base_albedo is not None and self.base_albedo is None:
             raise InvalidParameterError("base_albedo", f"profile {self.name} has no coloured base")
         albedo = self.base_albedo if base_albedo is None else base_albedo

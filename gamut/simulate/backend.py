@@ -29,7 +29,8 @@ INSTALL_HINT = (
     "install libLLVM 16 or newer (Debian/Ubuntu: apt-get install -y libllvm19) "
     "or set DRJIT_LIBLLVM_PATH=/path/to/libLLVM-19.so"
 )
-_SEARCH = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib", "/usr/local/lib", "/opt/homebrew/opt/llvm/lib")
+_SEARCH = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib", "/usr/local/lib",
+           "/opt/homebrew/opt/llvm/lib")
 
 _state: dict[str, Any] = {}
 
@@ -90,7 +91,7 @@ def load_mitsuba(variant: str | None = None) -> ModuleType:
     if "mi" in _state:
         if variant is not None and _state["variant"] != variant:
             raise BackendError(f"Mitsuba already runs variant {_state['variant']} in this process; cannot switch to {variant}")
-        return _state["mi"]  # type: ignore[no-any-return]
+        return _state["mi"]
     want = variant or os.environ.get("GAMUT_MITSUBA_VARIANT") or (GPU_VARIANT if _has_cuda_device() else CPU_VARIANT)
     if want.startswith("llvm"):
         configure_libllvm()
@@ -114,11 +115,11 @@ def load_mitsuba(variant: str | None = None) -> ModuleType:
 
 
 def _has_cuda_device() -> bool:
-    """True where an NVIDIA device node exists (the CUDA variant is then tried first)."""
+    """Return True where an NVIDIA device node exists (the CUDA variant is then tried first)."""
     return os.path.exists("/dev/nvidia0") or os.path.exists("/dev/nvidiactl")
 
 
 def active_variant() -> str | None:
-    """The variant this process runs, or None before :func:`load_mitsuba`."""
+    """Return the variant this process runs, or None before :func:`load_mitsuba`."""
     v = _state.get("variant")
     return str(v) if v is not None else None

@@ -136,7 +136,7 @@ def _fit(model: str, predict: Callable[[dict[str, float]], FloatArray], data: Fl
     def residual(x: FloatArray) -> FloatArray:
         return np.asarray((g(predict(unpack(x))) - target) * sw)
 
-    lo = [0.0 if k not in spec.log_params else 0.0 for k in spec.names]
+    lo = [0.0] * len(spec.names)  # kd, ks >= 0; log exponents >= 0, i.e. exponents >= 1
     hi = [1.0 if k == "kd" else (4.0 if k == "ks" else float(np.log(MAX_EXPONENT))) for k in spec.names]
     best = None
     for start in spec.starts:
@@ -175,7 +175,8 @@ def fit_table(table: BRDFTable, model: str = "blinn-phong", metric: str = "linea
     return _fit(model, predict, data, weights, float(np.mean(table.albedo())), metric)
 
 
-def fit_samples(wi: FloatArray, wo: FloatArray, value: FloatArray, model: str = "blinn-phong", metric: str = "cuberoot") -> FitResult:
+def fit_samples(wi: FloatArray, wo: FloatArray, value: FloatArray, model: str = "blinn-phong",
+                metric: str = "cuberoot") -> FitResult:
     """Fit ``model`` to measured samples ``value[n] = f(wi[n], wo[n])`` [1/sr] (local unit vectors (n, 3)).
 
     Raises

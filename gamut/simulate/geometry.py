@@ -78,7 +78,7 @@ class Tile:
         return len(self.faces)
 
     def face_normals(self) -> FloatArray:
-        """Unit normals of the faces (F, 3)."""
+        """Return unit normals of the faces (F, 3)."""
         a = self.vertices[self.faces[:, 1]] - self.vertices[self.faces[:, 0]]
         b = self.vertices[self.faces[:, 2]] - self.vertices[self.faces[:, 0]]
         n = np.cross(a, b)
@@ -91,7 +91,7 @@ def _rectangle(x0: float, x1: float, y0: float, y1: float, z: float) -> tuple[Fl
 
 
 def flat_tile(material: Material) -> Tile:
-    """A flat surface of ``material`` (unit square cell, 1 tile unit = 1 um)."""
+    """Return a flat surface of ``material`` (unit square cell, 1 tile unit = 1 um)."""
     v, f = _rectangle(-0.25, 1.25, -0.25, 1.25, 0.0)
     return Tile(v, f, np.zeros(len(f), int), (material,), (1.0, 1.0), 1e-3, 1.0, {"kind": "flat"})
 
@@ -114,7 +114,7 @@ def check_heights(heights_um: FloatArray, pitch_um: float) -> FloatArray:
 
 
 def heightfield_tile(heights_um: FloatArray, pitch_um: float, material: Material) -> Tile:
-    """The periodic surface ``z = h[j, i]`` at ``(i P, j P)``, repeating every ``nx P`` by ``ny P``.
+    """Return the periodic surface ``z = h[j, i]`` at ``(i P, j P)``, repeating every ``nx P`` by ``ny P``.
 
     Parameters
     ----------
@@ -166,7 +166,7 @@ def dome_lattice_tile(
     dome: Dome, alpha: float, dome_material: Material, base_material: Material, *,
     layer_mm: float | None = None, dome_mesh: tuple[FloatArray, np.ndarray] | None = None,
 ) -> Tile:
-    """The hexagonal lattice of ``dome`` at density ``alpha`` over a base plane.
+    """Return the hexagonal lattice of ``dome`` at density ``alpha`` over a base plane.
 
     Parameters
     ----------

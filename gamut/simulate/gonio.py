@@ -43,8 +43,9 @@ MAX_THETA_DEG = 89.0
 Progress = Callable[[int, int], None]
 
 
-def incidence_directions(theta_deg: Sequence[float] | FloatArray, phi_deg: Sequence[float] | FloatArray | float = 0.0) -> FloatArray:
-    """Unit ``wi`` vectors (n, 3) for polar angles ``theta_deg`` in [0, 89] and azimuths ``phi_deg``.
+def incidence_directions(theta_deg: Sequence[float] | FloatArray,
+                         phi_deg: Sequence[float] | FloatArray | float = 0.0) -> FloatArray:
+    """Return unit ``wi`` vectors (n, 3) for polar angles ``theta_deg`` in [0, 89] and azimuths ``phi_deg``.
 
     ``phi = 0`` puts the light in the x-z plane on the +x side.
     """

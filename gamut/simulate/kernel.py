@@ -75,7 +75,8 @@ def eval_material(P: list[Any], wi: Any, wo: Any) -> tuple[Any, Any]:
     d1 = dr.power(ch, m1)
     d2 = dr.power(ch, m2)
     pdf = c_cos * cos_o * INV_PI + ks1 * (m1 + 1.0) * d1 / (8.0 * math.pi * oh) + ks2 * (m2 + 1.0) * d2 / (8.0 * math.pi * oh)
-    f_coat = dr.select(eta > 1.0, (1.0 - f_i) * (1.0 - _fresnel(cos_o, eta)) * rho * INV_PI / (eta * eta * (1.0 - rho * f_int)), 0.0)
+    coat = (1.0 - f_i) * (1.0 - _fresnel(cos_o, eta)) * rho * INV_PI / (eta * eta * (1.0 - rho * f_int))
+    f_coat = dr.select(eta > 1.0, coat, 0.0)
     f = kd * INV_PI + ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1 + ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2 + f_coat
     ok = (wi.z > 0.0) & (cos_o > 0.0) & (total > 0.0)
     return dr.select(ok, f, 0.0), dr.select(ok, pdf / dr.maximum(total, 1e-30), 0.0)
@@ -286,7 +287,7 @@ class SceneKernel:
         self.normals = mi.Vector3f(*[mi.Float(np.ascontiguousarray(nrm[:, k], dtype=np.float32)) for k in range(3)])
         self.face_material = mi.UInt32(np.ascontiguousarray(face_material, dtype=np.uint32))
         self.table = mi.Float(np.ascontiguousarray(materials, dtype=np.float32).ravel())
-        self.size = [dr.opaque(mi.Float, float(period[0])), dr.opaque(mi.Float, float(period[1])), dr.opaque(mi.Float, float(z_top))]
+        self.size = [dr.opaque(mi.Float, float(v)) for v in (period[0], period[1], z_top)]
         self.n_faces = len(f)
 
     def trace(self, wi: np.ndarray, n: int, seed: int, offset: int, total: int, bins: int = 64, max_bounces: int = 100,
@@ -320,7 +321,7 @@ class SceneKernel:
         """
         import time
 
-        lx, ly, ztop = self.size
+        lx, ly, _ = self.size
         idx = dr.arange(mi.UInt64, n)
         rng = mi.PCG32(size=n, initstate=dr.opaque(mi.UInt64, seed), initseq=dr.opaque(mi.UInt64, 0))
         level, strata = stratification(n)
@@ -362,8 +363,10 @@ def sample_on_normals(normals: np.ndarray, material_index: np.ndarray, materials
     nrm = mi.Vector3f(*[mi.Float(np.ascontiguousarray(normals[:, k], dtype=np.float32)) for k in range(3)])
     d, w = _sample_facets_kernel(
         nrm, mi.Float(np.ascontiguousarray(materials, dtype=np.float32).ravel()),
-        mi.UInt32(np.ascontiguousarray(material_index, dtype=np.uint32)), mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi]),
+        mi.UInt32(np.ascontiguousarray(material_index, dtype=np.uint32)),
+        mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi]),
         dr.opaque(mi.UInt64, seed), dr.opaque(mi.UInt64, offset), n,
     )
     dr.eval(d, w)
-    return np.stack([np.asarray(d.x), np.asarray(d.y), np.asarray(d.z)], axis=1).astype(np.float64), np.asarray(w, dtype=np.float64)
+    wo = np.stack([np.asarray(d.x), np.asarray(d.y), np.asarray(d.z)], axis=1).astype(np.float64)
+    return wo, np.asarray(w, dtype=np.float64)

@@ -135,7 +135,7 @@ class Material:
         return 1.0 - (1.0 - fresnel_diffuse_external(self.eta)) / self.eta**2
 
     def parameter_vector(self) -> FloatArray:
-        """The parameters in :data:`PARAMETERS` order, as the ray-tracing kernel reads them."""
+        """Return the parameters in :data:`PARAMETERS` order, as the ray-tracing kernel reads them."""
         lobes = list(self.lobes) + [(0.0, 0.0)] * (MAX_LOBES - len(self.lobes))
         return np.array(
             [self.mirror, self.kd, lobes[0][0], lobes[0][1], lobes[1][0], lobes[1][1], self.eta, self.rho, self.f_int],
@@ -204,12 +204,12 @@ class Material:
 
 
 def mirror(reflectance: float = 1.0, name: str = "mirror") -> Material:
-    """A perfect mirror of the given reflectance."""
+    """Return a perfect mirror of the given reflectance."""
     return Material(name, mirror=reflectance, note="ideal")
 
 
 def lambert(albedo: float, name: str = "lambert") -> Material:
-    """A Lambertian reflector, ``f = albedo / pi``."""
+    """Return a Lambertian reflector, ``f = albedo / pi``."""
     return Material(name, kd=albedo, note="ideal")
 
 
@@ -220,7 +220,7 @@ def blinn_phong(kd: float, lobes: list[tuple[float, float]] | tuple[tuple[float,
 
 
 def dielectric(eta: float = 1.5, body_albedo: float = 0.0, name: str = "dielectric", note: str = "") -> Material:
-    """A smooth dielectric interface over a Lambertian (``body_albedo > 0``) or absorbing body."""
+    """Return a smooth dielectric interface over a Lambertian (``body_albedo > 0``) or absorbing body."""
     return Material(name, eta=eta, rho=body_albedo, note=note)
 
 

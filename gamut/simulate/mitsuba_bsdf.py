@@ -22,7 +22,7 @@ from gamut.simulate.materials import PARAMETERS, Material
 PLUGIN = "gamut_material"
 
 
-class GamutBSDF(mi.BSDF):  # type: ignore[misc,name-defined]
+class GamutBSDF(mi.BSDF):  # type: ignore[name-defined]
     """Mitsuba BSDF over the parameters of :data:`gamut.simulate.materials.PARAMETERS` (one-sided, front face)."""
 
     def __init__(self, props: Any) -> None:
@@ -77,5 +77,5 @@ mi.register_bsdf(PLUGIN, lambda props: GamutBSDF(props))
 
 
 def bsdf_dict(material: Material) -> dict[str, Any]:
-    """A ``mi.load_dict`` entry for ``material``."""
+    """Return a ``mi.load_dict`` entry for ``material``."""
     return {"type": PLUGIN, **dict(zip(PARAMETERS, (float(v) for v in material.parameter_vector()), strict=True))}

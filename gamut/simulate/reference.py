@@ -68,7 +68,7 @@ def mitsuba_bsdf_table(bsdf: dict[str, Any], wi_dir: FloatArray, grid: Hemispher
 
 
 def random_cosine_heightfield(alpha: float, n: int = 512, k_min: float = 12.0, k_max: float = 32.0, seed: int = 0) -> FloatArray:
-    """A periodic ``n x n`` height field (pitch 1) whose facet slopes are Gaussian with Beckmann roughness ``alpha``.
+    """Return a periodic ``n x n`` height field (pitch 1) whose facet slopes are Gaussian with Beckmann roughness ``alpha``.
 
     ``h(x) = sum_k cos(2 pi k . x / n + phi_k)`` over every integer frequency
     vector ``k`` (one of each pair ``+-k``) with ``k_min <= |k| <= k_max``

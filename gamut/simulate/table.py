@@ -62,7 +62,7 @@ class BRDFTable:
         return np.asarray(self.brdf @ self.grid.projected_solid_angle)
 
     def albedo_stderr(self) -> FloatArray:
-        """Standard error of :meth:`albedo` (from the recorded path statistics where present)."""
+        """Return standard error of :meth:`albedo` (from the recorded path statistics where present)."""
         if "albedo_stderr" in self.attrs:
             return np.asarray(self.attrs["albedo_stderr"], float)
         return np.asarray(np.sqrt((self.brdf_stderr**2) @ self.grid.projected_solid_angle**2))
@@ -72,7 +72,7 @@ class BRDFTable:
         return self.brdf * self.wo_dir[:, 2]
 
     def with_attrs(self, **attrs: Any) -> BRDFTable:
-        """A copy with more attributes."""
+        """Return a copy with more attributes."""
         return replace(self, attrs={**self.attrs, **attrs})
 
 

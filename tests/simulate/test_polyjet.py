@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gamut.dome import build_dome
-from gamut.dome.terrace import section, terraced_dome, facet_planes
+from gamut.dome.terrace import facet_planes, section, terraced_dome
 from gamut.ndf import make_ndf
 from gamut.simulate import HemisphereGrid, Material, incidence_directions, lambert, mirror
 from gamut.simulate.fit import fit_table
@@ -23,7 +23,7 @@ def domes():
 
 def test_fitted_exponent_rises_with_the_dome_ndf_exponent(domes):
     fitted = []
-    for m, dome in domes.items():
+    for dome in domes.values():
         r = simulate_domes(dome.ndf, 0.9, mirror(), BLACK, WI, paths=300_000, dome=dome, eq1=False)
         fit = fit_table(r.table, "blinn-phong")
         fitted.append(fit.params["m"])
