@@ -21,9 +21,12 @@ Density. ``alpha`` is the fraction of the base covered by dome footprints:
 ``alpha = 2 A_fp / (Lx Ly)`` for the rectangular cell of two domes. The hex
 lattice is stretched by the footprint's half-widths (an affine hex lattice),
 so elongated anisotropic footprints pack as densely as round ones, and
-``alpha = pi / (2 sqrt 3) = 0.9069`` makes the footprints' circumscribing
-ellipses touch. The dome's base polygon is slightly smaller than that
-ellipse, so even at the maximum the domes do not overlap.
+``alpha = pi / (2 sqrt 3) = 0.9069`` makes the footprints' ellipses (half-
+widths ``ax, ay``) touch. The base polygon pokes out of that ellipse at its
+extreme vertices, so near the maximum neighbouring domes overlap very
+slightly (measured at 1000 facets and alpha = 0.9069: 3e-4 of the cell is
+covered twice); the surface is then their union and the covered fraction is
+``alpha`` to within that.
 """
 
 from __future__ import annotations
