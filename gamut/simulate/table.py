@@ -93,3 +93,23 @@ def lobe_difference(table: FloatArray, reference: FloatArray, grid: HemisphereGr
     """Relative L1 difference of one incidence's row over the reference's lobe (:func:`lobe_mask`), solid-angle weighted."""
     mask = lobe_mask(reference, grid.centres, cos_min, peak_fraction)
     return relative_l1(table, reference, np.full(grid.size, grid.solid_angle), mask)
+
+
+def lobe_widths(brdf_row: FloatArray, grid: HemisphereGrid, cos_min: float = 0.0) -> tuple[float, float]:
+    """Spread of one incidence's reflected power along u (x) and v (y) [direction cosines].
+
+    The power-weighted standard deviations of the exit directions' x and y
+    components over the bins with ``cos theta_o > cos_min`` (bin centres, so
+    the floor is about a bin width, 0.03 at 64 x 64): the lobe's widths along
+    the anisotropy axes of DESIGN section 3.
+    """
+    w = grid.centres
+    keep = w[:, 2] > cos_min
+    p = (brdf_row * grid.projected_solid_angle)[keep]
+    w = w[keep]
+    total = p.sum()
+    if total <= 0.0:
+        return 0.0, 0.0
+    mean = p @ w[:, :2] / total
+    var = p @ (w[:, :2] - mean) ** 2 / total
+    return float(np.sqrt(var[0])), float(np.sqrt(var[1]))
