@@ -1,0 +1,229 @@
+"""8-bit greyscale PNG images with their physical pixel size (stdlib zlib and struct, no imaging library).
+
+The layout follows the PNG specification (W3C / ISO/IEC 15948): the 8-byte
+signature, then chunks (4-byte big-endian length, 4-byte type, data, CRC-32 of
+type and data):
+
+* ``IHDR``: width, height (u32), bit depth 8, colour type 0 (greyscale),
+  compression 0, filter method 0, interlace 0;
+* ``pHYs``: pixels per unit along x and y (u32) and the unit, 1 = metre; the
+  pitch is written as round(10^6 / pitch_um) pixels per metre, which a viewer
+  or a slicer turns back into a physical size;
+* ``tEXt``: keyword, NUL, text (Latin-1). Written: ``Software`` = gamut and,
+  with a pitch, ``pitch_um``, ``width_mm`` and ``height_mm`` as decimal
+  numbers (the exact pitch: pHYs rounds it to whole pixels per metre), plus any
+  caller keys;
+* ``IDAT``: the zlib stream of the filtered scanlines, each a filter-type byte
+  and the row; we write filter 2 ("Up", the difference from the row above,
+  which leaves runs of zeros in smooth and blank regions);
+* ``IEND``.
+
+The reader accepts what this writer writes and any other non-interlaced
+8-bit greyscale PNG: all five filter types (None, Sub and Up vectorised;
+Average and Paeth are sequential along a row and decoded pixel by pixel, so
+large images using them read slowly), several IDAT chunks, ancillary chunks
+it skips. It checks the signature and every CRC.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gamut.errors import GamutError, InvalidParameterError
+from gamut.io.atomic import atomic_write
+
+SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+class PNGFormatError(GamutError, ValueError):
+    """A file is not a PNG this reader can decode (it says what it found instead)."""
+
+
+@dataclass(frozen=True)
+class PNGImage:
+    """A decoded greyscale PNG.
+
+    Attributes
+    ----------
+    values : ndarray (rows, columns) of uint8
+        Pixel values; row 0 is the first (top) row of the file.
+    pitch_um : float or None [um]
+        Pixel pitch: the ``pitch_um`` text if present, else from pHYs in metres, else None.
+    text : dict
+        The tEXt chunks, keyword -> text.
+    """
+
+    values: NDArray[np.uint8]
+    pitch_um: float | None
+    text: dict[str, str] = field(default_factory=dict)
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+
+def _text_chunk(keyword: str, text: str) -> bytes:
+    key = keyword.encode("latin-1")
+    if not 1 <= len(key) <= 79 or key != key.strip() or b"  " in key or any(c < 32 or (126 < c < 161) for c in key):
+        raise InvalidParameterError("text", f"{keyword!r} is not a PNG keyword (1 to 79 printable Latin-1 characters)")
+    return _chunk(b"tEXt", key + b"\x00" + text.encode("latin-1"))
+
+
+def encode_png(values: ArrayLike, *, pitch_um: float | None = None, text: dict[str, str] | None = None, level: int = 6) -> bytes:
+    """Return the bytes of an 8-bit greyscale PNG of ``values``.
+
+    Parameters
+    ----------
+    values : array_like (rows, columns) of uint8
+        Pixel values 0..255.
+    pitch_um : float, optional [um]
+        Pixel pitch, written to pHYs and to the ``pitch_um``, ``width_mm``
+        and ``height_mm`` texts.
+    text : dict, optional
+        More tEXt chunks, keyword -> text.
+    level : int
+        zlib compression level, 0 to 9.
+    """
+    img = np.asarray(values)
+    if img.ndim != 2 or img.shape[0] < 1 or img.shape[1] < 1:
+        raise InvalidParameterError("values", f"must be a non-empty 2-D image, got shape {img.shape}")
+    if img.dtype != np.uint8:
+        if not np.issubdtype(img.dtype, np.integer) or img.min() < 0 or img.max() > 255:
+            raise InvalidParameterError("values", f"must be 8-bit values 0..255, got {img.dtype}")
+        img = img.astype(np.uint8)
+    rows, cols = img.shape
+    out = [SIGNATURE, _chunk(b"IHDR", struct.pack(">IIBBBBB", cols, rows, 8, 0, 0, 0, 0))]
+    texts = {"Software": "gamut"}
+    if pitch_um is not None:
+        if not (math.isfinite(pitch_um) and pitch_um > 0.0):
+            raise InvalidParameterError("pitch_um", f"must be > 0, got {pitch_um}")
+        ppm = round(1e6 / pitch_um)
+        out.append(_chunk(b"pHYs", struct.pack(">IIB", ppm, ppm, 1)))
+        texts["pitch_um"] = repr(float(pitch_um))
+        texts["width_mm"] = repr(cols * pitch_um / 1000.0)
+        texts["height_mm"] = repr(rows * pitch_um / 1000.0)
+    texts.update(text or {})
+    out.extend(_text_chunk(k, v) for k, v in texts.items())
+    filtered = np.empty((rows, cols + 1), dtype=np.uint8)
+    filtered[:, 0] = 2  # Up
+    filtered[0, 1:] = img[0]
+    np.subtract(img[1:], img[:-1], out=filtered[1:, 1:])  # modulo 256
+    out.append(_chunk(b"IDAT", zlib.compress(filtered.tobytes(), level)))
+    out.append(_chunk(b"IEND", b""))
+    return b"".join(out)
+
+
+def write_png(path: str | Path, values: ArrayLike, *, pitch_um: float | None = None, text: dict[str, str] | None = None,
+              level: int = 6) -> None:
+    """Write an 8-bit greyscale PNG atomically; see :func:`encode_png`."""
+    data = encode_png(values, pitch_um=pitch_um, text=text, level=level)
+    with atomic_write(path) as fh:
+        fh.write(data)
+
+
+def _unfilter(raw: NDArray[np.uint8], rows: int, cols: int) -> NDArray[np.uint8]:
+    """Undo the per-row filters of 8-bit greyscale scanlines (one byte per pixel)."""
+    lines = raw.reshape(rows, cols + 1)
+    kinds, data = lines[:, 0], lines[:, 1:]
+    img = np.empty((rows, cols), dtype=np.uint8)
+    prior = np.zeros(cols, dtype=np.uint8)
+    for r in range(rows):
+        kind, x = int(kinds[r]), data[r]
+        if kind == 0:
+            img[r] = x
+        elif kind == 1:  # Sub: a[i] = x[i] + a[i-1]
+            img[r] = np.cumsum(x, dtype=np.uint8)
+        elif kind == 2:  # Up: a[i] = x[i] + b[i]
+            np.add(x, prior, out=img[r])
+        elif kind in (3, 4):  # Average, Paeth: sequential along the row
+            img[r] = _unfilter_sequential(kind, x, prior)
+        else:
+            raise PNGFormatError(f"row {r} has filter type {kind}; PNG defines 0 to 4")
+        prior = img[r]
+    return img
+
+
+def _unfilter_sequential(kind: int, x: NDArray[np.uint8], prior: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    out = np.empty(len(x), dtype=np.uint8)
+    left = 0
+    up_left = 0
+    xs, bs = x.tolist(), prior.tolist()
+    for i, (xv, up) in enumerate(zip(xs, bs, strict=True)):
+        if kind == 3:
+            value = (xv + (left + up) // 2) & 0xFF
+        else:
+            p = left + up - up_left
+            pa, pb, pc = abs(p - left), abs(p - up), abs(p - up_left)
+            pred = left if pa <= pb and pa <= pc else (up if pb <= pc else up_left)
+            value = (xv + pred) & 0xFF
+        out[i] = value
+        left, up_left = value, up
+    return out
+
+
+def decode_png(data: bytes) -> PNGImage:
+    """Decode an 8-bit greyscale, non-interlaced PNG (see the module notes).
+
+    Raises
+    ------
+    PNGFormatError
+        For a bad signature or CRC, a truncated file, or an image type other
+        than 8-bit greyscale (convert it first, e.g. ``convert in.png -depth 8 -colorspace Gray out.png``).
+    """
+    if data[:8] != SIGNATURE:
+        raise PNGFormatError("not a PNG file (bad signature)")
+    pos, header, idat, text, ppm_unit = 8, None, [], {}, None
+    while True:
+        if pos + 8 > len(data):
+            raise PNGFormatError("truncated PNG: no IEND chunk")
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        kind = data[pos + 4 : pos + 8]
+        body = data[pos + 8 : pos + 8 + length]
+        if len(body) != length or pos + 12 + length > len(data):
+            raise PNGFormatError(f"truncated PNG chunk {kind!r}")
+        (crc,) = struct.unpack(">I", data[pos + 8 + length : pos + 12 + length])
+        if zlib.crc32(kind + body) & 0xFFFFFFFF != crc:
+            raise PNGFormatError(f"CRC mismatch in chunk {kind!r}")
+        pos += 12 + length
+        if kind == b"IHDR":
+            header = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat.append(body)
+        elif kind == b"tEXt":
+            key, _, value = body.partition(b"\x00")
+            text[key.decode("latin-1")] = value.decode("latin-1")
+        elif kind == b"pHYs":
+            ppm_unit = struct.unpack(">IIB", body)
+        elif kind == b"IEND":
+            break
+    if header is None:
+        raise PNGFormatError("no IHDR chunk")
+    cols, rows, depth, colour, _compression, _filter, interlace = header
+    if depth != 8 or colour != 0 or interlace != 0:
+        raise PNGFormatError(f"only 8-bit greyscale non-interlaced PNGs are read; this one has bit depth {depth}, "
+                             f"colour type {colour}, interlace {interlace}")
+    raw = np.frombuffer(zlib.decompress(b"".join(idat)), dtype=np.uint8)
+    if raw.size != rows * (cols + 1):
+        raise PNGFormatError(f"image data holds {raw.size} bytes, expected {rows * (cols + 1)}")
+    values = _unfilter(raw, rows, cols)
+    pitch: float | None = None
+    if "pitch_um" in text:
+        pitch = float(text["pitch_um"])
+    elif ppm_unit is not None and ppm_unit[2] == 1 and ppm_unit[0] > 0:
+        pitch = 1e6 / ppm_unit[0]
+    return PNGImage(values=values, pitch_um=pitch, text=text)
+
+
+def read_png(path: str | Path) -> PNGImage:
+    """Read an 8-bit greyscale PNG; see :func:`decode_png`."""
+    return decode_png(Path(path).read_bytes())
+
+
+__all__ = ["PNGFormatError", "PNGImage", "decode_png", "encode_png", "read_png", "write_png"]
