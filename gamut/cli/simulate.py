@@ -225,3 +225,55 @@ def fit_command(
     else:
         params = ", ".join(f"{k}={v:.6g}" for k, v in res.params.items())
         typer.echo(f"{model}: {params}; relative L1 {res.relative_l1:.4f}, RMS cube-root residual {res.rms_cuberoot:.4g}")
+
+
+@simulate_app.command("dlp")
+def dlp_command(
+    out: Annotated[Path, typer.Option("--out", help="The BRDF table (gamut.brdf/1 Zarr folder, .zarr).")],
+    pattern: Annotated[str, typer.Option("--pattern", help="noise, sinusoid or ridges.")] = "noise",
+    amplitude: Annotated[float | None, typer.Option("--A", help="Noise amplitude A (>= 0).")] = None,
+    frequency: Annotated[float | None, typer.Option("--B", help="Noise frequency B [1/mm] (> 0).")] = None,
+    lambda_u_um: Annotated[float | None, typer.Option("--lambda-u-um", help="Sinusoid wavelength along u [um].")] = None,
+    lambda_v_um: Annotated[float | None, typer.Option("--lambda-v-um", help="Sinusoid wavelength along v [um].")] = None,
+    pitch_um: Annotated[float | None, typer.Option("--pitch-um", help="Ridge pitch [um].")] = None,
+    inclination_deg: Annotated[float | None, typer.Option("--inclination-deg", help="Ridge facet inclination [deg].")] = None,
+    orientation_deg: Annotated[float | None, typer.Option("--orientation-deg", help="u axis / ridge direction [deg].")] = None,
+    lens: Annotated[str, typer.Option("--lens", help="Projector lens: 1x or 2x.")] = "1x",
+    grey_levels: Annotated[int, typer.Option("--grey-levels", help="Grey depth (256 = 8 bit).")] = 256,
+    size_mm: Annotated[str, typer.Option("--size-mm", help="Simulated patch WxH [mm].")] = "2x2",
+    supersample: Annotated[int, typer.Option("--supersample", help="Height samples per pixel pitch (>= 1).")] = 1,
+    ground: Annotated[bool, typer.Option("--ground/--no-ground", help="Add the printer's ground noise.")] = True,
+    theta_i_deg: Annotated[str, typer.Option("--theta-i-deg", help="Incidence polar angles [deg], e.g. 0,30,60.")] = "0,30,60",
+    phi_i_deg: Annotated[str, typer.Option("--phi-i-deg", help="Incidence azimuth(s) [deg].")] = "0",
+    paths: Annotated[int, typer.Option("--paths", help="Paths per incidence.")] = 1_000_000,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random streams.")] = 0,
+    bins: Annotated[int, typer.Option("--bins", help="Exit bins per side of the hemisphere grid.")] = 64,
+) -> None:
+    """Simulate the BRDF of a DLP greyscale pattern as the printer prints it (resin of the dlp profile)."""
+    from gamut.cli.dlp import _pattern, _printer, parse_pair_mm
+
+    printer = _printer(lens, grey_levels)
+    pat = _pattern(pattern, printer, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
+                   lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
+    size = parse_pair_mm("--size-mm", size_mm, positive=True)
+    try:
+        printer.region_px(size)
+    except InvalidParameterError as exc:
+        fail("--size-mm", exc.message)
+    if supersample < 1:
+        fail("--supersample", f"must be >= 1, got {supersample}")
+    _check_common(out, paths, seed, bins)
+    wi = _incidences(theta_i_deg, phi_i_deg)
+
+    def work(cb: Any) -> Any:
+        from gamut.simulate.bins import HemisphereGrid
+        from gamut.simulate.dlp import simulate_dlp
+
+        return simulate_dlp(pat, wi, printer=printer, size_mm=size, supersample=supersample, ground=ground, paths=paths,
+                            seed=seed, grid=HemisphereGrid(bins), progress=cb)
+
+    from gamut.io.brdf_zarr import write_brdf_table
+
+    table = _run(f"dlp {pat.name}", work)
+    write_brdf_table(out, table)
+    typer.echo(json.dumps({**_summary(table, out), "sa_um": table.attrs["sa_um"], "sq_um": table.attrs["sq_um"]}, indent=2))

@@ -100,3 +100,27 @@ def test_domes_bad_options_exit_2(tmp_path, args, option):
 def test_fit_refuses_a_non_table(tmp_path):
     r = run("fit", str(tmp_path / "none.zarr"))
     assert r.returncode == 2 and "does not exist" in r.stderr
+
+
+def test_dlp_table_records_the_print(tmp_path):
+    out = tmp_path / "dlp.zarr"
+    r = run("simulate", "dlp", "--pattern", "ridges", "--pitch-um", "100", "--inclination-deg", "10", "--no-ground",
+            "--size-mm", "0.6x0.6", "--theta-i-deg", "0", "--paths", "100000", "--bins", "32", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    table = read_brdf_table(out)
+    assert table.attrs["pattern"] == "ridges" and table.attrs["lens"] == "1x" and table.attrs["sa_um"] > 0
+    # the resin's top interface: about 4 % at normal incidence, nothing below the horizon
+    assert table.albedo()[0] == pytest.approx(0.04, abs=0.004)
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [(["--A", "-1", "--B", "32"], "--A"), (["--A", "1", "--B", "0"], "--B"),
+     (["--A", "1", "--B", "32", "--size-mm", "30x30"], "--size-mm"), (["--pattern", "waves"], "--pattern"),
+     (["--A", "1", "--B", "32", "--lens", "3x"], "--lens")],
+)
+def test_dlp_bad_options_exit_2(tmp_path, args, option):
+    r = run("simulate", "dlp", *args, "--out", str(tmp_path / "d.zarr"))
+    assert r.returncode == 2
+    assert r.stderr.startswith(f"error: {option}:")
+    assert not (tmp_path / "d.zarr").exists()
