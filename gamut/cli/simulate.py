@@ -40,10 +40,28 @@ def _incidences(theta: str, phi: str) -> FloatArray:
         fail("--theta-i-deg" if exc.name == "theta_i_deg" else "--phi-i-deg", exc.message)
 
 
-def _check_common(out: Path, paths: int, seed: int, bins: int) -> None:
+def _check_out(out: Path) -> None:
+    """Accept a new ``.zarr`` path in a writable folder, or an existing ``gamut.brdf/1`` table (replaced atomically)."""
+    import os
+
     if out.suffix != ".zarr":
         fail("--out", f"a BRDF table is a Zarr folder ending in .zarr, got {out.name!r}")
+    if out.is_dir():
+        try:
+            meta = json.loads((out / "zarr.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            meta = {}
+        if meta.get("attributes", {}).get("format") != "gamut.brdf/1":
+            fail("--out", f"{out} exists and is not a gamut.brdf/1 table; remove it or choose another path")
+        parent = out.parent if str(out.parent) else Path(".")
+        if not os.access(parent, os.W_OK):
+            fail("--out", f"folder {parent} is not writable")
+        return
     check_writable("--out", out)
+
+
+def _check_common(out: Path, paths: int, seed: int, bins: int) -> None:
+    _check_out(out)
     if paths < 1000:
         fail("--paths", f"must be >= 1000, got {paths}")
     if seed < 0:

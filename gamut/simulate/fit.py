@@ -22,7 +22,9 @@ peak and the diffuse floor (the default for measured samples, and the
 ``sum |f_model - f| Omega_perp / sum f Omega_perp`` (power-weighted). Model
 values for a table are bin averages, by quadrature on 4 x 4 equal-area
 sub-cells a bin, so sharp lobes are compared with what the bins hold, not
-with their value at the centre.
+with their value at the centre. ``ks`` may reach 4: a fitted model describes
+a table, and need not be an energy-conserving :class:`Material` (a lattice of
+mirror facets fitted with a Fresnel-free Blinn-Phong lobe gives ``ks`` about 1).
 """
 
 from __future__ import annotations

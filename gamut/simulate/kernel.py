@@ -196,12 +196,14 @@ def _trace(
                 _gather_material(table, dr.gather(mi.UInt32, face_material, pi.prim_index)),
                 frame.to_local(-d), rng.next_float32(), rng.next_float32(), rng.next_float32(),
             )
-            d = frame.to_world(wo)
-            w *= weight
-            bounces += 1
+            # a path that has made its max_bounces bounces and hits the surface again stops here, truncated
+            over = bounces >= max_bounces
+            d = dr.select(over, d, frame.to_world(wo))
+            w = dr.select(over, w, w * weight)
+            bounces += dr.select(over, 0, 1)
             eps = OFFSET * (1.0 + dr.max(dr.abs(p)))
             o = mi.Point3f(p + nrm * eps)
-            active &= (weight > 0.0) & (bounces < max_bounces)
+            active &= ~over & (weight > 0.0)
         else:
             if (d.z > 0) & (tz <= twall):
                 escaped = mi.Bool(True)

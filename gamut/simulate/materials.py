@@ -9,7 +9,12 @@ constructor switches on the parts it uses:
 * Lambert, ``kd / pi`` (:func:`lambert`);
 * Lambert plus up to two Blinn-Phong lobes, the energy-normalised form
   ``(m + 8) / (8 pi) (n.h)^m`` [BlinnPhong1977]_, as DESIGN section 6 asks
-  (:func:`blinn_phong`, the PolyJet materials f_b and f_s);
+  (:func:`blinn_phong`, the PolyJet materials f_b and f_s). Its albedo is
+  largest at normal incidence, ``a(m)`` of :func:`blinn_phong_albedo` (up to
+  1.075 at m = 10, so ``ks a(m) <= 1`` is what conserves energy); at oblique
+  incidence a narrow lobe reflects only about ``cos^2 theta_i`` of the light
+  (the form has no ``1 / (4 cos theta_i cos theta_o)`` microfacet factor), so
+  these glossy materials darken towards grazing angles;
 * a smooth dielectric interface of index ``eta`` over a Lambertian body of
   albedo ``rho`` (``rho = 0``: an absorbing body), :func:`dielectric`: a delta
   reflection of Fresnel reflectance ``F(cos theta_i)`` plus the light that
@@ -75,6 +80,21 @@ def fresnel_diffuse_external(eta: float) -> float:
     return float(np.sum(wts * 0.5 * 2.0 * fresnel_dielectric(mu, eta) * mu))
 
 
+def blinn_phong_albedo(m: float) -> float:
+    """Albedo of the lobe ``(m + 8) / (8 pi) (n.h)^m`` at normal incidence [dimensionless].
+
+    With ``wi = n`` the half vector is at ``theta_o / 2``, and
+    ``a(m) = (m + 8) / 4 int_0^{pi/2} cos^m(t/2) cos t sin t dt``
+    ``= (m + 8) [2 (1 - 2^-(m+4)/2) / (m + 4) - (1 - 2^-(m+2)/2) / (m + 2)]``:
+    1.024 at m = 1, 1.075 at m = 10 (the maximum), 1.0 in the limit of large
+    m. It is the largest over incidences (tested), so ``ks a(m) <= 1`` bounds
+    the lobe's albedo everywhere.
+    """
+    first = 2.0 * (1.0 - 2.0 ** (-(m + 4.0) / 2.0)) / (m + 4.0)
+    second = (1.0 - 2.0 ** (-(m + 2.0) / 2.0)) / (m + 2.0)
+    return float((m + 8.0) * (first - second))
+
+
 @dataclass(frozen=True)
 class Material:
     """A material of the parametric model above.
@@ -122,9 +142,11 @@ class Material:
             raise InvalidParameterError("rho", "a body albedo needs a dielectric coat (eta > 1); use kd for a bare Lambertian")
         if self.eta > 1.0 and (self.kd > 0.0 or self.lobes or self.mirror > 0.0):
             raise InvalidParameterError("eta", "a coated material has no other parts (kd, lobes, mirror must be 0)")
-        total = self.mirror + self.kd + sum(ks for ks, _ in self.lobes)
+        total = self.mirror + self.kd + sum(ks * blinn_phong_albedo(m) for ks, m in self.lobes)
         if total > 1.0 + 1e-9:
-            raise InvalidParameterError("ks", f"mirror + kd + sum(ks) must be <= 1 for energy conservation, got {total:.4g}")
+            raise InvalidParameterError(
+                "ks", f"mirror + kd + sum(ks a(m)) must be <= 1 for energy conservation, got {total:.4g} "
+                      "(a(m): a Blinn-Phong lobe's albedo at normal incidence, up to 1.075 at m = 10)")
 
     # -- the parts ------------------------------------------------------------------------------------
     @property

@@ -50,7 +50,8 @@ class DomeBRDF:
     dome : Dome
     eq1_difference : (n_wi,) float [dimensionless]
         ``sum_k |f_sim - f_eq1| Omega_perp_k / sum_k f_sim Omega_perp_k`` per
-        incidence (relative L1 weighted by projected solid angle, i.e. by power).
+        incidence (relative L1 weighted by projected solid angle, i.e. by power);
+        NaN when Eq. 1 was not asked for.
     """
 
     table: BRDFTable
@@ -134,5 +135,6 @@ def simulate_domes(
         e = BRDFTable(np.full_like(table.brdf, np.nan), np.full_like(table.brdf, np.nan), table.wi_dir, grid, {})
     w = grid.projected_solid_angle
     diff = np.array([relative_l1(e.brdf[i], table.brdf[i], w) for i in range(len(table.wi_dir))])
-    table = table.with_attrs(eq1_relative_l1=diff.tolist(), eq1_albedo=e.albedo().tolist())
+    if eq1:
+        table = table.with_attrs(eq1_relative_l1=diff.tolist(), eq1_albedo=e.albedo().tolist())
     return DomeBRDF(table, e, dome, diff)

@@ -124,3 +124,27 @@ def test_dlp_bad_options_exit_2(tmp_path, args, option):
     assert r.returncode == 2
     assert r.stderr.startswith(f"error: {option}:")
     assert not (tmp_path / "d.zarr").exists()
+
+
+def test_an_existing_table_is_replaced_but_other_folders_are_refused(heights, tmp_path):
+    out = tmp_path / "t.zarr"
+    args = ["simulate", "heightfield", str(heights), "--pitch-um", "5", "--theta-i-deg", "0", "--paths", "5000", "--bins", "8"]
+    assert run(*args, "--seed", "1", "--out", str(out)).returncode == 0
+    r = run(*args, "--seed", "2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert read_brdf_table(out).attrs["seed"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.zarr"]
+    other = tmp_path / "other.zarr"
+    other.mkdir()
+    (other / "keep.txt").write_text("mine")
+    r = run(*args, "--out", str(other))
+    assert r.returncode == 2 and "not a gamut.brdf/1 table" in r.stderr
+    assert (other / "keep.txt").read_text() == "mine"
+
+
+def test_domes_without_eq1_print_strict_json(tmp_path):
+    r = run("simulate", "domes", "--m", "10", "--alpha", "0.5", "--facets", "100", "--theta-i-deg", "0", "--paths", "5000",
+            "--bins", "8", "--no-eq1", "--out", str(tmp_path / "d.zarr"))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    assert "eq1_relative_l1" not in summary

@@ -36,7 +36,7 @@ def test_diffuse_fresnel_published_value():
 MATERIALS = [
     lambert(0.8),
     blinn_phong(0.2, [(0.5, 100.0), (0.2, 10.0)]),
-    blinn_phong(0.0, [(1.0, 2000.0)]),
+    blinn_phong(0.0, [(0.99, 2000.0)]),
     dielectric(1.5, 0.9),
     dielectric(1.5, 0.0),
 ]
@@ -46,6 +46,22 @@ MATERIALS = [
 @pytest.mark.parametrize("theta_deg", [0.0, 45.0, 75.0])
 def test_albedo_at_most_one(mat, theta_deg):
     assert mat.albedo(np.cos(np.radians(theta_deg)), samples=1_000_000) <= 1.0 + 2e-3
+
+
+@pytest.mark.parametrize("m", [1.0, 4.0, 10.0, 100.0])
+def test_blinn_phong_albedo_formula_and_its_maximum(m):
+    """a(m) at normal incidence matches quadrature, and no incidence reflects more."""
+    from gamut.simulate.materials import blinn_phong_albedo
+
+    lobe = Material("lobe", lobes=((1.0 / blinn_phong_albedo(m), m),))
+    assert lobe.albedo(1.0, samples=1_000_000) == pytest.approx(1.0, abs=1e-3)
+    for theta in (20.0, 50.0, 80.0):
+        assert lobe.albedo(np.cos(np.radians(theta)), samples=250_000) < 1.0
+
+
+def test_a_lobe_that_would_create_energy_is_refused():
+    with pytest.raises(InvalidParameterError, match="energy"):
+        blinn_phong(0.0, [(1.0, 10.0)])  # reflects 7.5 % more than it receives at normal incidence
 
 
 def test_coated_albedo_is_exact():

@@ -59,6 +59,24 @@ def test_eq1_agrees_at_low_density_and_departs_at_high(domes):
         assert np.all(r.eq1.albedo() <= 1 + 1e-3)
 
 
+@pytest.mark.parametrize("alpha", [0.3, 0.9])
+def test_density_is_the_covered_fraction(domes, alpha):
+    """Black domes on a mirror base, light from the zenith: what comes back is the uncovered fraction, 1 - alpha."""
+    dome = domes[10.0]
+    r = simulate_domes(dome.ndf, alpha, BLACK, mirror(), incidence_directions([0.0]), paths=400_000, dome=dome, eq1=False)
+    assert r.table.albedo()[0] == pytest.approx(1 - alpha, abs=4 * r.table.albedo_stderr()[0] + 5e-4)
+
+
+def test_eq1_is_exact_for_isolated_domes(domes):
+    """Mirror domes over a black base at alpha = 0.01: no dome shadows or lights another, Eq. 1 must match."""
+    dome = domes[10.0]
+    wi = incidence_directions([45.0, 70.0])
+    r = simulate_domes(dome.ndf, 0.01, mirror(), BLACK, wi, paths=2_000_000, dome=dome, grid=HemisphereGrid(16))
+    se = np.hypot(r.table.albedo_stderr(), np.sqrt(np.sum((r.eq1.brdf_stderr * r.eq1.grid.projected_solid_angle) ** 2, axis=1)))
+    assert np.all(np.abs(r.table.albedo() - r.eq1.albedo()) < 4 * se)
+    assert np.all(r.table.albedo() > 0.005)  # the domes do reflect: about alpha of the light
+
+
 def test_stair_stepped_domes_sharpen_the_lobe(domes):
     """Rouiller et al. 2013: printed (layered) domes gave sharper lobes than simulated smooth ones."""
     wi = incidence_directions([30.0])
@@ -85,6 +103,11 @@ def test_terraced_dome_geometry(domes):
     n = n[np.linalg.norm(n, axis=1) > 1e-15]
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     assert np.all(np.isclose(n[:, 2], 1.0) | np.isclose(n[:, 2], 0.0, atol=1e-9))
+    # walls face outwards, away from the dome's axis
+    area = np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+    centre = v[t].mean(axis=1)[area > 1e-15]
+    walls = np.isclose(n[:, 2], 0.0, atol=1e-9)
+    assert np.all(np.sum(n[walls, :2] * centre[walls, :2], axis=1) > 0)
     # sections shrink with height and the lowest is the footprint (to first order in the layer)
     normals, offsets = facet_planes(dome)
     areas = []
