@@ -124,6 +124,25 @@ def _pattern(
         _fail_param(exc)
 
 
+def pattern_from_options(
+    pattern: str, lens: str, grey_levels: int, size_mm: str, origin_mm: str, **params: float | None,
+) -> tuple[DLPPrinter, Pattern, tuple[float, float], tuple[float, float], tuple[int, int]]:
+    """Check the printer, pattern and region options: (printer, pattern, size [mm], origin [mm], pixels (x, y)).
+
+    ``params`` are the pattern options by their keyword names (``amplitude``,
+    ..., ``inclination_deg``, ``orientation_deg``); exits 2 naming the option.
+    """
+    printer = _printer(lens, grey_levels)
+    pat = _pattern(pattern, printer, **params)
+    size = parse_pair_mm("--size-mm", size_mm, positive=True)
+    origin = parse_pair_mm("--origin-mm", origin_mm, positive=False)
+    try:
+        pixels = printer.region_px(size)
+    except InvalidParameterError as exc:
+        _fail_param(exc)
+    return printer, pat, size, origin, pixels
+
+
 def _pattern_report(pattern: Pattern) -> dict[str, float]:
     """Pattern parameters as the user gave them: angles in degrees, printer-derived fields left out."""
     out = {}
@@ -161,15 +180,9 @@ def pattern_command(
 ) -> None:
     """Model the printed surface of a pattern: height field, layer image, Sa and Sq."""
     # every check before any work, so that bad input writes nothing
-    printer = _printer(lens, grey_levels)
-    pat = _pattern(pattern, printer, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
-                   lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
-    size = parse_pair_mm("--size-mm", size_mm, positive=True)
-    origin = parse_pair_mm("--origin-mm", origin_mm, positive=False)
-    try:
-        nx, ny = printer.region_px(size)
-    except InvalidParameterError as exc:
-        _fail_param(exc)
+    printer, pat, size, origin, (nx, ny) = pattern_from_options(
+        pattern, lens, grey_levels, size_mm, origin_mm, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
+        lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
     if supersample < 1:
         fail("--supersample", f"must be >= 1, got {supersample}")
     _check_suffix("--out-heights", out_heights, (".npy",))
@@ -257,15 +270,9 @@ def stack_command(
     report: Annotated[Path | None, typer.Option("--report", help="Write the JSON report here.")] = None,
 ) -> None:
     """Write the layer stack of a planar sample with the pattern on its top layer."""
-    printer = _printer(lens, grey_levels)
-    pat = _pattern(pattern, printer, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
-                   lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
-    size = parse_pair_mm("--size-mm", size_mm, positive=True)
-    origin = parse_pair_mm("--origin-mm", origin_mm, positive=False)
-    try:
-        nx, ny = printer.region_px(size)
-    except InvalidParameterError as exc:
-        _fail_param(exc)
+    printer, pat, size, origin, (nx, ny) = pattern_from_options(
+        pattern, lens, grey_levels, size_mm, origin_mm, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
+        lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
     if layers < 1:
         fail("--layers", f"must be >= 1, got {layers}")
     for option, value in (("--exposure-s", exposure_s), ("--first-exposure-s", first_exposure_s)):

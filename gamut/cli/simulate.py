@@ -17,6 +17,19 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from gamut.cli.dlp import (
+    AmplitudeOpt,
+    FrequencyOpt,
+    GreyOpt,
+    InclinationOpt,
+    LambdaUOpt,
+    LambdaVOpt,
+    LensOpt,
+    OrientationOpt,
+    PatternOpt,
+    PitchOpt,
+    pattern_from_options,
+)
 from gamut.cli.errors import check_writable, fail, fail_invalid
 from gamut.cli.options import float_list, ndf_from_options
 from gamut.errors import BackendError, InvalidParameterError
@@ -25,6 +38,13 @@ from gamut.ndf.base import FloatArray
 simulate_app = typer.Typer(help="Simulate the BRDF table of printable microgeometry (Mitsuba 3).", no_args_is_help=True)
 
 MATERIAL_CHOICES = ("mirror", "lambert", "dielectric", "resin")
+
+OutOpt = Annotated[Path, typer.Option("--out", help="The BRDF table (gamut.brdf/1 Zarr folder, .zarr).")]
+ThetaOpt = Annotated[str, typer.Option("--theta-i-deg", help="Incidence polar angles [deg], e.g. 0,30,60.")]
+PhiOpt = Annotated[str, typer.Option("--phi-i-deg", help="Incidence azimuth(s) [deg].")]
+PathsOpt = Annotated[int, typer.Option("--paths", help="Paths per incidence.")]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random streams (and of a dome's normals).")]
+BinsOpt = Annotated[int, typer.Option("--bins", help="Exit bins per side of the hemisphere grid.")]
 
 
 def _incidences(theta: str, phi: str) -> FloatArray:
@@ -105,15 +125,15 @@ def _summary(table: Any, out: Path) -> dict[str, Any]:
 def heightfield_command(
     heights: Annotated[Path, typer.Argument(help="2D float .npy of heights [um] on a square periodic grid.")],
     pitch_um: Annotated[float, typer.Option("--pitch-um", help="Grid pitch [um], > 0.")],
-    out: Annotated[Path, typer.Option("--out", help="The BRDF table (gamut.brdf/1 Zarr folder, .zarr).")],
+    out: OutOpt,
     material: Annotated[str, typer.Option("--material", help="mirror, lambert, dielectric or resin (dlp profile).")] = "mirror",
     albedo: Annotated[float, typer.Option("--albedo", help="Albedo of lambert, body albedo of dielectric, in [0, 1].")] = 1.0,
     eta: Annotated[float, typer.Option("--eta", help="Index of refraction of dielectric, in (1, 4].")] = 1.5,
-    theta_i_deg: Annotated[str, typer.Option("--theta-i-deg", help="Incidence polar angles [deg], e.g. 0,30,60.")] = "0,30,60",
-    phi_i_deg: Annotated[str, typer.Option("--phi-i-deg", help="Incidence azimuth(s) [deg].")] = "0",
-    paths: Annotated[int, typer.Option("--paths", help="Paths per incidence.")] = 4_000_000,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random streams.")] = 0,
-    bins: Annotated[int, typer.Option("--bins", help="Exit bins per side of the hemisphere grid.")] = 64,
+    theta_i_deg: ThetaOpt = "0,30,60",
+    phi_i_deg: PhiOpt = "0",
+    paths: PathsOpt = 4_000_000,
+    seed: SeedOpt = 0,
+    bins: BinsOpt = 64,
 ) -> None:
     """Simulate the BRDF of a periodic height field."""
     from gamut.simulate.geometry import check_heights, heightfield_tile
@@ -163,7 +183,7 @@ def _simulate_and_write(tile: Any, wi: FloatArray, out: Path, paths: int, seed: 
 
 @simulate_app.command("domes")
 def domes_command(
-    out: Annotated[Path, typer.Option("--out", help="The BRDF table (gamut.brdf/1 Zarr folder, .zarr).")],
+    out: OutOpt,
     alpha: Annotated[float, typer.Option("--alpha", help="Dome density (covered fraction), in (0, 0.9069].")],
     profile: Annotated[str, typer.Option("--profile", help="polyjet-black or polyjet-clear.")] = "polyjet-black",
     ndf: Annotated[str, typer.Option("--ndf", help="blinn-phong or ashikhmin-shirley.")] = "blinn-phong",
@@ -174,11 +194,11 @@ def domes_command(
     facets: Annotated[int | None, typer.Option("--facets", help="Facets per dome (default: the profile's).")] = None,
     quantise: Annotated[bool, typer.Option("--quantise/--no-quantise", help="Stair-step domes at the layer thickness.")] = False,
     eq1: Annotated[bool, typer.Option("--eq1/--no-eq1", help="Also evaluate the paper's Eq. 1 (stored as brdf_eq1).")] = True,
-    theta_i_deg: Annotated[str, typer.Option("--theta-i-deg", help="Incidence polar angles [deg], e.g. 0,30,60.")] = "0,30,60",
-    phi_i_deg: Annotated[str, typer.Option("--phi-i-deg", help="Incidence azimuth(s) [deg].")] = "0",
-    paths: Annotated[int, typer.Option("--paths", help="Paths per incidence.")] = 1_000_000,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the normals and the random streams.")] = 0,
-    bins: Annotated[int, typer.Option("--bins", help="Exit bins per side of the hemisphere grid.")] = 64,
+    theta_i_deg: ThetaOpt = "0,30,60",
+    phi_i_deg: PhiOpt = "0",
+    paths: PathsOpt = 1_000_000,
+    seed: SeedOpt = 0,
+    bins: BinsOpt = 64,
 ) -> None:
     """Simulate the BRDF of a PolyJet dome lattice (domes of an NDF at density alpha over the base)."""
     from gamut.dome.build import check_facets
@@ -247,37 +267,30 @@ def fit_command(
 
 @simulate_app.command("dlp")
 def dlp_command(
-    out: Annotated[Path, typer.Option("--out", help="The BRDF table (gamut.brdf/1 Zarr folder, .zarr).")],
-    pattern: Annotated[str, typer.Option("--pattern", help="noise, sinusoid or ridges.")] = "noise",
-    amplitude: Annotated[float | None, typer.Option("--A", help="Noise amplitude A (>= 0).")] = None,
-    frequency: Annotated[float | None, typer.Option("--B", help="Noise frequency B [1/mm] (> 0).")] = None,
-    lambda_u_um: Annotated[float | None, typer.Option("--lambda-u-um", help="Sinusoid wavelength along u [um].")] = None,
-    lambda_v_um: Annotated[float | None, typer.Option("--lambda-v-um", help="Sinusoid wavelength along v [um].")] = None,
-    pitch_um: Annotated[float | None, typer.Option("--pitch-um", help="Ridge pitch [um].")] = None,
-    inclination_deg: Annotated[float | None, typer.Option("--inclination-deg", help="Ridge facet inclination [deg].")] = None,
-    orientation_deg: Annotated[float | None, typer.Option("--orientation-deg", help="u axis / ridge direction [deg].")] = None,
-    lens: Annotated[str, typer.Option("--lens", help="Projector lens: 1x or 2x.")] = "1x",
-    grey_levels: Annotated[int, typer.Option("--grey-levels", help="Grey depth (256 = 8 bit).")] = 256,
+    out: OutOpt,
+    pattern: PatternOpt = "noise",
+    amplitude: AmplitudeOpt = None,
+    frequency: FrequencyOpt = None,
+    lambda_u_um: LambdaUOpt = None,
+    lambda_v_um: LambdaVOpt = None,
+    pitch_um: PitchOpt = None,
+    inclination_deg: InclinationOpt = None,
+    orientation_deg: OrientationOpt = None,
+    lens: LensOpt = "1x",
+    grey_levels: GreyOpt = 256,
     size_mm: Annotated[str, typer.Option("--size-mm", help="Simulated patch WxH [mm].")] = "2x2",
     supersample: Annotated[int, typer.Option("--supersample", help="Height samples per pixel pitch (>= 1).")] = 1,
     ground: Annotated[bool, typer.Option("--ground/--no-ground", help="Add the printer's ground noise.")] = True,
-    theta_i_deg: Annotated[str, typer.Option("--theta-i-deg", help="Incidence polar angles [deg], e.g. 0,30,60.")] = "0,30,60",
-    phi_i_deg: Annotated[str, typer.Option("--phi-i-deg", help="Incidence azimuth(s) [deg].")] = "0",
-    paths: Annotated[int, typer.Option("--paths", help="Paths per incidence.")] = 1_000_000,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random streams.")] = 0,
-    bins: Annotated[int, typer.Option("--bins", help="Exit bins per side of the hemisphere grid.")] = 64,
+    theta_i_deg: ThetaOpt = "0,30,60",
+    phi_i_deg: PhiOpt = "0",
+    paths: PathsOpt = 1_000_000,
+    seed: SeedOpt = 0,
+    bins: BinsOpt = 64,
 ) -> None:
     """Simulate the BRDF of a DLP greyscale pattern as the printer prints it (resin of the dlp profile)."""
-    from gamut.cli.dlp import _pattern, _printer, parse_pair_mm
-
-    printer = _printer(lens, grey_levels)
-    pat = _pattern(pattern, printer, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
-                   lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
-    size = parse_pair_mm("--size-mm", size_mm, positive=True)
-    try:
-        printer.region_px(size)
-    except InvalidParameterError as exc:
-        fail("--size-mm", exc.message)
+    printer, pat, size, _, _ = pattern_from_options(
+        pattern, lens, grey_levels, size_mm, "0x0", amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
+        lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
     if supersample < 1:
         fail("--supersample", f"must be >= 1, got {supersample}")
     _check_common(out, paths, seed, bins)
