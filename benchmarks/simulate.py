@@ -20,7 +20,9 @@ Prints, in one run on this machine:
    per-view method's relative standard error is measured on views in the
    lobe from repeated renders with different seeds; its time to the
    gonioreflectometer's noise is scaled by (error ratio)^2 and multiplied by
-   the 4096 views of a table.
+   the 4096 views of a table. The gonioreflectometer runs with the plain
+   binning estimator (splits=1), the default first-event splitting
+   (splits=16) and splits=64.
 
 Run: ``python benchmarks/simulate.py`` (about two minutes on 2 cores).
 """
@@ -143,45 +145,44 @@ class PerViewRenderer:
 def time_to_noise(name, tile, paths):
     wi = incidence_directions([30.0])
     grid = HemisphereGrid(64)
-    simulate_brdf(tile, wi, paths=10_000, grid=grid)  # compile
-    t0 = time.perf_counter()
-    table = simulate_brdf(tile, wi, paths=paths, grid=grid, seed=1)
-    t_ours = time.perf_counter() - t0
-    lobe = np.flatnonzero((grid.centres[:, 2] > 0.5) & (table.brdf[0] > 0))
-    rel_ours = float(np.median(table.brdf_stderr[0, lobe] / table.brdf[0, lobe]))
-
     renderer = PerViewRenderer(tile, wi[0])
-    rng = np.random.default_rng(0)
-    views = rng.choice(lobe, 6, replace=False)
-    renderer.brdf(grid.centres[views[0]], 0)  # compile
-    per_view, rel_base, agree = [], [], []
-    for k in views:
-        wo = grid.centres[k]
-        t0 = time.perf_counter()
-        est = [renderer.brdf(wo, seed) for seed in range(8)]
-        per_view.append((time.perf_counter() - t0) / 8)
-        rel_base.append(np.std(est, ddof=1) / np.mean(est))
-        agree.append(np.mean(est) / table.brdf[0, k])
-    t0 = time.perf_counter()
-    for seed in range(8):
-        renderer.brdf(grid.centres[views[0]], seed, spp=1)
-    t_floor = (time.perf_counter() - t0) / 8  # one sample a pixel: the least a view can cost
-    t_view = float(np.mean(per_view))
-    r_base = float(np.sqrt(np.mean(np.square(rel_base))))
-    t_view_at_noise = max(t_view * (r_base / rel_ours) ** 2, t_floor)  # a view never costs less than a 1-spp render
-    t_base = t_view_at_noise * grid.size
-    t_ours_at_base = t_ours * (rel_ours / r_base) ** 2  # the gonioreflectometer at the per-view renders' own noise
     print(f"\n   {name}")
-    print(f"   gonioreflectometer: {paths:,} paths, {t_ours:.2f} s for the table; median relative stderr {rel_ours:.4f} "
-          f"over the {len(lobe)} lobe bins (cos theta_o > 0.5)")
-    print(f"   per-view mi.render: {renderer.res}x{renderer.res} px x {renderer.spp} spp: {t_view * 1e3:.1f} ms a view, "
-          f"relative stderr {r_base:.4f}; 1 spp: {t_floor * 1e3:.1f} ms (the floor of a view)")
-    print(f"   at the table's noise {rel_ours:.4f}: per-view {t_view_at_noise * 1e3:.1f} ms a view x {grid.size} views = "
-          f"{t_base:.1f} s -> speed-up {t_base / t_ours:.1f}x")
-    print(f"   at the per-view noise {r_base:.4f}: per-view {t_view * grid.size:.1f} s, "
-          f"gonioreflectometer {t_ours_at_base:.1f} s "
-          f"-> speed-up {t_view * grid.size / t_ours_at_base:.1f}x")
-    print(f"   check, per-view / gonioreflectometer on the sampled bins: {', '.join(f'{a:.3f}' for a in agree)}")
+    lobe = None
+    for splits in (1, 16, 64):
+        simulate_brdf(tile, wi, paths=10_000, grid=grid, splits=splits)  # compile
+        t0 = time.perf_counter()
+        table = simulate_brdf(tile, wi, paths=paths, grid=grid, seed=1, splits=splits)
+        t_ours = time.perf_counter() - t0
+        if lobe is None:
+            lobe = np.flatnonzero((grid.centres[:, 2] > 0.5) & (table.brdf[0] > 0))
+            views = np.random.default_rng(0).choice(lobe, 6, replace=False)
+            renderer.brdf(grid.centres[views[0]], 0)  # compile
+            per_view, rel_base, agree = [], [], []
+            for k in views:
+                t1 = time.perf_counter()
+                est = [renderer.brdf(grid.centres[k], seed) for seed in range(8)]
+                per_view.append((time.perf_counter() - t1) / 8)
+                rel_base.append(np.std(est, ddof=1) / np.mean(est))
+                agree.append(np.mean(est) / table.brdf[0, k])
+            t1 = time.perf_counter()
+            for seed in range(8):
+                renderer.brdf(grid.centres[views[0]], seed, spp=1)
+            t_floor = (time.perf_counter() - t1) / 8  # one sample a pixel: the least a view can cost
+            t_view = float(np.mean(per_view))
+            r_base = float(np.sqrt(np.mean(np.square(rel_base))))
+            print(f"   per-view mi.render: {renderer.res}x{renderer.res} px x {renderer.spp} spp: {t_view * 1e3:.1f} ms a view, "
+                  f"relative stderr {r_base:.4f}; 1 spp: {t_floor * 1e3:.1f} ms (the floor of a view)")
+            print(f"   check, per-view / gonioreflectometer on the sampled bins: {', '.join(f'{a:.3f}' for a in agree)}")
+        rel_ours = float(np.median(table.brdf_stderr[0, lobe] / table.brdf[0, lobe]))
+        t_view_at_noise = max(t_view * (r_base / rel_ours) ** 2, t_floor)  # a view never costs less than a 1-spp render
+        t_base = t_view_at_noise * grid.size
+        t_ours_at_base = t_ours * (rel_ours / r_base) ** 2  # the gonioreflectometer at the per-view renders' own noise
+        print(f"   gonioreflectometer, splits={splits}: {paths:,} paths, {t_ours:.2f} s for the table; median relative "
+              f"stderr {rel_ours:.4f} over the {len(lobe)} lobe bins (cos theta_o > 0.5)")
+        print(f"     at its noise {rel_ours:.4f}: per-view {t_view_at_noise * 1e3:.1f} ms a view x {grid.size} views = "
+              f"{t_base:.1f} s -> speed-up {t_base / t_ours:.1f}x")
+        print(f"     at the per-view noise {r_base:.4f}: per-view {t_view * grid.size:.1f} s, "
+              f"gonioreflectometer {t_ours_at_base:.1f} s -> speed-up {t_view * grid.size / t_ours_at_base:.1f}x")
 
 
 def main():

@@ -45,6 +45,7 @@ PhiOpt = Annotated[str, typer.Option("--phi-i-deg", help="Incidence azimuth(s) [
 PathsOpt = Annotated[int, typer.Option("--paths", help="Paths per incidence.")]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the random streams (and of a dome's normals).")]
 BinsOpt = Annotated[int, typer.Option("--bins", help="Exit bins per side of the hemisphere grid.")]
+SplitsOpt = Annotated[int, typer.Option("--splits", help="Samples of each path's first scattering event (1: plain).")]
 
 
 def _incidences(theta: str, phi: str) -> FloatArray:
@@ -80,8 +81,10 @@ def _check_out(out: Path) -> None:
     check_writable("--out", out)
 
 
-def _check_common(out: Path, paths: int, seed: int, bins: int) -> None:
+def _check_common(out: Path, paths: int, seed: int, bins: int, splits: int = 16) -> None:
     _check_out(out)
+    if not 1 <= splits <= 64:
+        fail("--splits", f"must be in [1, 64], got {splits}")
     if paths < 1000:
         fail("--paths", f"must be >= 1000, got {paths}")
     if seed < 0:
@@ -134,6 +137,7 @@ def heightfield_command(
     paths: PathsOpt = 4_000_000,
     seed: SeedOpt = 0,
     bins: BinsOpt = 64,
+    splits: SplitsOpt = 16,
 ) -> None:
     """Simulate the BRDF of a periodic height field."""
     from gamut.simulate.geometry import check_heights, heightfield_tile
@@ -141,7 +145,7 @@ def heightfield_command(
 
     if material not in MATERIAL_CHOICES:
         fail("--material", f"unknown material {material!r}; choose one of {', '.join(MATERIAL_CHOICES)}")
-    _check_common(out, paths, seed, bins)
+    _check_common(out, paths, seed, bins, splits)
     wi = _incidences(theta_i_deg, phi_i_deg)
     if not heights.is_file():
         fail("HEIGHTS", f"{heights} does not exist")
@@ -168,15 +172,17 @@ def heightfield_command(
             fail("HEIGHTS", exc.message)
         fail_invalid(exc if exc.name != "rho" else InvalidParameterError("albedo", exc.message))
     tile = heightfield_tile(h, pitch_um, mat)
-    _simulate_and_write(tile, wi, out, paths, seed, bins, f"heightfield {h.shape[1]}x{h.shape[0]}")
+    _simulate_and_write(tile, wi, out, paths, seed, bins, splits, f"heightfield {h.shape[1]}x{h.shape[0]}")
 
 
-def _simulate_and_write(tile: Any, wi: FloatArray, out: Path, paths: int, seed: int, bins: int, label: str) -> None:
+def _simulate_and_write(tile: Any, wi: FloatArray, out: Path, paths: int, seed: int, bins: int, splits: int,
+                        label: str) -> None:
     from gamut.io.brdf_zarr import write_brdf_table
     from gamut.simulate.bins import HemisphereGrid
     from gamut.simulate.gonio import simulate_brdf
 
-    table = _run(label, lambda cb: simulate_brdf(tile, wi, paths=paths, seed=seed, grid=HemisphereGrid(bins), progress=cb))
+    table = _run(label, lambda cb: simulate_brdf(tile, wi, paths=paths, seed=seed, grid=HemisphereGrid(bins), splits=splits,
+                                                 progress=cb))
     write_brdf_table(out, table)
     typer.echo(json.dumps(_summary(table, out), indent=2))
 
@@ -199,6 +205,7 @@ def domes_command(
     paths: PathsOpt = 1_000_000,
     seed: SeedOpt = 0,
     bins: BinsOpt = 64,
+    splits: SplitsOpt = 16,
 ) -> None:
     """Simulate the BRDF of a PolyJet dome lattice (domes of an NDF at density alpha over the base)."""
     from gamut.dome.build import check_facets
@@ -216,7 +223,7 @@ def domes_command(
         check_facets(n_facets)
     except InvalidParameterError as exc:
         fail_invalid(exc)
-    _check_common(out, paths, seed, bins)
+    _check_common(out, paths, seed, bins, splits)
     wi = _incidences(theta_i_deg, phi_i_deg)
     layer_mm = prof.layer_um / 1000.0 if quantise else None
 
@@ -226,7 +233,7 @@ def domes_command(
 
         return simulate_domes(model, alpha, mats["dome"], mats["base"], wi, facets=n_facets,
                               radius_mm=float(prof.dome.get("radius_mm", 2.0)), layer_mm=layer_mm, paths=paths, seed=seed,
-                              grid=HemisphereGrid(bins), eq1=eq1, progress=cb)
+                              grid=HemisphereGrid(bins), eq1=eq1, splits=splits, progress=cb)
 
     from gamut.io.brdf_zarr import write_brdf_table
 
@@ -286,6 +293,7 @@ def dlp_command(
     paths: PathsOpt = 1_000_000,
     seed: SeedOpt = 0,
     bins: BinsOpt = 64,
+    splits: SplitsOpt = 16,
 ) -> None:
     """Simulate the BRDF of a DLP greyscale pattern as the printer prints it (resin of the dlp profile)."""
     printer, pat, size, _, _ = pattern_from_options(
@@ -293,7 +301,7 @@ def dlp_command(
         lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
     if supersample < 1:
         fail("--supersample", f"must be >= 1, got {supersample}")
-    _check_common(out, paths, seed, bins)
+    _check_common(out, paths, seed, bins, splits)
     wi = _incidences(theta_i_deg, phi_i_deg)
 
     def work(cb: Any) -> Any:
@@ -301,7 +309,7 @@ def dlp_command(
         from gamut.simulate.dlp import simulate_dlp
 
         return simulate_dlp(pat, wi, printer=printer, size_mm=size, supersample=supersample, ground=ground, paths=paths,
-                            seed=seed, grid=HemisphereGrid(bins), progress=cb)
+                            seed=seed, grid=HemisphereGrid(bins), splits=splits, progress=cb)
 
     from gamut.io.brdf_zarr import write_brdf_table
 

@@ -27,7 +27,7 @@ from gamut.dlp.surface import printed_surface
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
 from gamut.simulate.geometry import heightfield_tile
-from gamut.simulate.gonio import Progress, simulate_brdf
+from gamut.simulate.gonio import DEFAULT_SPLITS, Progress, simulate_brdf
 from gamut.simulate.materials import Material
 from gamut.simulate.table import BRDFTable
 
@@ -42,7 +42,7 @@ def resin() -> Material:
 def simulate_dlp(
     pattern: Pattern, wi_dir: FloatArray, *, printer: DLPPrinter | None = None, size_mm: tuple[float, float] = (2.0, 2.0),
     supersample: int = 1, ground: bool = True, material: Material | None = None, paths: int = 1_000_000, seed: int = 0,
-    grid: HemisphereGrid | None = None, progress: Progress | None = None,
+    grid: HemisphereGrid | None = None, progress: Progress | None = None, splits: int = DEFAULT_SPLITS,
 ) -> BRDFTable:
     """Simulate the BRDF table of ``pattern`` as the DLP printer prints it.
 
@@ -62,13 +62,13 @@ def simulate_dlp(
         Include the printer's ground noise.
     material : Material, optional
         Default: the ``dlp`` profile's resin.
-    paths, seed, grid, progress
+    paths, seed, grid, progress, splits
         As :func:`~gamut.simulate.gonio.simulate_brdf`.
     """
     printer = printer or DLPPrinter()
     hf = printed_surface(pattern, printer, size_mm, supersample=supersample, ground=ground)
     tile = heightfield_tile(hf.heights_um, hf.spacing_um, material or resin())
-    table = simulate_brdf(tile, wi_dir, paths=paths, seed=seed, grid=grid, progress=progress)
+    table = simulate_brdf(tile, wi_dir, paths=paths, seed=seed, grid=grid, progress=progress, splits=splits)
     ny, nx = hf.shape
     extra: dict[str, Any] = {
         "printer": "dlp", "pattern": pattern.name, "pattern_params": pattern.params(), "lens": printer.lens,

@@ -14,6 +14,27 @@ power is uniform over the macro-surface), path ``n`` leaving with weight
 ``sqrt((S2_k / N - P_k^2) / (N - 1)) / Omega_perp_k`` with ``S2_k`` the sum
 of ``W_n^2`` in the bin.
 
+Splitting (the default, ``splits = K > 1``). Most light leaves a printed
+surface right after its first scattering event, and that event's exit
+direction is known in distribution: the material at the first hit. Each
+path therefore also draws ``K - 1`` more exit samples at its first hit (no
+rays) and contributes
+
+``Z_n = s_exit + (1/K) sum_{k=0}^{K-1} s_k - s_0``,
+
+where ``s_exit`` is its real exit (weight into its bin), ``s_k`` are the
+first event's samples binned as if nothing occluded them, ``s_0`` being the
+path's own first sample. The ``s_k`` share one distribution, so the last two
+terms cancel in expectation and ``E[Z] = E[s_exit]``: the estimator is
+unbiased (tested against ``K = 1``). For a path that leaves right after its
+first bounce ``s_exit = s_0`` and ``Z`` is the average of ``K`` samples; only
+occluded and multiply scattered paths keep the plain estimator's noise. On
+the benchmark's dome lattice and Lambertian height field, ``K = 16`` costs
+2.2x the time of ``K = 1`` and cuts the variance 13x and 10x (5-7x more
+table per second at equal noise). The standard error then comes from the
+spread of 64 group means (paths ``n = g mod 64``), not from a per-path
+formula.
+
 Determinism. Path ``n`` of incidence ``i`` draws its random numbers from
 PCG32 stream ``n`` seeded by ``(seed, i)``, so a table is a pure function of
 (tile, incidences, paths, seed, bounce and segment limits) and does not
@@ -26,6 +47,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +61,7 @@ from gamut.simulate.table import BRDFTable
 log = logging.getLogger(__name__)
 
 DEFAULT_BATCH = 1 << 20
+DEFAULT_SPLITS = 16
 MAX_THETA_DEG = 89.0
 Progress = Callable[[int, int], None]
 
@@ -75,6 +98,17 @@ def variance(second_moment: FloatArray, mean: FloatArray) -> FloatArray:
     return np.where(v > 1e-12 * second_moment, v, 0.0)
 
 
+GROUPS = 64
+
+
+def _split_sums(b: Any, out: np.ndarray, groups: int, nb: int) -> FloatArray:
+    """Per-(group, bin) sums of the splitting estimator's per-path contributions (see the module notes)."""
+    total: FloatArray = np.bincount(b.key[out], b.weight[out], minlength=groups * nb).astype(np.float64)
+    for key, value in zip(b.split_key, b.split_value, strict=True):
+        total += np.bincount(key, value, minlength=groups * nb)
+    return total
+
+
 def check_paths(paths: int) -> int:
     """Validate a path count (integer >= 1000)."""
     if not (isinstance(paths, int | np.integer) and paths >= 1000):
@@ -92,6 +126,7 @@ def simulate_brdf(
     batch: int = DEFAULT_BATCH,
     max_bounces: int = 100,
     max_segments: int = 4096,
+    splits: int = DEFAULT_SPLITS,
     progress: Progress | None = None,
 ) -> BRDFTable:
     """Simulate the BRDF table of ``tile`` for the incidences ``wi_dir``.
@@ -113,6 +148,11 @@ def simulate_brdf(
     max_bounces, max_segments : int
         Per-path limits; the weight of paths stopped by them is reported as
         ``truncated`` in the attributes (not silently dropped).
+    splits : int
+        ``K``, 1 to 64 (default 16): with ``K > 1`` each path's first
+        scattering event is sampled ``K`` times (no extra rays) and the
+        estimator of the module notes ("Splitting") is used; 1 gives the plain
+        binning estimator.
     progress : callable(done, total), optional
         Called after each batch with paths done and total over all incidences.
 
@@ -127,6 +167,10 @@ def simulate_brdf(
     from gamut.simulate.kernel import SceneKernel
 
     paths = check_paths(paths)
+    if not (isinstance(splits, int | np.integer) and 1 <= splits <= 64):
+        raise InvalidParameterError("splits", f"must be an integer in [1, 64], got {splits!r}")
+    if not (isinstance(max_bounces, int | np.integer) and max_bounces >= 1):
+        raise InvalidParameterError("max_bounces", f"must be an integer >= 1, got {max_bounces!r}")
     if not (isinstance(seed, int | np.integer) and 0 <= seed < 2**63):
         raise InvalidParameterError("seed", f"must be an integer in [0, 2^63), got {seed!r}")
     wi = np.atleast_2d(np.asarray(wi_dir, float))
@@ -145,23 +189,31 @@ def simulate_brdf(
     segments = 0
     t_trace = 0.0
     done = 0
+    groups = min(GROUPS, paths // 100)
     for i, w in enumerate(wi):
         s1 = np.zeros(nb)
         s2 = np.zeros(nb)
+        by_group = np.zeros(groups * nb)
         a1 = a2 = lost = 0.0
         state = stream_seed(int(seed), i)
         for offset in range(0, paths, batch):
             n = min(batch, paths - offset)
             tb = time.perf_counter()
-            b = kernel.trace(w, n, state, offset, paths, bins=grid.n, max_bounces=max_bounces, max_segments=max_segments)
+            b = kernel.trace(w, n, state, offset, paths, bins=grid.n, max_bounces=max_bounces, max_segments=max_segments,
+                             splits=splits, groups=groups)
             t_trace += time.perf_counter() - tb
             segments += b.segments
             out = b.escaped & (b.weight > 0.0)
-            k = b.bin[out]
-            wt = b.weight[out]
-            s1 += np.bincount(k, wt, minlength=nb)
-            s2 += np.bincount(k, wt * wt, minlength=nb)
             per_path = np.where(out, b.weight, 0.0)
+            if splits == 1:
+                k = b.bin[out]
+                wt = b.weight[out]
+                s1 += np.bincount(k, wt, minlength=nb)
+                s2 += np.bincount(k, wt * wt, minlength=nb)
+            else:
+                by_group += _split_sums(b, out, groups, nb)
+                for value in b.split_value:
+                    per_path += value
             a1 += float(per_path.sum())
             a2 += float((per_path**2).sum())
             lost += float(b.weight[~b.escaped].sum())
@@ -169,9 +221,17 @@ def simulate_brdf(
             if progress is not None:
                 progress(done, paths * len(wi))
         omega = grid.projected_solid_angle
-        p = s1 / paths
-        brdf[i] = p / omega
-        stderr[i] = np.sqrt(variance(s2 / paths, p) / (paths - 1)) / omega
+        if splits == 1:
+            p = s1 / paths
+            brdf[i] = p / omega
+            stderr[i] = np.sqrt(variance(s2 / paths, p) / (paths - 1)) / omega
+        else:  # standard error from the spread of the group means (paths n = g mod groups)
+            sizes = np.array([len(range(g, paths, groups)) for g in range(groups)], float)
+            means = by_group.reshape(groups, nb) / sizes[:, None]
+            p = by_group.reshape(groups, nb).sum(axis=0) / paths
+            spread = np.sum(sizes[:, None] * (means - p) ** 2, axis=0) / (paths * (groups - 1))
+            brdf[i] = p / omega
+            stderr[i] = np.sqrt(np.where(spread > 1e-24 * p * p, spread, 0.0)) / omega
         mean = a1 / paths
         albedo_se[i] = np.sqrt(float(variance(np.asarray(a2 / paths), np.asarray(mean))) / (paths - 1))
         truncated[i] = lost / paths
@@ -185,6 +245,7 @@ def simulate_brdf(
         "max_bounces": max_bounces,
         "max_segments": max_segments,
         "segments": segments,
+        "splits": splits,
         "seconds": seconds,
         "seconds_tracing": t_trace,
         "seconds_loading": t_load,

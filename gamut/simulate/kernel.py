@@ -166,7 +166,7 @@ def _gather_material(table: Any, index: Any) -> list[Any]:
 def _trace(
     scene: Any, normals: Any, face_material: Any, table: Any, size: Any, wi: Any,
     seed: Any, offset: Any, n: int, strata: Any, level: Any, max_bounces: Any, max_segments: Any,
-) -> tuple[Any, Any, Any, Any, Any]:
+) -> tuple[Any, ...]:
     lx, ly, ztop = size
     idx = dr.arange(mi.UInt64, n) + offset
     # lane i of a PCG32 array uses (initstate + i, initseq + i): path p = offset + i gets (seed + p, p) whatever the batch
@@ -179,6 +179,13 @@ def _trace(
     bounces = mi.UInt32(0)
     segments = mi.UInt32(0)
     inf = mi.Float(math.inf)
+    # the first scattering event, kept for the splitting estimator (see SceneKernel.trace)
+    first_n = mi.Vector3f(0.0, 0.0, 1.0)
+    first_wi = mi.Vector3f(0.0, 0.0, 1.0)
+    first_wo = mi.Vector3f(0.0, 0.0, -1.0)
+    first_w = mi.Float(0.0)
+    first_mat = mi.UInt32(0)
+    first_hit = mi.Bool(False)
     while active:
         tx = dr.select(d.x > 0, (lx - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, inf))
         ty = dr.select(d.y > 0, (ly - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, inf))
@@ -192,10 +199,18 @@ def _trace(
             p = ray(pi.t)
             nrm = mi.Vector3f(dr.gather(mi.Vector3f, normals, pi.prim_index))
             frame = mi.Frame3f(nrm)
+            mat = dr.gather(mi.UInt32, face_material, pi.prim_index)
+            wi_local = frame.to_local(-d)
             wo, weight, _ = sample_material(
-                _gather_material(table, dr.gather(mi.UInt32, face_material, pi.prim_index)),
-                frame.to_local(-d), rng.next_float32(), rng.next_float32(), rng.next_float32(),
+                _gather_material(table, mat), wi_local, rng.next_float32(), rng.next_float32(), rng.next_float32(),
             )
+            first = bounces == 0
+            first_n = dr.select(first, nrm, first_n)
+            first_wi = dr.select(first, wi_local, first_wi)
+            first_wo = dr.select(first, frame.to_world(wo), first_wo)
+            first_w = dr.select(first, weight, first_w)
+            first_mat = dr.select(first, mat, first_mat)
+            first_hit |= first
             # a path that has made its max_bounces bounces and hits the surface again stops here, truncated
             over = bounces >= max_bounces
             d = dr.select(over, d, frame.to_world(wo))
@@ -216,7 +231,7 @@ def _trace(
                 py = dr.select(wrap_y, dr.select(d.y > 0, 0.0, ly), dr.clip(p.y, 0.0, ly))
                 o = mi.Point3f(px, py, p.z)
         active &= segments < max_segments
-    return d, w, escaped, segments, bounces
+    return d, w, escaped, segments, bounces, first_n, first_wi, first_wo, first_w, first_mat, first_hit
 
 
 MAX_LEVEL = 10
@@ -239,6 +254,15 @@ class Batch:
     ----------
     bin : (n,) int
         Exit bin on the hemisphere grid (meaningful where ``escaped``).
+    key : (n,) int
+        ``(path mod groups) * bins^2 + bin`` of the exit (the splitting estimator's accumulator index).
+    split_key : list of K (n,) int arrays
+        The same for the first scattering event's unoccluded samples:
+        column 0 is the path's own first sample, columns 1.. fresh ones
+        (see :meth:`SceneKernel.trace`); empty without splitting.
+    split_value : list of K (n,) float32 arrays
+        Their contributions to the estimator, ``w / K`` (``w / K - w`` for
+        column 0); 0 below the horizon or where the path hit nothing.
     weight : (n,) float
         Path throughput at exit; 0 for absorbed paths.
     escaped : (n,) bool
@@ -250,6 +274,9 @@ class Batch:
 
     bin: np.ndarray
     weight: np.ndarray
+    key: np.ndarray
+    split_key: list[np.ndarray]
+    split_value: list[np.ndarray]
     escaped: np.ndarray
     segments: int
     bounces: np.ndarray
@@ -293,22 +320,50 @@ class SceneKernel:
         self.n_faces = len(f)
 
     def trace(self, wi: np.ndarray, n: int, seed: int, offset: int, total: int, bins: int = 64, max_bounces: int = 100,
-              max_segments: int = 4096) -> Batch:
+              max_segments: int = 4096, splits: int = 1, groups: int = 1) -> Batch:
         """Trace paths ``offset .. offset + n`` of ``total`` in the stream ``seed`` for incidence ``wi`` (unit, z > 0).
 
-        Exit directions are binned on the ``bins x bins`` hemisphere grid inside the kernel.
+        Exit directions are binned on the ``bins x bins`` hemisphere grid
+        inside the kernel. With ``splits = K > 1`` the first scattering event
+        of each path is also sampled ``K - 1`` more times (no rays: the
+        material alone, from an independent stream), and these samples and
+        the path's own first sample are binned as if nothing occluded them
+        (``split_bin``, ``split_weight``), for the estimator of
+        :func:`gamut.simulate.gonio.simulate_brdf`.
         """
         level, strata = stratification(total)
         wi_dr = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi])
-        d, w, esc, seg, bnc = _trace(
+        nb = dr.opaque(mi.UInt32, bins)
+        d, w, esc, seg, bnc, fn, fwi, fwo, fw, fmat, fhit = _trace(
             self.scene, self.normals, self.face_material, self.table, self.size, wi_dr,
             dr.opaque(mi.UInt64, seed), dr.opaque(mi.UInt64, offset), n, dr.opaque(mi.UInt64, strata),
             dr.opaque(mi.UInt32, level), dr.opaque(mi.UInt32, max_bounces), dr.opaque(mi.UInt32, max_segments),
         )
-        k = _bin_index(d, dr.opaque(mi.UInt32, bins))
-        dr.eval(k, w, esc, seg, bnc)
+        k = _bin_index(d, nb)
+        group = mi.UInt32((dr.arange(mi.UInt64, n) + dr.opaque(mi.UInt64, offset)) % dr.opaque(mi.UInt64, groups))
+        base = group * nb * nb
+        inv_k = 1.0 / splits
+        split_keys, split_values = [], []
+        if splits > 1:
+            split_keys.append(base + _bin_index(fwo, nb))
+            split_values.append(dr.select(fhit & (fwo.z > 0.0), fw * (inv_k - 1.0), 0.0))
+            # an independent stream for the extra samples: (seed', p) for path p, seed' = seed xor a constant
+            rng = mi.PCG32(size=n, initstate=dr.opaque(mi.UInt64, seed ^ 0x5DEECE66D) + dr.opaque(mi.UInt64, offset),
+                           initseq=dr.opaque(mi.UInt64, offset))
+            frame = mi.Frame3f(fn)
+            params = _gather_material(self.table, fmat)
+            for _ in range(splits - 1):
+                wo, weight, _ = sample_material(params, fwi, rng.next_float32(), rng.next_float32(), rng.next_float32())
+                wo_world = frame.to_world(wo)
+                split_keys.append(base + _bin_index(wo_world, nb))
+                split_values.append(dr.select(fhit & (wo_world.z > 0.0), weight * inv_k, 0.0))
+        key = base + k
+        dr.eval(k, key, w, esc, seg, bnc, split_keys, split_values)
         return Batch(
             bin=np.asarray(k, dtype=np.int64), weight=np.asarray(w, dtype=np.float64), escaped=np.asarray(esc, dtype=bool),
+            key=np.asarray(key, dtype=np.int64),
+            split_key=[np.asarray(x) for x in split_keys],
+            split_value=[np.asarray(x) for x in split_values],
             segments=int(np.asarray(seg, dtype=np.int64).sum()), bounces=np.asarray(bnc),
         )
 

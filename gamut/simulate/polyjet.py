@@ -32,7 +32,7 @@ from gamut.ndf import NDF
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
 from gamut.simulate.geometry import check_alpha, dome_lattice_tile
-from gamut.simulate.gonio import Progress, simulate_brdf, stream_seed, variance
+from gamut.simulate.gonio import DEFAULT_SPLITS, Progress, simulate_brdf, stream_seed, variance
 from gamut.simulate.materials import Material
 from gamut.simulate.table import BRDFTable, relative_l1
 
@@ -98,6 +98,7 @@ def simulate_domes(
     ndf: NDF, alpha: float, dome_material: Material, base_material: Material, wi_dir: FloatArray, *,
     facets: int = 1000, radius_mm: float = 2.0, layer_mm: float | None = None, paths: int = 1_000_000, seed: int = 0,
     grid: HemisphereGrid | None = None, eq1: bool = True, progress: Progress | None = None, dome: Dome | None = None,
+    splits: int = DEFAULT_SPLITS,
 ) -> DomeBRDF:
     """Simulate the dome lattice for ``ndf`` at density ``alpha`` (and Eq. 1 beside it).
 
@@ -117,7 +118,7 @@ def simulate_domes(
         Dome footprint radius.
     layer_mm : float, optional [mm]
         Stair-step the domes at this layer thickness (None: smooth facets).
-    paths, seed, grid, progress
+    paths, seed, grid, progress, splits
         As :func:`~gamut.simulate.gonio.simulate_brdf`.
     eq1 : bool
         Also evaluate Eq. 1 (with as many paths).
@@ -127,7 +128,7 @@ def simulate_domes(
     check_alpha(alpha)
     dome = dome or build_dome(ndf, facets, radius_mm, seed=seed)
     tile = dome_lattice_tile(dome, alpha, dome_material, base_material, layer_mm=layer_mm)
-    table = simulate_brdf(tile, wi_dir, paths=paths, seed=seed, grid=grid, progress=progress)
+    table = simulate_brdf(tile, wi_dir, paths=paths, seed=seed, grid=grid, progress=progress, splits=splits)
     grid = table.grid
     if eq1:
         e = eq1_table(dome, alpha, dome_material, base_material, table.wi_dir, paths=paths, seed=seed, grid=grid)

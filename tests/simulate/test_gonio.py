@@ -172,3 +172,23 @@ def test_mitsuba_plugin_renders_the_same_brdf():
         })
         img = np.asarray(mi.render(scene))[..., 0]
         assert img.mean() / wi[2] == pytest.approx(float(mat.eval(wi, wo)), rel=1e-4)
+
+
+def test_splitting_is_unbiased_and_less_noisy():
+    """The first-event splitting estimator agrees with plain binning within error and has a smaller error."""
+    grid = HemisphereGrid(16)
+    tile = heightfield_tile(random_cosine_heightfield(0.4, n=128, k_min=4, k_max=8, seed=3), 1.0,
+                            blinn_phong(0.3, [(0.5, 40.0)]))
+    wi = incidence_directions([40.0])
+    plain = simulate_brdf(tile, wi, paths=400_000, grid=grid, seed=2, splits=1)
+    split = simulate_brdf(tile, wi, paths=400_000, grid=grid, seed=4, splits=16)
+    ok = (plain.brdf_stderr > 0) & (split.brdf_stderr > 0)
+    z = (plain.brdf - split.brdf)[ok] / np.hypot(plain.brdf_stderr, split.brdf_stderr)[ok]
+    assert np.mean(z**2) < 1.3 and np.abs(z).max() < 5.0
+    assert abs(plain.albedo()[0] - split.albedo()[0]) < 4 * np.hypot(plain.albedo_stderr()[0], split.albedo_stderr()[0])
+    lobe = (grid.centres[:, 2] > 0.5) & (plain.brdf[0] > 0)
+    assert np.median(split.brdf_stderr[0, lobe] / plain.brdf_stderr[0, lobe]) < 0.5
+    # the group-mean error is honest: a second seed lands within it
+    again = simulate_brdf(tile, wi, paths=400_000, grid=grid, seed=5, splits=16)
+    z2 = (split.brdf - again.brdf)[ok] / np.hypot(split.brdf_stderr, again.brdf_stderr)[ok]
+    assert 0.6 < np.mean(z2**2) < 1.4
