@@ -30,8 +30,8 @@ unbiased (tested against ``K = 1``). For a path that leaves right after its
 first bounce ``s_exit = s_0`` and ``Z`` is the average of ``K`` samples; only
 occluded and multiply scattered paths keep the plain estimator's noise. On
 the benchmark's dome lattice and Lambertian height field, ``K = 16`` costs
-2.2x the time of ``K = 1`` and cuts the variance 13x and 10x (5-7x more
-table per second at equal noise). The standard error then comes from the
+2.7x and 1.9x the time of ``K = 1`` and cuts the variance 17x and 11x (6x
+and 6x more table per second at equal noise; ``benchmarks/simulate.py``). The standard error then comes from the
 spread of 64 group means (paths ``n = g mod 64``), not from a per-path
 formula.
 
