@@ -50,13 +50,8 @@ from gamut.simulate.mitsuba_bsdf import bsdf_dict
 from gamut.simulate.reference import random_cosine_heightfield
 
 
-def kernel_of(tile):
-    return SceneKernel(tile.vertices, tile.faces, tile.face_material, np.stack([m.parameter_vector() for m in tile.materials]),
-                       tile.period, tile.z_top)
-
-
 def throughput(name, tile, wi, n=1 << 21, repeats=3):
-    k = kernel_of(tile)
+    k = SceneKernel(tile)
     k.trace(wi, 1 << 14, 1, 0, n)  # compile
     k.raycast_ceiling(wi, 1 << 14)
     k.raycast_ceiling(wi, 1 << 14, full=True)

@@ -178,8 +178,7 @@ def simulate_brdf(
         raise InvalidParameterError("wi_dir", "incidences must be unit vectors (n, 3) above the surface (z > 0)")
     grid = grid or HemisphereGrid()
     t0 = time.perf_counter()
-    kernel = SceneKernel(tile.vertices, tile.faces, tile.face_material,
-                         np.stack([m.parameter_vector() for m in tile.materials]), tile.period, tile.z_top)
+    kernel = SceneKernel(tile)
     t_load = time.perf_counter() - t0
     nb = grid.size
     brdf = np.zeros((len(wi), nb))

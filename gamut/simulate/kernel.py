@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from gamut.simulate.backend import load_mitsuba
+from gamut.simulate.geometry import Tile
 
 mi = load_mitsuba()
 import drjit as dr  # noqa: E402  (after the variant is set)
@@ -269,7 +270,6 @@ class Batch:
         The path left the surface (False: absorbed, or truncated with its weight in ``weight``).
     segments : int
         Ray segments cast (intersection queries), the throughput unit.
-    bounces : (n,) int
     """
 
     bin: np.ndarray
@@ -279,7 +279,6 @@ class Batch:
     split_value: list[np.ndarray]
     escaped: np.ndarray
     segments: int
-    bounces: np.ndarray
 
 
 class SceneKernel:
@@ -287,36 +286,26 @@ class SceneKernel:
 
     Parameters
     ----------
-    vertices : (V, 3) float [tile units]
-    faces : (F, 3) int
-        Triangles wound counter-clockwise seen from outside (front faces up).
-    face_material : (F,) int
-        Index into ``materials`` of each face.
-    materials : (M, 9) float
-        :meth:`Material.parameter_vector` rows.
-    period : (Lx, Ly) [tile units]
-    z_top : float [tile units]
-        Above every vertex.
+    tile : Tile
+        The mesh (front faces up, tile units), its per-face material indices,
+        materials, period and top plane.
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_material: np.ndarray, materials: np.ndarray,
-                 period: tuple[float, float], z_top: float) -> None:
-        v = np.ascontiguousarray(vertices, dtype=np.float32)
-        f = np.ascontiguousarray(faces, dtype=np.uint32)
+    def __init__(self, tile: Tile) -> None:
+        v = np.ascontiguousarray(tile.vertices, dtype=np.float32)
+        f = np.ascontiguousarray(tile.faces, dtype=np.uint32)
         mesh = mi.Mesh("tile", len(v), len(f), has_vertex_normals=False, has_vertex_texcoords=False)
         params = mi.traverse(mesh)
         params["vertex_positions"] = mi.Float(v.ravel())
         params["faces"] = mi.UInt32(f.ravel())
         params.update()
         self.scene = mi.load_dict({"type": "scene", "tile": mesh})
-        a = vertices[faces[:, 1]] - vertices[faces[:, 0]]
-        b = vertices[faces[:, 2]] - vertices[faces[:, 0]]
-        nrm = np.cross(a, b)
-        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+        nrm = tile.face_normals()
         self.normals = mi.Vector3f(*[mi.Float(np.ascontiguousarray(nrm[:, k], dtype=np.float32)) for k in range(3)])
-        self.face_material = mi.UInt32(np.ascontiguousarray(face_material, dtype=np.uint32))
+        self.face_material = mi.UInt32(np.ascontiguousarray(tile.face_material, dtype=np.uint32))
+        materials = np.stack([m.parameter_vector() for m in tile.materials])
         self.table = mi.Float(np.ascontiguousarray(materials, dtype=np.float32).ravel())
-        self.size = [dr.opaque(mi.Float, float(v)) for v in (period[0], period[1], z_top)]
+        self.size = [dr.opaque(mi.Float, float(v)) for v in (*tile.period, tile.z_top)]
         self.n_faces = len(f)
 
     def trace(self, wi: np.ndarray, n: int, seed: int, offset: int, total: int, bins: int = 64, max_bounces: int = 100,
@@ -334,7 +323,7 @@ class SceneKernel:
         level, strata = stratification(total)
         wi_dr = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi])
         nb = dr.opaque(mi.UInt32, bins)
-        d, w, esc, seg, bnc, fn, fwi, fwo, fw, fmat, fhit = _trace(
+        d, w, esc, seg, _bounces, fn, fwi, fwo, fw, fmat, fhit = _trace(
             self.scene, self.normals, self.face_material, self.table, self.size, wi_dr,
             dr.opaque(mi.UInt64, seed), dr.opaque(mi.UInt64, offset), n, dr.opaque(mi.UInt64, strata),
             dr.opaque(mi.UInt32, level), dr.opaque(mi.UInt32, max_bounces), dr.opaque(mi.UInt32, max_segments),
@@ -358,13 +347,13 @@ class SceneKernel:
                 split_keys.append(base + _bin_index(wo_world, nb))
                 split_values.append(dr.select(fhit & (wo_world.z > 0.0), weight * inv_k, 0.0))
         key = base + k
-        dr.eval(k, key, w, esc, seg, bnc, split_keys, split_values)
+        dr.eval(k, key, w, esc, seg, split_keys, split_values)
         return Batch(
             bin=np.asarray(k, dtype=np.int64), weight=np.asarray(w, dtype=np.float64), escaped=np.asarray(esc, dtype=bool),
             key=np.asarray(key, dtype=np.int64),
             split_key=[np.asarray(x) for x in split_keys],
             split_value=[np.asarray(x) for x in split_values],
-            segments=int(np.asarray(seg, dtype=np.int64).sum()), bounces=np.asarray(bnc),
+            segments=int(np.asarray(seg, dtype=np.int64).sum()),
         )
 
     def raycast_ceiling(self, wi: np.ndarray, n: int, seed: int = 0, full: bool = False) -> float:

@@ -8,16 +8,15 @@
   own ``BSDF.eval``;
 * :func:`random_cosine_heightfield`: a periodic surface with Gaussian slope
   statistics of a chosen Beckmann roughness, as a sum of random cosines
-  (Heitz's construction of a Gaussian random process [Heitz2015]_), the
+  (a Gaussian random process, as in [Heitz2014]_), the
   microgeometry whose mirror BRDF is the Beckmann microfacet BRDF.
 
 References
 ----------
-.. [Heitz2015] E. Heitz, J. Dupuy, C. Crassin, C. Dachsbacher, "The
-   SGGX microflake distribution" / Heitz 2014 "Understanding the
-   masking-shadowing function in microfacet-based BRDFs", JCGT 3(2): a
-   Gaussian height process realised by a sum of random-phase cosines has
-   Beckmann slopes and Smith masking.
+.. [Heitz2014] E. Heitz, "Understanding the masking-shadowing function in
+   microfacet-based BRDFs", JCGT 3(2), 2014: a Gaussian height process (here
+   a sum of random-phase cosines) has Beckmann slopes, and Smith masking is
+   exact for it.
 """
 
 from __future__ import annotations
