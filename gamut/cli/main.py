@@ -4,11 +4,16 @@ Commands: ``gamut dome`` (one dome), ``gamut simulate heightfield|domes`` and
 ``gamut fit`` (BRDF tables), ``gamut dlp`` (DLP patterns and layers), ``gamut
 demo`` (the main job until the matching service exists). Usage errors print one line naming the option and
 exit with status 2.
+
+Packages above gamut add command groups through the ``gamut.cli`` entry
+point group (``gamut sweep`` comes from ``workers.cli``), so gamut imports
+neither workers nor api (DESIGN section 2).
 """
 
 from __future__ import annotations
 
 import logging
+from importlib.metadata import entry_points
 
 import typer
 
@@ -31,6 +36,8 @@ app.command("demo")(demo_command)
 app.add_typer(dlp_app, name="dlp")
 app.add_typer(simulate_app, name="simulate")
 app.command("fit")(fit_command)
+for _ep in entry_points(group="gamut.cli"):
+    app.add_typer(_ep.load(), name=_ep.name)
 
 
 def _print_version(value: bool) -> None:

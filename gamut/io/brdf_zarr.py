@@ -49,8 +49,8 @@ def _json_safe(x: Any) -> Any:
     return json.loads(json.dumps(x, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
 
 
-def consolidate(store: str) -> None:
-    """Consolidate a Zarr v3 group's metadata (what ``xarray.open_zarr`` reads first).
+def consolidate(store: Any) -> None:
+    """Consolidate a Zarr v3 group's metadata (a path or a zarr store; what ``xarray.open_zarr`` reads first).
 
     Zarr warns that consolidated metadata is not yet part of the v3
     specification; xarray and zarr-python both read it, and without it

@@ -155,13 +155,19 @@ def lattice_cell(dome: Dome, alpha: float) -> tuple[float, float]:
     """Cell size ``(Lx, Ly)`` [mm] of the two-dome rectangular cell of the hex lattice at density ``alpha``."""
     check_alpha(alpha)
     ax, ay = dome.footprint_extent_mm
+    alpha = min(alpha, ALPHA_MAX)
     d = np.sqrt(2.0 * dome.footprint_area_mm2 / (alpha * np.sqrt(3.0) * ax * ay))
     return float(d * ax), float(d * np.sqrt(3.0) * ay)
 
 
+ALPHA_LIMIT = 0.9069
+"""The largest density accepted: ALPHA_MAX rounded up at the 4th decimal, as the papers print it; a density
+between ALPHA_MAX and it is built at ALPHA_MAX (3.4e-5 relative, far below any simulation's noise)."""
+
+
 def check_alpha(alpha: float) -> None:
-    """Raise unless ``0 < alpha <= pi / (2 sqrt 3)``."""
-    if not (np.isfinite(alpha) and 0.0 < alpha <= ALPHA_MAX + 1e-12):
+    """Raise unless ``0 < alpha <= 0.9069`` (pi / (2 sqrt 3), rounded up at the 4th decimal: :data:`ALPHA_LIMIT`)."""
+    if not (np.isfinite(alpha) and 0.0 < alpha <= ALPHA_LIMIT):
         raise InvalidParameterError("alpha", f"must be in (0, {ALPHA_MAX:.4f}] (hexagonal circle packing), got {alpha!r}")
 
 

@@ -1,0 +1,236 @@
+"""``gamut sweep run|status|resume|list``: distributed sweeps on the command line.
+
+The ``gamut`` console script finds this app through the ``gamut.cli`` entry
+point (gamut itself imports neither workers nor api). Bad input -- a spec
+field, a store that holds data, a catalog URL that does not parse, an
+unknown sweep -- exits 2 with ``error: FIELD: message`` before anything is
+written. Runtime failures (a scheduler that cannot be reached, Mitsuba that
+cannot load) exit 1; a sweep that ends with failed units exits 1 after
+printing its summary, and ``gamut sweep resume ID`` retries them.
+
+Defaults come from the environment: ``GAMUT_DB_URL`` (else
+``sqlite:///gamut.db``), ``GAMUT_STORE`` (else ``<spec name>.zarr``) and
+``DASK_SCHEDULER_ADDRESS`` (else an embedded LocalCluster).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, NoReturn
+
+import typer
+
+from gamut.errors import BackendError, InvalidParameterError
+
+sweep_app = typer.Typer(help="Distributed sweeps of the gamut into Zarr, recorded in the catalog.", no_args_is_help=True)
+
+DEFAULT_DB = "sqlite:///gamut.db"
+DbOpt = Annotated[str | None, typer.Option("--db", help="Catalog URL (SQLAlchemy; env GAMUT_DB_URL, default sqlite:///gamut.db).")]
+SchedulerOpt = Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler, tcp://HOST:8786 (env DASK_SCHEDULER_ADDRESS; "
+                                                                      "default: an embedded LocalCluster).")]
+WorkersOpt = Annotated[int | None, typer.Option("--workers", help="Workers of the embedded LocalCluster (default: one per core).")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
+
+
+def _fail(field: str, message: str, code: int = 2) -> NoReturn:
+    typer.echo(f"error: {field}: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _db(db: str | None) -> str:
+    return db or os.environ.get("GAMUT_DB_URL") or DEFAULT_DB
+
+
+def _require_workers_extra() -> None:
+    """Exit 1 with the install command if the workers extra is missing; keep Dask's INFO logs out unless ``-v``."""
+    import logging
+
+    missing = [m for m in ("distributed", "zarr", "sqlalchemy", "alembic", "yaml") if importlib.util.find_spec(m) is None]
+    if missing:
+        _fail("gamut sweep", f"needs {', '.join(missing)}: pip install 'gamut[workers]'", 1)
+    if logging.getLogger().getEffectiveLevel() > logging.INFO:
+        import distributed  # noqa: F401  (sets up its loggers, which we then quieten)
+
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+
+
+def _open_catalog(url: str) -> Any:
+    from api.catalog import Catalog, CatalogError
+
+    try:
+        return Catalog(url)
+    except CatalogError as exc:
+        _fail("--db", str(exc))
+
+
+def _with_progress(label: str, work: Callable[[Any], Any]) -> Any:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    console = Console(stderr=True)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("units"), TimeElapsedColumn(),
+               TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
+        task = bar.add_task(label, total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        return work(progress)
+
+
+def _run_and_report(work: Callable[[Any], Any], label: str) -> None:
+    from api.catalog import CatalogError, NotFoundError
+    from workers.driver import SweepError
+    from workers.spec import SpecError
+    from workers.store import StoreError
+
+    try:
+        outcome = _with_progress(label, work)
+    except SpecError as exc:
+        _fail(exc.name, exc.message)
+    except StoreError as exc:
+        _fail("--store", str(exc))
+    except NotFoundError as exc:
+        _fail("ID", str(exc))
+    except CatalogError as exc:
+        _fail("--db", str(exc))
+    except (SweepError, BackendError) as exc:
+        _fail("sweep", str(exc), 1)
+    typer.echo(json.dumps(outcome.summary(), indent=2))
+    if outcome.failed:
+        typer.echo(f"{len(outcome.failed)} units failed: `gamut sweep status {outcome.sweep_id}` shows their errors, "
+                   f"`gamut sweep resume {outcome.sweep_id}` retries them", err=True)
+        raise typer.Exit(1)
+
+
+@sweep_app.command("run")
+def run_command(
+    spec_file: Annotated[Path | None, typer.Argument(help="Sweep spec (YAML).", show_default=False)] = None,
+    preset: Annotated[str | None, typer.Option("--preset", help="A shipped spec instead of a file: small or default.")] = None,
+    store: Annotated[str | None, typer.Option("--store", help="Zarr store: a new folder or an s3:// URL "
+                                                             "(env GAMUT_STORE; default <name>.zarr).")] = None,
+    db: DbOpt = None,
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+) -> None:
+    """Run a new sweep: validate, record, simulate every unit on Dask, write the store."""
+    _require_workers_extra()
+    from workers.driver import run_sweep
+    from workers.spec import SpecError, load_preset, load_spec
+
+    if (spec_file is None) == (preset is None):
+        _fail("SPEC", "give a spec file or --preset NAME (not both)")
+    if workers is not None and workers < 1:
+        _fail("--workers", f"must be >= 1, got {workers}")
+    try:
+        spec = load_preset(preset) if preset is not None else load_spec(spec_file)  # type: ignore[arg-type]
+    except SpecError as exc:
+        _fail("--preset" if exc.name == "preset" else f"{spec_file}: {exc.name}", exc.message)
+    location = store or os.environ.get("GAMUT_STORE") or f"{spec.name}.zarr"
+    url = _db(db)
+    _open_catalog(url).dispose()  # a bad URL is refused before anything is written
+    _run_and_report(lambda progress: run_sweep(spec, store=location, db_url=url, scheduler=scheduler, workers=workers,
+                                               progress=progress), f"sweep {spec.name}")
+
+
+@sweep_app.command("resume")
+def resume_command(
+    sweep_id: Annotated[int, typer.Argument(metavar="ID", help="The sweep to resume.")],
+    db: DbOpt = None,
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+) -> None:
+    """Compute the units of a sweep that are not recorded as done (after a crash, an interrupt or failures)."""
+    _require_workers_extra()
+    from workers.driver import resume_sweep
+
+    if workers is not None and workers < 1:
+        _fail("--workers", f"must be >= 1, got {workers}")
+    url = _db(db)
+    _open_catalog(url).dispose()
+    _run_and_report(lambda progress: resume_sweep(sweep_id, db_url=url, scheduler=scheduler, workers=workers,
+                                                  progress=progress), f"resume {sweep_id}")
+
+
+def _record_dict(r: Any, shards: list[Any] | None = None) -> dict[str, Any]:
+    d = {
+        "id": r.id, "name": r.name, "status": r.status, "store": r.store_url, "spec_hash": r.spec_hash, "seed": r.seed,
+        "profiles": r.profiles, "driver": r.driver, "error": r.error, "units": r.counts, "units_total": r.total_shards,
+        "tables": r.tables, "tables_done": r.tables_done, "task_seconds": round(r.seconds, 3),
+        "created_at": r.created_at.isoformat(), "started_at": r.started_at.isoformat() if r.started_at else None,
+        "finished_at": r.finished_at.isoformat() if r.finished_at else None,
+    }
+    if shards is not None:
+        d["failed"] = [{"family": s.family, "index": s.index, "attempts": s.attempts, "error": s.error}
+                       for s in shards if s.status == "failed"]
+    return d
+
+
+@sweep_app.command("status")
+def status_command(
+    sweep_id: Annotated[int, typer.Argument(metavar="ID", help="The sweep.")],
+    db: DbOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Show a sweep's state: units by status, tables done, failed units with their errors."""
+    _require_workers_extra()
+    from rich.console import Console
+    from rich.table import Table
+
+    from api.catalog import NotFoundError
+
+    catalog = _open_catalog(_db(db))
+    try:
+        try:
+            record = catalog.get_sweep(sweep_id)
+        except NotFoundError as exc:
+            _fail("ID", str(exc))
+        shards = catalog.shards(sweep_id)
+    finally:
+        catalog.dispose()
+    d = _record_dict(record, shards)
+    if as_json:
+        typer.echo(json.dumps(d, indent=2))
+        return
+    console = Console()
+    console.print(f"sweep {d['id']} [bold]{d['name']}[/bold]: {d['status']}  store {d['store']}")
+    console.print(f"tables {d['tables_done']}/{d['tables']}  units " + ", ".join(f"{k} {v}" for k, v in d["units"].items()))
+    families = Table("family", "done", "failed", "pending/running", "tables")
+    for fam in sorted({s.family for s in shards}):
+        rows = [s for s in shards if s.family == fam]
+        families.add_row(fam, str(sum(s.status == "done" for s in rows)), str(sum(s.status == "failed" for s in rows)),
+                         str(sum(s.status in ("pending", "running") for s in rows)), str(sum(s.tables for s in rows)))
+    console.print(families)
+    for f in d["failed"]:
+        console.print(f"failed {f['family']}/{f['index']} (attempts {f['attempts']}): {f['error']}", markup=False)
+
+
+@sweep_app.command("list")
+def list_command(db: DbOpt = None, as_json: JsonOpt = False) -> None:
+    """List the sweeps in the catalog, newest first."""
+    _require_workers_extra()
+    from rich.console import Console
+    from rich.table import Table
+
+    catalog = _open_catalog(_db(db))
+    try:
+        records = [_record_dict(r) for r in catalog.list_sweeps()]
+    finally:
+        catalog.dispose()
+    if as_json:
+        typer.echo(json.dumps(records, indent=2))
+        return
+    table = Table("id", "name", "status", "tables", "units done/failed/total", "store", "created")
+    for r in records:
+        u = r["units"]
+        table.add_row(str(r["id"]), r["name"], r["status"], f"{r['tables_done']}/{r['tables']}",
+                      f"{u.get('done', 0)}/{u.get('failed', 0)}/{r['units_total']}", r["store"], r["created_at"][:19])
+    Console().print(table)
+
+
+__all__ = ["InvalidParameterError", "sweep_app"]

@@ -1,0 +1,225 @@
+"""The gamut store: one Zarr v3 group per sweep, at a local path or an ``s3://`` URL (DESIGN section 7).
+
+======================================  ====================================  ===========================
+array                                   dimensions                            contents
+======================================  ====================================  ===========================
+``<family>``                            (axes..., wi or wi_aniso, wo)         bin-average BRDF [1/sr]
+``<family>_stderr``                     same                                  its standard error [1/sr]
+``m``, ``alpha``, ``A``, ...            (axis)                                axis values (units in attrs)
+``wi_dir`` / ``wi_aniso_dir``           (wi, xyz) / (wi_aniso, xyz)           incident unit vectors
+``theta_i_deg``, ``phi_i_deg``          (wi)                                  incidence angles [deg]
+``theta_i_aniso_deg``, ``phi_i_aniso_deg``  (wi_aniso)                        incidence angles [deg]
+``wo_dir``                              (wo, xyz)                             exit bin centres
+``wo_solid_angle``                      (wo)                                  bin solid angles [sr]
+``wo_projected_solid_angle``            (wo)                                  int_bin cos theta d omega [sr]
+======================================  ====================================  ===========================
+
+The BRDF arrays are float32 (a Monte Carlo table's relative error is 1e-3
+or more, float32 resolves 1e-7), Blosc-zstd with byte shuffle, one table
+per chunk, ``shard`` tables per shard; tables not computed yet read as NaN
+(the fill value), never as a black BRDF. Group attributes: ``format =
+"gamut.gamut/1"``, the canonical spec and its hash, the code version.
+
+The client creates every array before any task runs; tasks open their
+array without consolidated metadata and write whole shards; the metadata is
+consolidated once at the end. A local store's writes go through a
+``*.partial`` file renamed into place (zarr's LocalStore), so a killed
+writer can leave such files behind: :func:`remove_partials` deletes them
+before a resume. Object stores replace whole objects and leave nothing.
+
+``s3://`` URLs go through fsspec (s3fs); the endpoint of an S3-compatible
+store is ``GAMUT_S3_ENDPOINT_URL`` (credentials as usual for boto:
+``AWS_ACCESS_KEY_ID``, ``AWS_SECRET_ACCESS_KEY``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gamut import __version__
+from gamut.errors import GamutError
+from workers.layout import (
+    WI,
+    WI_ANISO,
+    array_shape,
+    chunk_shape,
+    incidence_angles,
+    incidence_dirs,
+    shard_shape,
+    wi_dimension,
+)
+from workers.spec import FAMILIES, BASE_ALBEDO, SweepSpec
+
+FORMAT = "gamut.gamut/1"
+_URL = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*://")
+
+
+class StoreError(GamutError):
+    """The gamut store cannot be opened, or holds something else."""
+
+
+def is_url(location: str) -> bool:
+    """Whether ``location`` is a URL (``s3://...``) rather than a local path (``file://`` counts as local)."""
+    return bool(_URL.match(location)) and not location.startswith("file://")
+
+
+def local_path(location: str) -> Path:
+    """The folder of a local store."""
+    return Path(location.removeprefix("file://"))
+
+
+def storage_options() -> dict[str, Any]:
+    """fsspec options for object stores: the S3 endpoint from ``GAMUT_S3_ENDPOINT_URL``."""
+    endpoint = os.environ.get("GAMUT_S3_ENDPOINT_URL")
+    return {"client_kwargs": {"endpoint_url": endpoint}} if endpoint else {}
+
+
+def open_store(location: str, *, read_only: bool = False) -> Any:
+    """Return the zarr store for a local path or a URL."""
+    from zarr.storage import FsspecStore, LocalStore
+
+    if is_url(location):
+        try:
+            return FsspecStore.from_url(location, storage_options=storage_options(), read_only=read_only)
+        except (ImportError, ValueError) as exc:
+            raise StoreError(f"cannot open {location}: {exc} (s3:// needs pip install 'gamut[s3]')") from exc
+    path = local_path(location)
+    if not read_only:
+        path.mkdir(parents=True, exist_ok=True)
+    return LocalStore(path, read_only=read_only)
+
+
+def store_attrs(location: str) -> dict[str, Any] | None:
+    """The group attributes of the store at ``location``, or None where there is no Zarr group."""
+    import zarr
+
+    if not is_url(location):
+        path = local_path(location)
+        if not (path / "zarr.json").is_file():
+            return None
+    try:
+        group = zarr.open_group(open_store(location, read_only=True), mode="r", use_consolidated=False)
+    except (FileNotFoundError, KeyError, ValueError):
+        return None
+    return dict(group.attrs)
+
+
+def check_new_store(location: str) -> None:
+    """Refuse a location that holds anything (a store is never overwritten: that would lose data).
+
+    Raises
+    ------
+    StoreError
+        Naming what is there and what to do.
+    """
+    attrs = store_attrs(location)
+    if attrs is not None:
+        sweep = attrs.get("sweep_id")
+        hint = f"; resume it with gamut sweep resume {sweep}" if attrs.get("format") == FORMAT and sweep else ""
+        raise StoreError(f"{location} already holds a Zarr group{hint}; choose another --store")
+    if not is_url(location):
+        path = local_path(location)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise StoreError(f"{location} exists and is not empty; choose another --store")
+        parent = path.parent if str(path.parent) else Path(".")
+        if not parent.is_dir():
+            raise StoreError(f"folder {parent} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise StoreError(f"folder {parent} is not writable")
+
+
+def _coord(group: Any, name: str, values: np.ndarray, dims: list[str], attrs: dict[str, Any]) -> None:
+    a = group.create_array(name, shape=values.shape, dtype=values.dtype, chunks=values.shape, dimension_names=dims,
+                           overwrite=True)
+    a[...] = values
+    a.attrs.update(attrs)
+
+
+def create_gamut(location: str, spec: SweepSpec, sweep_id: int) -> None:
+    """Create the group, its coordinates and the (empty) family arrays; nothing is consolidated yet."""
+    import zarr
+    from zarr.codecs import BloscCodec
+
+    from gamut.simulate.bins import HemisphereGrid
+
+    group = zarr.open_group(open_store(location), mode="a", zarr_format=3, use_consolidated=False)
+    grid = HemisphereGrid(spec.bins)
+    dims_used = {wi_dimension(f) for f in spec.families}
+    for dim in (WI, WI_ANISO):
+        if dim not in dims_used:
+            continue
+        theta, phi = incidence_angles(spec, dim)
+        suffix = "" if dim == WI else "_aniso"
+        _coord(group, f"{dim}_dir", incidence_dirs(spec, dim), [dim, "xyz"],
+               {"units": "1", "long_name": "incident direction (toward the light), local frame"})
+        _coord(group, f"theta_i{suffix}_deg", theta, [dim], {"units": "degree"})
+        _coord(group, f"phi_i{suffix}_deg", phi, [dim], {"units": "degree"})
+    _coord(group, "wo_dir", grid.centres, ["wo", "xyz"], {"units": "1", "long_name": "exit bin centre, local frame"})
+    _coord(group, "wo_solid_angle", np.full(grid.size, grid.solid_angle), ["wo"], {"units": "sr"})
+    _coord(group, "wo_projected_solid_angle", grid.projected_solid_angle, ["wo"], {"units": "sr"})
+    units = {a.name: a.unit for f in FAMILIES.values() for a in f.axes} | {BASE_ALBEDO.name: BASE_ALBEDO.unit}
+    for fam in spec.families:
+        for axis, values in fam.axes:
+            if axis not in group:
+                dtype = bool if axis == "ground" else np.float64
+                _coord(group, axis, np.asarray(values, dtype=dtype), [axis], {"units": units[axis]})
+    compressor = BloscCodec(cname="zstd", clevel=5, shuffle="shuffle", typesize=4)
+    for fam in spec.families:
+        dim = wi_dimension(fam)
+        suffix = "" if dim == WI else "_aniso"
+        dims = [a for a, _ in fam.axes] + [dim, "wo"]
+        for name, long in ((fam.name, "cosine-weighted bin-average BRDF"), (f"{fam.name}_stderr", "standard error")):
+            a = group.create_array(name, shape=array_shape(spec, fam), dtype="float32", chunks=chunk_shape(spec, fam),
+                                   shards=shard_shape(spec, fam), compressors=[compressor], fill_value=np.nan,
+                                   dimension_names=dims, overwrite=True)
+            a.attrs.update({"units": "1/sr", "long_name": long, "printer": fam.definition.printer,
+                            "profile": spec.profiles[fam.definition.printer],
+                            "coordinates": f"theta_i{suffix}_deg phi_i{suffix}_deg"})
+    group.attrs.update({"format": FORMAT, "name": spec.name, "sweep_id": sweep_id, "spec": spec.to_dict(),
+                        "spec_hash": spec.spec_hash, "code_version": __version__, "bins": spec.bins,
+                        "bin_average": "cosine-weighted (power through the bin / projected solid angle)"})
+
+
+def write_block(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...], brdf: np.ndarray,
+                stderr: np.ndarray) -> int:
+    """Write a block of whole shards of ``family``'s arrays; return the bytes the block holds uncompressed."""
+    import zarr
+
+    region = tuple(slice(a, b) for a, b in zip(start, stop, strict=True))
+    store = open_store(location)
+    for name, values in ((family, brdf), (f"{family}_stderr", stderr)):
+        arr = zarr.open_array(store, path=name, mode="r+")
+        arr[region] = np.asarray(values, dtype=np.float32)
+    return int(brdf.size * 4 * 2)
+
+
+def consolidate_store(location: str) -> None:
+    """Consolidate the group's metadata (what ``xarray.open_zarr`` reads first)."""
+    from gamut.io.brdf_zarr import consolidate
+
+    consolidate(open_store(location))
+
+
+def remove_partials(location: str) -> int:
+    """Delete the ``*.partial`` files a killed writer left in a local store; return how many."""
+    if is_url(location):
+        return 0
+    n = 0
+    for p in local_path(location).rglob("*.partial"):
+        p.unlink(missing_ok=True)
+        n += 1
+    return n
+
+
+def stored_bytes(location: str, family: str | None = None) -> int:
+    """Bytes on disk of a local store (or of one family's two arrays); 0 for URLs."""
+    if is_url(location):
+        return 0
+    root = local_path(location)
+    paths = [root / family, root / f"{family}_stderr"] if family else [root]
+    return sum(f.stat().st_size for p in paths for f in p.rglob("*") if f.is_file())

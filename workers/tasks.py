@@ -1,0 +1,187 @@
+"""The work of one Dask task: simulate the tables of a :class:`~workers.layout.WorkUnit` and write its shards.
+
+:func:`run_unit` is what the driver submits. It is idempotent (the same
+unit gives the same bytes, :mod:`workers.layout` on seeds), computes every
+table of the unit, then writes the unit's block of the two arrays in one
+assignment, whole shards only: a task killed before the write leaves its
+shards as they were, one killed during it leaves at most ``*.partial``
+files (removed on resume) and, on a local store, shard files that are each
+either old or new.
+
+Per family, a table is:
+
+* ``polyjet_isotropic`` / ``polyjet_anisotropic``: the dome for the NDF
+  (Blinn-Phong ``m``, or Ashikhmin-Shirley ``nu``, ``nv``), built once per
+  unit and NDF, tiled at density ``alpha`` with the polyjet profile's
+  materials (:func:`gamut.simulate.polyjet.simulate_domes`, without Eq. 1);
+* ``dlp_noise`` / ``dlp_sinusoid`` / ``dlp_ridges``: the pattern printed by
+  the dlp profile's printer and simulated with its resin
+  (:func:`gamut.simulate.dlp.simulate_dlp`); ridge inclinations are given
+  in degrees in the spec, in radians to the pattern.
+
+Fault injection (for tests and failure drills): ``GAMUT_FAULT_UNITS`` holds
+comma-separated ``family/index`` entries; such a unit raises
+:class:`InjectedFault` (``family/index:kill``: its worker process exits at
+once, as if killed). It is read in the worker's environment.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gamut.errors import GamutError
+from workers.layout import WorkUnit, dome_seed, incidence_dirs, table_params, table_seed, wi_dimension
+from workers.spec import FamilySpec, SweepSpec
+
+log = logging.getLogger(__name__)
+FAULT_ENV = "GAMUT_FAULT_UNITS"
+
+
+class InjectedFault(GamutError):
+    """Raised by a unit named in ``GAMUT_FAULT_UNITS``."""
+
+
+@dataclass(frozen=True)
+class UnitResult:
+    """What a finished task reports to the driver.
+
+    Attributes
+    ----------
+    family : str
+    index : int
+    tables : int
+    seconds : float [s]
+        Wall time of the task on its worker (simulation and write).
+    seconds_writing : float [s]
+    worker : str or None
+        The Dask worker's address.
+    bytes_raw : int
+        Uncompressed bytes written (both arrays).
+    """
+
+    family: str
+    index: int
+    tables: int
+    seconds: float
+    seconds_writing: float
+    worker: str | None
+    bytes_raw: int
+
+
+def _worker_name() -> str | None:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return None
+
+
+def _inject_fault(unit: WorkUnit) -> None:
+    for entry in filter(None, (e.strip() for e in os.environ.get(FAULT_ENV, "").split(","))):
+        target, _, mode = entry.partition(":")
+        if target == f"{unit.family}/{unit.index}":
+            if mode == "kill":
+                log.error("fault injection: killing this worker process in unit %s", target)
+                os._exit(70)
+            raise InjectedFault(f"injected fault in unit {target} ({FAULT_ENV})")
+
+
+class TableSimulator:
+    """Simulates single tables of one family of a spec, caching what tables of a unit share (domes)."""
+
+    def __init__(self, spec: SweepSpec, family: FamilySpec) -> None:
+        from gamut.profiles import load_profile
+        from gamut.simulate.bins import HemisphereGrid
+
+        self.spec = spec
+        self.family = family
+        self.grid = HemisphereGrid(spec.bins)
+        self.wi = incidence_dirs(spec, wi_dimension(family))
+        self.profile = load_profile(spec.profiles[family.definition.printer])
+        self._domes: dict[tuple[float, ...], Any] = {}
+
+    def table(self, params: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(brdf, stderr)`` (n_wi, n_wo) [1/sr] of the table at axis values ``params``."""
+        seed = table_seed(self.spec.seed, self.family.name, params)
+        common = {"paths": self.spec.paths, "seed": seed, "grid": self.grid, "splits": self.spec.splits}
+        if self.family.definition.printer == "polyjet":
+            table = self._dome_table(params, common)
+        else:
+            table = self._dlp_table(params, common)
+        return table.brdf, table.brdf_stderr
+
+    def _dome_table(self, params: dict[str, Any], common: dict[str, Any]) -> Any:
+        from gamut.dome.build import build_dome
+        from gamut.ndf import make_ndf
+        from gamut.simulate.polyjet import simulate_domes
+
+        if self.family.name == "polyjet_isotropic":
+            ndf_params = {"m": params["m"]}
+            ndf = make_ndf("blinn-phong", m=params["m"])
+        else:
+            ndf_params = {"nu": params["nu"], "nv": params["nv"]}
+            ndf = make_ndf("ashikhmin-shirley", nu=params["nu"], nv=params["nv"])
+        facets, radius = int(self.spec.dome["facets"]), float(self.spec.dome["radius_mm"])
+        key = tuple(ndf_params.values())
+        if key not in self._domes:
+            self._domes[key] = build_dome(ndf, facets, radius, seed=dome_seed(self.spec.seed, self.family.name, ndf_params))
+        mats = self.profile.materials(base_albedo=params.get("base_albedo"))
+        layer_mm = self.profile.layer_um / 1000.0 if self.spec.dome["quantise"] else None
+        result = simulate_domes(ndf, params["alpha"], mats["dome"], mats["base"], self.wi, facets=facets, radius_mm=radius,
+                                layer_mm=layer_mm, eq1=False, dome=self._domes[key], **common)
+        return result.table
+
+    def _dlp_table(self, params: dict[str, Any], common: dict[str, Any]) -> Any:
+        from gamut.dlp.patterns import make_pattern
+        from gamut.dlp.printer import DLPPrinter
+        from gamut.simulate.dlp import simulate_dlp
+
+        printer = DLPPrinter(lens=self.spec.dlp["lens"])
+        ground = True
+        if self.family.name == "dlp_noise":
+            pattern = make_pattern("noise", amplitude=params["A"], frequency=params["B"])
+            ground = bool(params["ground"])
+        elif self.family.name == "dlp_sinusoid":
+            pattern = make_pattern("sinusoid", lambda_u_um=params["lambda_u_um"], lambda_v_um=params["lambda_v_um"])
+        else:
+            pattern = make_pattern("ridges", pitch_um=params["pitch_um"], inclination=math.radians(params["inclination_deg"]),
+                                   tau_um=printer.tau_um, top=printer.reachable_fraction)
+        size = self.spec.dlp["size_mm"]
+        return simulate_dlp(pattern, self.wi, printer=printer, size_mm=(size[0], size[1]),
+                            supersample=int(self.spec.dlp["supersample"]), ground=ground,
+                            material=self.profile.materials()["resin"], **common)
+
+
+def compute_unit(spec: SweepSpec, unit: WorkUnit) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate every table of ``unit``; return its block ``(brdf, stderr)`` of shape ``(*unit.shape, n_wi, n_wo)``."""
+    family = spec.family(unit.family)
+    sim = TableSimulator(spec, family)
+    n_wo = spec.bins * spec.bins
+    brdf = np.empty((*unit.shape, len(sim.wi), n_wo), np.float32)
+    stderr = np.empty_like(brdf)
+    for pos in unit.positions():
+        local = tuple(p - a for p, a in zip(pos, unit.start, strict=True))
+        b, s = sim.table(table_params(family, pos))
+        brdf[local], stderr[local] = b, s
+    return brdf, stderr
+
+
+def run_unit(spec: SweepSpec, location: str, unit: WorkUnit) -> UnitResult:
+    """Compute ``unit`` and write its shards to the store at ``location`` (the Dask task)."""
+    from workers.store import write_block
+
+    t0 = time.perf_counter()
+    _inject_fault(unit)
+    brdf, stderr = compute_unit(spec, unit)
+    t1 = time.perf_counter()
+    nbytes = write_block(location, unit.family, unit.start, unit.stop, brdf, stderr)
+    t2 = time.perf_counter()
+    return UnitResult(unit.family, unit.index, unit.tables, t2 - t0, t2 - t1, _worker_name(), nbytes)
