@@ -41,6 +41,7 @@ from workers.store import check_new_store, consolidate_store, create_gamut, remo
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
+WAIT_FOR_WORKERS_S = 120
 
 
 class SweepError(GamutError):
@@ -127,6 +128,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         except OSError as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {address}: {exc}; start one with `dask scheduler`") from exc
         try:
+            try:
+                client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
+            except TimeoutError as exc:
+                raise SweepError(f"no Dask worker joined {address} within {WAIT_FOR_WORKERS_S} s; start some with "
+                                 f"`dask worker {address} --nthreads 1`") from exc
             yield client, None
         finally:
             client.close()
