@@ -9,8 +9,8 @@ task is lost to a broken worker.
 Threads. A worker runs one task at a time (``--nthreads 1``) and Dr.Jit
 parallelises inside the task over ``render_threads`` threads: the
 embedded LocalCluster gives each of its N workers ``cores // N`` of them; on
-a real cluster the default is ``GAMUT_RENDER_THREADS`` or every core of the
-worker's machine.
+a real cluster the default is every core of the worker's machine.
+``GAMUT_RENDER_THREADS`` in a worker's environment overrides both.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ class MitsubaSetup(WorkerPlugin):
     Parameters
     ----------
     render_threads : int, optional
-        Dr.Jit threads per worker (default ``GAMUT_RENDER_THREADS``, else all cores).
+        Dr.Jit threads per worker where ``GAMUT_RENDER_THREADS`` (which wins) is not set; else all cores.
     """
 
     name = "gamut-mitsuba"
@@ -47,7 +47,7 @@ class MitsubaSetup(WorkerPlugin):
         mi = load_mitsuba()
         import gamut.simulate.kernel  # noqa: F401  (the kernel module's own set-up, once)
 
-        threads = self.render_threads or int(os.environ.get("GAMUT_RENDER_THREADS", "0") or 0)
+        threads = int(os.environ.get("GAMUT_RENDER_THREADS", "0") or 0) or self.render_threads or 0
         if threads > 0:
             dr.set_thread_count(threads)
         worker.gamut_variant = mi.variant()

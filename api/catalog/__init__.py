@@ -1,0 +1,18 @@
+"""The gamut catalog (DESIGN section 7): printers, profiles, sweeps and shards in SQL.
+
+SQLite by default, PostgreSQL by URL; the schema is kept by Alembic migrations
+shipped in this package (:mod:`api.catalog.migrate`). The rest of gamut uses
+only :class:`Catalog` and its records.
+"""
+
+from api.catalog.repository import (
+    Catalog,
+    CatalogError,
+    NotFoundError,
+    ProfileInfo,
+    ShardPlan,
+    ShardRecord,
+    SweepRecord,
+)
+
+__all__ = ["Catalog", "CatalogError", "NotFoundError", "ProfileInfo", "ShardPlan", "ShardRecord", "SweepRecord"]

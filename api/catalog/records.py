@@ -1,0 +1,160 @@
+"""The catalog's records: the plain frozen dataclasses that go into and come out of :class:`api.catalog.Catalog`.
+
+:class:`ProfileInfo` and :class:`ShardPlan` describe what a new sweep needs;
+:class:`SweepRecord` and :class:`ShardRecord` are what the catalog holds, with
+timestamps as aware UTC datetimes. None of them refers to SQLAlchemy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ProfileInfo:
+    """A printer profile as the catalog stores it.
+
+    Parameters
+    ----------
+    name : str
+        Unique profile name (the catalog updates the profile of that name).
+    printer : str
+        The printer kind, ``"polyjet"`` or ``"dlp"``.
+    measured : bool
+        Whether the materials were fitted to measurements (else illustrative defaults).
+    data : dict
+        The profile definition (JSON-serialisable).
+    """
+
+    name: str
+    printer: str
+    measured: bool
+    data: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class ShardPlan:
+    """A shard to create with a sweep.
+
+    Parameters
+    ----------
+    family : str
+        The gamut family (Zarr array) it belongs to, e.g. ``"polyjet_isotropic"``.
+    index : int
+        Shard index within the family (>= 0); (family, index) is unique in a sweep.
+    tables : int
+        How many BRDF tables the shard holds (>= 0).
+    """
+
+    family: str
+    index: int
+    tables: int
+
+
+@dataclass(frozen=True)
+class ShardRecord:
+    """A shard as the catalog holds it.
+
+    Parameters
+    ----------
+    sweep_id : int
+        The sweep it belongs to.
+    family, index, tables
+        As in :class:`ShardPlan`.
+    status : str
+        One of :data:`api.catalog.models.SHARD_STATUSES`.
+    attempts : int
+        How many times it was dispatched.
+    error : str or None
+        The last failure's message (cleared when dispatched again).
+    worker : str or None
+        The worker that finished or failed it last.
+    started_at, finished_at : datetime or None
+        Aware UTC timestamps of the last dispatch and of its end.
+    seconds : float or None
+        The worker's compute time of the completed attempt [s].
+    """
+
+    sweep_id: int
+    family: str
+    index: int
+    tables: int
+    status: str
+    attempts: int
+    error: str | None
+    worker: str | None
+    started_at: datetime | None
+    finished_at: datetime | None
+    seconds: float | None
+
+
+@dataclass(frozen=True)
+class SweepRecord:
+    """A sweep with its progress, as the catalog holds it.
+
+    Parameters
+    ----------
+    id : int
+        The sweep id.
+    name : str
+        Its name (not unique: a sweep can be run again under the same name).
+    status : str
+        One of :data:`api.catalog.models.SWEEP_STATUSES`.
+    spec : dict
+        The sweep specification.
+    spec_hash : str
+        Hash of the canonical spec (64 hex digits).
+    seed : int
+        The sweep's root seed.
+    store_url : str
+        Where its Zarr store lives.
+    driver : str or None
+        ``host:pid`` of the driver that ran it last.
+    created_at : datetime
+        Aware UTC creation time.
+    started_at, finished_at : datetime or None
+        Aware UTC times of the first start and of the last end (cleared on a restart).
+    error : str or None
+        Why it failed or was interrupted.
+    profiles : list of str
+        Names of the profiles it simulates, sorted.
+    counts : dict of str to int
+        Number of shards per status, every status of
+        :data:`api.catalog.models.SHARD_STATUSES` present.
+    tables : int
+        BRDF tables over all shards.
+    tables_done : int
+        BRDF tables in done shards.
+    seconds : float
+        Summed compute time of the done shards [s].
+    """
+
+    id: int
+    name: str
+    status: str
+    spec: dict[str, Any]
+    spec_hash: str
+    seed: int
+    store_url: str
+    driver: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    error: str | None
+    profiles: list[str]
+    counts: dict[str, int]
+    tables: int
+    tables_done: int
+    seconds: float
+
+    @property
+    def total_shards(self) -> int:
+        """Return the number of shards over all statuses."""
+        return sum(self.counts.values())
+
+    @property
+    def fraction_done(self) -> float:
+        """Return the fraction of the sweep's BRDF tables that are done, in [0, 1] (0 for a sweep without tables)."""
+        return self.tables_done / self.tables if self.tables else 0.0

@@ -1,0 +1,76 @@
+"""The service's settings: one typed object per process, read from ``GAMUT_*`` environment variables.
+
+=====================  ======================  ==============================================
+variable               default                 meaning
+=====================  ======================  ==============================================
+``GAMUT_DB_URL``       ``sqlite:///gamut.db``  the catalog database (SQLAlchemy URL)
+``GAMUT_STORE``        ``gamut.zarr``          the gamut's Zarr store (path or ``s3://`` URL)
+``GAMUT_ENVIRONMENT``  ``embedded``            ``embedded`` (one machine) or ``deployed``
+``GAMUT_API_KEY``      ``change-me``           the API's secret; must be set when deployed
+=====================  ======================  ==============================================
+
+The defaults run the embedded mode with nothing to configure. A deployed
+service refuses to start with the placeholder secret.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Literal
+
+from pydantic import SecretStr, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+#: The API key's placeholder: fine on one machine, refused when deployed.
+PLACEHOLDER_API_KEY = "change-me"
+
+
+class Settings(BaseSettings):
+    """Settings of the gamut service (see the module's table).
+
+    Parameters
+    ----------
+    db_url : str
+        SQLAlchemy URL of the catalog database.
+    store : str
+        Path or URL of the gamut's Zarr store.
+    environment : {"embedded", "deployed"}
+        Embedded (one machine, the defaults) or deployed (a real cluster).
+    api_key : pydantic.SecretStr
+        The API's secret; hidden in ``repr``.
+
+    Raises
+    ------
+    pydantic.ValidationError
+        (a ``ValueError``) for an invalid value, or when ``environment`` is
+        ``deployed`` and ``api_key`` is empty or the placeholder.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="GAMUT_", extra="ignore")
+
+    db_url: str = "sqlite:///gamut.db"
+    store: str = "gamut.zarr"
+    environment: Literal["embedded", "deployed"] = "embedded"
+    api_key: SecretStr = SecretStr(PLACEHOLDER_API_KEY)
+
+    @model_validator(mode="after")
+    def _refuse_placeholder_secret(self) -> Settings:
+        key = self.api_key.get_secret_value()
+        if self.environment == "deployed" and (not key.strip() or key == PLACEHOLDER_API_KEY):
+            raise ValueError(
+                "refusing to run deployed with the placeholder API key: set GAMUT_API_KEY to a secret, e.g. "
+                "the output of `python -c 'import secrets; print(secrets.token_urlsafe(32))'`"
+            )
+        return self
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """Return the process's settings, read from the environment once.
+
+    Returns
+    -------
+    Settings
+        The same object on every call (``get_settings.cache_clear()`` rereads).
+    """
+    return Settings()
