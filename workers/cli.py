@@ -29,10 +29,12 @@ from gamut.errors import BackendError, InvalidParameterError
 sweep_app = typer.Typer(help="Distributed sweeps of the gamut into Zarr, recorded in the catalog.", no_args_is_help=True)
 
 DEFAULT_DB = "sqlite:///gamut.db"
-DbOpt = Annotated[str | None, typer.Option("--db", help="Catalog URL (SQLAlchemy; env GAMUT_DB_URL, default sqlite:///gamut.db).")]
-SchedulerOpt = Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler, tcp://HOST:8786 (env DASK_SCHEDULER_ADDRESS; "
-                                                                      "default: an embedded LocalCluster).")]
-WorkersOpt = Annotated[int | None, typer.Option("--workers", help="Workers of the embedded LocalCluster (default: one per core).")]
+DbOpt = Annotated[str | None, typer.Option("--db", help="Catalog URL (SQLAlchemy; env GAMUT_DB_URL, "
+                                                       "default sqlite:///gamut.db).")]
+SchedulerOpt = Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler, tcp://HOST:8786 "
+                                                  "(env DASK_SCHEDULER_ADDRESS; default: an embedded LocalCluster).")]
+WorkersOpt = Annotated[int | None, typer.Option("--workers", help="Workers of the embedded LocalCluster "
+                                                                 "(default: one per core).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
 
 

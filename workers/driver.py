@@ -114,9 +114,9 @@ def _profiles(spec: SweepSpec) -> list[Any]:
 
 @contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[tuple[Any, int | None]]:
-    """A Dask client on ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``), else on an embedded LocalCluster.
+    """Yield a Dask client on ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``), else on an embedded LocalCluster.
 
-    Yields ``(client, render_threads)``: the Dr.Jit threads each worker should
+    The value is ``(client, render_threads)``, the latter the Dr.Jit threads each worker should
     use (cores // workers on the embedded cluster, None on a real one).
     """
     from distributed import Client, LocalCluster

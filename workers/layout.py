@@ -70,7 +70,7 @@ class WorkUnit:
         return self.family, self.index
 
     def positions(self) -> list[tuple[int, ...]]:
-        """Indices of the unit's tables in the family array, in row-major order."""
+        """Return the indices of the unit's tables in the family array, in row-major order."""
         return list(itertools.product(*(range(a, b) for a, b in zip(self.start, self.stop, strict=True))))
 
 
@@ -86,8 +86,8 @@ def incidence_angles(spec: SweepSpec, dim: str) -> tuple[np.ndarray, np.ndarray]
     pair, theta major, normal incidence once (its azimuth is meaningless).
     """
     if dim == WI:
-        t = np.asarray(spec.incidence_deg, float)
-        return t, np.zeros_like(t)
+        theta = np.asarray(spec.incidence_deg, float)
+        return theta, np.zeros_like(theta)
     pairs: list[tuple[float, float]] = []
     for t in spec.incidence_deg:
         pairs.extend([(t, 0.0)] if t == 0.0 else [(t, p) for p in spec.azimuth_deg])
@@ -96,7 +96,7 @@ def incidence_angles(spec: SweepSpec, dim: str) -> tuple[np.ndarray, np.ndarray]
 
 
 def incidence_dirs(spec: SweepSpec, dim: str) -> np.ndarray:
-    """Unit incident vectors (n, 3) of dimension ``dim`` (DESIGN section 3 frame)."""
+    """Return the unit incident vectors (n, 3) of dimension ``dim`` (DESIGN section 3 frame)."""
     from gamut.simulate.gonio import incidence_directions
 
     t, p = incidence_angles(spec, dim)

@@ -53,7 +53,7 @@ from workers.layout import (
     shard_shape,
     wi_dimension,
 )
-from workers.spec import FAMILIES, BASE_ALBEDO, SweepSpec
+from workers.spec import BASE_ALBEDO, FAMILIES, SweepSpec
 
 FORMAT = "gamut.gamut/1"
 _URL = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*://")
@@ -69,12 +69,12 @@ def is_url(location: str) -> bool:
 
 
 def local_path(location: str) -> Path:
-    """The folder of a local store."""
+    """Return the folder of a local store."""
     return Path(location.removeprefix("file://"))
 
 
 def storage_options() -> dict[str, Any]:
-    """fsspec options for object stores: the S3 endpoint from ``GAMUT_S3_ENDPOINT_URL``."""
+    """Return the fsspec options for object stores: the S3 endpoint from ``GAMUT_S3_ENDPOINT_URL``."""
     endpoint = os.environ.get("GAMUT_S3_ENDPOINT_URL")
     return {"client_kwargs": {"endpoint_url": endpoint}} if endpoint else {}
 
@@ -95,7 +95,7 @@ def open_store(location: str, *, read_only: bool = False) -> Any:
 
 
 def store_attrs(location: str) -> dict[str, Any] | None:
-    """The group attributes of the store at ``location``, or None where there is no Zarr group."""
+    """Return the group attributes of the store at ``location``, or None where there is no Zarr group."""
     import zarr
 
     if not is_url(location):

@@ -173,7 +173,7 @@ def test_failing_unit_is_recorded_and_the_rest_completes_then_resume_fills_it(
 
 def test_a_unit_that_kills_its_worker_ends_as_killed_worker(tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     env = cli_env(GAMUT_FAULT_UNITS="dlp_ridges/0:kill", DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="1")
-    r, store, db = _run(tmp_path, "--workers", "2", env=env)
+    r, store, _ = _run(tmp_path, "--workers", "2", env=env)
     assert r.returncode == 1, r.stderr
     out = json.loads(r.stdout)
     assert [(f["family"], f["index"]) for f in out["failed"]] == [("dlp_ridges", 0)]
@@ -341,7 +341,8 @@ def test_s3_store_through_an_s3_server_on_loopback(tmp_path: Path, reference: di
 
         boto3.client("s3", endpoint_url=endpoint, region_name="us-east-1", aws_access_key_id="test",
                      aws_secret_access_key="test").create_bucket(Bucket="gamut")  # noqa: S106 (the stand-in server's keys)
-        fs = s3fs.S3FileSystem(key="test", secret="test", client_kwargs={"endpoint_url": endpoint, "region_name": "us-east-1"})
+        fs = s3fs.S3FileSystem(key="test", secret="test",  # noqa: S106 (the stand-in server's keys)
+                               client_kwargs={"endpoint_url": endpoint, "region_name": "us-east-1"})
         env = cli_env(GAMUT_S3_ENDPOINT_URL=endpoint, **creds)
         spec = write_spec(tmp_path / "spec.yaml")
         r = run_cli("sweep", "run", str(spec), "--store", "s3://gamut/it.zarr", "--db", f"sqlite:///{tmp_path / 'c.db'}",
