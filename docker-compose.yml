@@ -36,6 +36,9 @@ services:
   scheduler:
     <<: *gamut-image
     command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--dashboard-address", ":8787"]
+    environment:
+      # no task queued behind a running one: a dying worker then takes no innocent task with it (workers/driver.py)
+      DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION: "1.0"
     ports:
       - "127.0.0.1:${GAMUT_DASHBOARD_PORT:-8787}:8787"  # the Dask dashboard, on this host only
     healthcheck:

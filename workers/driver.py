@@ -37,7 +37,7 @@ from typing import Any
 from gamut.errors import GamutError
 from workers.layout import WorkUnit, check_units_own_shards, work_units
 from workers.spec import SweepSpec, parse_spec
-from workers.store import check_new_store, consolidate_store, create_gamut, remove_partials, store_attrs
+from workers.store import FORMAT, check_new_store, consolidate_store, create_gamut, remove_partials, store_attrs
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
@@ -137,10 +137,15 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         finally:
             client.close()
         return
+    import dask
+
     cores = os.cpu_count() or 1
     n = workers or cores
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, scheduler_kwargs={"dashboard": False},
-                           silence_logs=logging.ERROR)
+    # one task per worker slot, none queued behind it: a worker that dies then takes no innocent task's "suspicious"
+    # count with it (Dask's default saturation 1.1 queues a second task on a one-slot worker)
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, scheduler_kwargs={"dashboard": False},
+                               silence_logs=logging.ERROR)
     client = Client(cluster)
     try:
         yield client, max(1, cores // n)
@@ -186,6 +191,10 @@ def run_sweep(spec: SweepSpec, *, store: str, db_url: str, scheduler: str | None
 
     units = work_units(spec)
     check_units_own_shards(spec, units)
+    existing = _same_sweep(spec, store, db_url)
+    if existing is not None:
+        log.info("%s already holds sweep %d of this spec: resuming it", store, existing)
+        return resume_sweep(existing, db_url=db_url, scheduler=scheduler, workers=workers, progress=progress)
     check_new_store(store)
     catalog = _catalog(db_url)
     try:
@@ -196,6 +205,32 @@ def run_sweep(spec: SweepSpec, *, store: str, db_url: str, scheduler: str | None
         return _execute(catalog, sweep_id, spec, store, units, scheduler, workers, progress)
     finally:
         catalog.dispose()
+
+
+def _same_sweep(spec: SweepSpec, store: str, db_url: str) -> int | None:
+    """Return the id of the sweep of this very spec that ``store`` holds and the catalog knows, else None.
+
+    Running a spec into the store that already holds its sweep resumes that
+    sweep (nothing to do when it is complete), so ``gamut sweep run`` can be
+    repeated safely; any other content of the store is refused by
+    :func:`~workers.store.check_new_store`.
+    """
+    from api.catalog import NotFoundError
+
+    attrs = store_attrs(store)
+    if not attrs or attrs.get("format") != FORMAT or attrs.get("spec_hash") != spec.spec_hash:
+        return None
+    sweep_id = attrs.get("sweep_id")
+    if not isinstance(sweep_id, int):
+        return None
+    catalog = _catalog(db_url)
+    try:
+        record = catalog.get_sweep(sweep_id)
+    except NotFoundError:
+        return None
+    finally:
+        catalog.dispose()
+    return record.id if record.spec_hash == spec.spec_hash and record.store_url == store else None
 
 
 def resume_sweep(sweep_id: int, *, db_url: str, scheduler: str | None = None, workers: int | None = None,
@@ -231,6 +266,8 @@ def resume_sweep(sweep_id: int, *, db_url: str, scheduler: str | None = None, wo
         if removed:
             log.warning("removed %d partial files a killed writer left in %s", removed, record.store_url)
         todo = [u for u in units if u.key not in done]
+        if not todo and record.status == "completed":
+            return SweepOutcome(sweep_id, "completed", 0, [], 0, 0.0, 0.0, 0, record.store_url)
         return _execute(catalog, sweep_id, spec, record.store_url, todo, scheduler, workers, progress)
     finally:
         catalog.dispose()
@@ -264,21 +301,25 @@ def _execute(catalog: Any, sweep_id: int, spec: SweepSpec, store: str, units: li
             }
             if progress is not None:
                 progress(0, len(units))
-            for n, fut in enumerate(as_completed(futures), start=1):
+            pending = as_completed(futures)
+            for fut in pending:
                 unit = futures[fut]
-                if fut.status == "finished":
-                    r = fut.result()
-                    catalog.shard_done(sweep_id, unit.family, unit.index, seconds=r.seconds, worker=r.worker)
-                    results.append(r)
-                else:
+                if fut.status == "error":
                     exc = fut.exception()
                     message = f"{type(exc).__name__}: {exc}"
                     log.error("unit %s/%d failed: %s", unit.family, unit.index, message)
                     catalog.shard_failed(sweep_id, unit.family, unit.index, error=message)
                     failed.append((unit.family, unit.index, message))
+                elif fut.status == "finished":
+                    r = fut.result()  # if its worker died meanwhile, Dask recomputes it (idempotent) and this waits
+                    catalog.shard_done(sweep_id, unit.family, unit.index, seconds=r.seconds, worker=r.worker)
+                    results.append(r)
+                else:  # finished, then lost with its worker before we looked: Dask recomputes it; wait again
+                    pending.add(fut)
+                    continue
                 fut.release()
                 if progress is not None:
-                    progress(n, len(units))
+                    progress(len(results) + len(failed), len(units))
             seconds = time.perf_counter() - t0
         consolidate_store(store)
     except BaseException as exc:

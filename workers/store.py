@@ -127,8 +127,10 @@ def check_new_store(location: str) -> None:
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise StoreError(f"{location} exists and is not empty; choose another --store")
         parent = path.parent if str(path.parent) else Path(".")
-        if not parent.is_dir():
-            raise StoreError(f"folder {parent} does not exist")
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StoreError(f"cannot create folder {parent}: {exc.strerror or exc}") from exc
         if not os.access(parent, os.W_OK):
             raise StoreError(f"folder {parent} is not writable")
 

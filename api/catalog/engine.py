@@ -23,6 +23,7 @@ unit (the pysqlite driver otherwise defers ``BEGIN`` to the first write).
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Engine, create_engine, event
@@ -115,6 +116,8 @@ def create_catalog_engine(url: str) -> Engine:
     kwargs: dict[str, Any] = {}
     if backend == "sqlite":
         kwargs["connect_args"] = {"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_S}
+        if parsed.database not in (None, "", ":memory:") and not str(parsed.database).startswith("file:"):
+            Path(str(parsed.database)).parent.mkdir(parents=True, exist_ok=True)  # the embedded default: make its folder
     elif backend == "postgresql":
         kwargs["connect_args"] = {"connect_timeout": POSTGRES_CONNECT_TIMEOUT_S}
         kwargs["pool_pre_ping"] = True

@@ -84,6 +84,15 @@ def test_two_workers_give_the_same_bytes_as_one(tmp_path: Path, reference: dict[
     assert rec.status == "completed" and rec.tables_done == TABLES and rec.counts["done"] == UNITS
     assert len({s.worker for s in c.shards(1)}) == 2  # both workers took units
     c.dispose()
+    # the same command again resumes the finished sweep: nothing to compute, nothing rewritten
+    again = run_cli("sweep", "run", str(tmp_path / "spec.yaml"), "--store", store, "--db", db)
+    assert again.returncode == 0, again.stderr
+    assert (json.loads(again.stdout)["sweep_id"], json.loads(again.stdout)["units_computed"]) == (1, 0)
+    # another spec into that store is refused, and the store keeps its bytes
+    other = write_spec(tmp_path / "other.yaml", seed=6)
+    refused = run_cli("sweep", "run", str(other), "--store", store, "--db", db)
+    assert refused.returncode == 2 and "--store" in refused.stderr and "gamut sweep resume 1" in refused.stderr
+    assert_identical(read_arrays(store), reference)
 
 
 def test_store_is_labelled_and_holds_physical_tables(reference: dict[str, np.ndarray], tmp_path: Path) -> None:
@@ -173,6 +182,7 @@ def test_failing_unit_is_recorded_and_the_rest_completes_then_resume_fills_it(
 
 def test_a_unit_that_kills_its_worker_ends_as_killed_worker(tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     env = cli_env(GAMUT_FAULT_UNITS="dlp_ridges/0:kill", DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="1")
+    # allowed-failures 1: the unit's second worker death ends it; the units that shared no worker slot with it finish
     r, store, _ = _run(tmp_path, "--workers", "2", env=env)
     assert r.returncode == 1, r.stderr
     out = json.loads(r.stdout)
