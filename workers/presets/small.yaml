@@ -5,8 +5,8 @@ seed: 2013
 profiles: {polyjet: polyjet-black, dlp: dlp}
 incidence_deg: [0, 30, 60]
 azimuth_deg: [0, 90]
-paths: 100000
-bins: 32
+paths: 300000
+bins: 64
 splits: 16
 retries: 2
 dome: {facets: 400, radius_mm: 2.0}
