@@ -79,7 +79,9 @@ services:
 
   api:
     <<: *gamut-image
-    command: ["uvicorn", "api.app:app", "--host", "0.0.0.0", "--port", "8000"]
+    # migrate the catalog first (idempotent): the deployed API does not migrate on its own, and its health check
+    # needs the tables
+    command: ["sh", "-c", "python -m api.catalog && exec uvicorn api.app:app --host 0.0.0.0 --port 8000"]
     environment:
       <<: *store-env
       GAMUT_DB_URL: *db-url

@@ -117,7 +117,12 @@ def create_catalog_engine(url: str) -> Engine:
     if backend == "sqlite":
         kwargs["connect_args"] = {"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_S}
         if parsed.database not in (None, "", ":memory:") and not str(parsed.database).startswith("file:"):
-            Path(str(parsed.database)).parent.mkdir(parents=True, exist_ok=True)  # the embedded default: make its folder
+            folder = Path(str(parsed.database)).parent
+            try:
+                folder.mkdir(parents=True, exist_ok=True)  # the embedded default makes its folder
+            except OSError as exc:
+                raise CatalogError(f"cannot create the folder {folder} of the catalog {mask_url(parsed)!r}: "
+                                   f"{exc.strerror or exc}; {_URL_HELP}") from None
     elif backend == "postgresql":
         kwargs["connect_args"] = {"connect_timeout": POSTGRES_CONNECT_TIMEOUT_S}
         kwargs["pool_pre_ping"] = True

@@ -15,6 +15,7 @@ Upgrading is idempotent: at ``head`` it does nothing.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from alembic import command
@@ -128,7 +129,8 @@ def schema_differences(engine: Engine) -> list[object]:
 def main(argv: list[str] | None = None) -> None:
     """Migrate the catalog database named on the command line (``python -m api.catalog``)."""
     parser = argparse.ArgumentParser(prog="python -m api.catalog", description="Migrate the gamut catalog database.")
-    parser.add_argument("url", nargs="?", default="sqlite:///gamut.db", help="database URL (default sqlite:///gamut.db)")
+    parser.add_argument("url", nargs="?", default=os.environ.get("GAMUT_DB_URL", "sqlite:///gamut.db"),
+                        help="database URL (default $GAMUT_DB_URL, else sqlite:///gamut.db)")
     parser.add_argument("--revision", default="head", help="target revision (default head)")
     args = parser.parse_args(argv)
     try:

@@ -246,9 +246,20 @@ def test_bare_postgresql_url_uses_psycopg():
         catalog.dispose()
 
 
-def test_sqlite_in_a_missing_directory(tmp_path):
-    with pytest.raises(CatalogError, match="directory exists"):
-        Catalog(f"sqlite:///{tmp_path / 'missing' / 'gamut.db'}")
+def test_sqlite_in_a_missing_directory_is_created(tmp_path):
+    """The embedded default makes the catalog's folder (``--db sqlite:///out/gamut.db`` on a fresh clone)."""
+    catalog = Catalog(f"sqlite:///{tmp_path / 'missing' / 'deeper' / 'gamut.db'}")
+    try:
+        assert catalog.list_sweeps() == []
+    finally:
+        catalog.dispose()
+    assert (tmp_path / "missing" / "deeper" / "gamut.db").is_file()
+
+
+def test_sqlite_under_a_file_is_refused(tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    with pytest.raises(CatalogError):
+        Catalog(f"sqlite:///{tmp_path / 'file' / 'gamut.db'}")
 
 
 def test_catalog_without_migration_reports_the_missing_schema(db_url):

@@ -155,8 +155,13 @@ def test_workers_and_driver_reach_the_scheduler_where_it_listens(services: dict)
 def test_healthchecks_probe_the_ports_the_services_serve(services: dict) -> None:
     assert health_port(services["scheduler"]) == dashboard_port(services["scheduler"]["command"])
     assert health_port(services["worker"]) == dashboard_port(services["worker"]["command"])
-    api = services["api"]["command"]
-    assert api[:2] == ["uvicorn", "api.app:app"]
+    command = services["api"]["command"]
+    # migrate the catalog, then serve: sh -c "python -m api.catalog && exec uvicorn api.app:app ..."
+    assert command[:2] == ["sh", "-c"]
+    migrate, _, serve = command[2].partition("&&")
+    assert migrate.split() == ["python", "-m", "api.catalog"]
+    api = serve.split()
+    assert api[:3] == ["exec", "uvicorn", "api.app:app"]
     assert health_port(services["api"]) == int(option(api, "--port"))
 
 
