@@ -93,6 +93,10 @@ def _run_and_report(work: Callable[[Any], Any], label: str) -> None:
 
     try:
         outcome = _with_progress(label, work)
+    except KeyboardInterrupt:
+        typer.echo("interrupted: the units done so far are recorded; `gamut sweep list` shows the sweep, "
+                   "`gamut sweep resume ID` finishes it", err=True)
+        raise typer.Exit(130) from None
     except SpecError as exc:
         _fail(exc.name, exc.message)
     except StoreError as exc:
@@ -196,12 +200,21 @@ def status_command(
     finally:
         catalog.dispose()
     d = _record_dict(record, shards)
+    import socket
+
+    from workers.driver import driver_alive
+
+    on_this_host = bool(record.driver) and record.driver.rpartition(":")[0] == socket.gethostname()
+    if record.status == "running" and on_this_host and not driver_alive(record.driver):
+        d["note"] = f"its driver {record.driver} is gone: `gamut sweep resume {record.id}` finishes it"
     if as_json:
         typer.echo(json.dumps(d, indent=2))
         return
     console = Console()
     console.print(f"sweep {d['id']} [bold]{d['name']}[/bold]: {d['status']}  store {d['store']}")
     console.print(f"tables {d['tables_done']}/{d['tables']}  units " + ", ".join(f"{k} {v}" for k, v in d["units"].items()))
+    if "note" in d:
+        console.print(d["note"], markup=False)
     families = Table("family", "done", "failed", "pending/running", "tables")
     for fam in sorted({s.family for s in shards}):
         rows = [s for s in shards if s.family == fam]

@@ -158,8 +158,11 @@ def _driver_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def _driver_alive(driver: str | None) -> bool:
-    """Whether ``host:pid`` names a live process on this host (a driver still running the sweep)."""
+def driver_alive(driver: str | None) -> bool:
+    """Whether ``host:pid`` names a live process on this host (a driver still running the sweep).
+
+    A driver on another host cannot be checked: False.
+    """
     if not driver or ":" not in driver:
         return False
     host, _, pid = driver.rpartition(":")
@@ -247,7 +250,7 @@ def resume_sweep(sweep_id: int, *, db_url: str, scheduler: str | None = None, wo
     catalog = _catalog(db_url)
     try:
         record = catalog.get_sweep(sweep_id)
-        if record.status == "running" and _driver_alive(record.driver):
+        if record.status == "running" and driver_alive(record.driver):
             raise SweepError(f"sweep {sweep_id} is being run by {record.driver}; stop it first or wait")
         spec = parse_spec(record.spec)
         if spec.spec_hash != record.spec_hash:

@@ -100,6 +100,7 @@ def test_store_is_labelled_and_holds_physical_tables(reference: dict[str, np.nda
 
     r, store, _ = _run(tmp_path, "--workers", "1")
     assert r.returncode == 0, r.stderr
+    assert_identical(read_arrays(store), reference)  # a second one-worker run: the same bytes
     ds = xr.open_zarr(store)  # consolidated: no warning under filterwarnings=error
     assert ds["polyjet_isotropic"].dims == ("m", "alpha", "wi", "wo")
     assert ds["polyjet_anisotropic"].dims == ("nu", "nv", "alpha", "wi_aniso", "wo")
@@ -244,6 +245,8 @@ def test_driver_killed_then_resume_computes_only_the_missing_units(tmp_path: Pat
     done_before = {(s.family, s.index) for s in c.shards(1) if s.status == "done"}
     assert c.get_sweep(1).status == "running"  # nobody recorded the end
     c.dispose()
+    st = json.loads(run_cli("sweep", "status", "1", "--db", db, "--json").stdout)
+    assert "is gone" in st["note"] and "gamut sweep resume 1" in st["note"]
     assert 2 <= len(done_before) < UNITS
     r = run_cli("sweep", "resume", "1", "--db", db, "--workers", "2")
     assert r.returncode == 0, r.stderr
@@ -372,3 +375,30 @@ def test_s3_store_through_an_s3_server_on_loopback(tmp_path: Path, reference: di
         assert g.metadata.consolidated_metadata is not None
     finally:
         server.stop()
+
+
+def test_ctrl_c_records_the_sweep_as_interrupted_and_resume_finishes_it(
+        tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
+    spec = write_spec(tmp_path / "spec.yaml")
+    store, db = str(tmp_path / "g.zarr"), f"sqlite:///{tmp_path / 'cat.db'}"
+    proc = start_cli("sweep", "run", str(spec), "--store", store, "--db", db, "--workers", "2")
+    try:
+        _wait_for(lambda: _done(db) >= 1, 120, "a first unit")
+        proc.send_signal(signal.SIGINT)  # the driver only, as a terminal's Ctrl-C would reach it first
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    c = catalog(db)
+    rec = c.get_sweep(1)
+    c.dispose()
+    if rec.status == "completed":  # the signal came after the last unit: nothing to test this time
+        pytest.skip("the sweep finished before the interrupt reached it")
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "gamut sweep resume" in err
+    assert rec.status == "interrupted" and "KeyboardInterrupt" in (rec.error or "")
+    r = run_cli("sweep", "resume", "1", "--db", db, "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["units_computed"] == UNITS - rec.counts["done"]
+    assert_identical(read_arrays(store), reference)
+    assert _leftovers(store) == []
