@@ -6,18 +6,14 @@ gets a schema of its own (``search_path`` in the URL), dropped afterwards.
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Iterator
 
 import pytest
-from sqlalchemy import Engine, text
-from sqlalchemy.engine import make_url
+from sqlalchemy import Engine
 
 from api.catalog import Catalog
 from api.catalog.engine import create_catalog_engine
-
-POSTGRES_URL = os.environ.get("GAMUT_TEST_POSTGRES_URL")
+from tests.pg import POSTGRES_URL, SKIP_REASON, postgres_schema
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -27,18 +23,9 @@ def db_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:
         yield f"sqlite:///{tmp_path / 'catalog.db'}"
         return
     if not POSTGRES_URL:
-        pytest.skip("PostgreSQL: set GAMUT_TEST_POSTGRES_URL (e.g. postgresql+psycopg://postgres@127.0.0.1:5432/test)")
-    schema = f"gamut_test_{uuid.uuid4().hex[:12]}"
-    admin = create_catalog_engine(POSTGRES_URL)
-    try:
-        with admin.begin() as conn:
-            conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-        url = make_url(POSTGRES_URL).update_query_dict({"options": f"-csearch_path={schema}"})
-        yield url.render_as_string(hide_password=False)
-    finally:
-        with admin.begin() as conn:
-            conn.execute(text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
-        admin.dispose()
+        pytest.skip(SKIP_REASON)
+    with postgres_schema(POSTGRES_URL) as url:
+        yield url
 
 
 @pytest.fixture

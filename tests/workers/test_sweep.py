@@ -15,7 +15,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ import psutil
 import pytest
 import zarr
 
+from tests.pg import POSTGRES_URL, postgres_schema
 from tests.workers.conftest import (
     FAMILIES,
     SPEC,
@@ -304,7 +305,18 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def test_real_topology_scheduler_two_workers_and_the_sweep_client(tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
+@pytest.fixture
+def deployed_db(tmp_path: Path) -> Iterator[str]:
+    """The catalog of the deployment: a fresh PostgreSQL schema where GAMUT_TEST_POSTGRES_URL is set, else SQLite."""
+    if not POSTGRES_URL:
+        yield f"sqlite:///{tmp_path / 'cat.db'}"
+        return
+    with postgres_schema(POSTGRES_URL) as url:
+        yield url
+
+
+def test_real_topology_scheduler_two_workers_and_the_sweep_client(tmp_path: Path, reference: dict[str, np.ndarray],
+                                                                  deployed_db: str) -> None:
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
@@ -317,7 +329,7 @@ def test_real_topology_scheduler_two_workers_and_the_sweep_client(tmp_path: Path
                 [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--name", name,
                  "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
         spec = write_spec(tmp_path / "spec.yaml")
-        store, db = str(tmp_path / "g.zarr"), f"sqlite:///{tmp_path / 'cat.db'}"
+        store, db = str(tmp_path / "g.zarr"), deployed_db
         r = run_cli("sweep", "run", str(spec), "--store", store, "--db", db, "--scheduler", address, env=env)
         assert r.returncode == 0, r.stderr
         out = json.loads(r.stdout)
