@@ -1,6 +1,16 @@
-"""File formats: meshes (binary STL, 3MF) and, later, BRDF files and layer images.
+"""File formats (DESIGN sections 7, 9 and 10), one module each.
 
-:func:`write_mesh` picks the format from the file extension.
+=====================  ==========================================================
+module                 format
+=====================  ==========================================================
+``stl``, ``threemf``   meshes: binary STL, 3MF (:func:`write_mesh` picks by extension)
+``brdf_zarr``          the ``gamut.brdf/1`` BRDF table (a Zarr v3 group)
+``merl``               MERL BRDF database ``.binary`` (Matusik et al. 2003)
+``tensor_file``        Mitsuba's tensor-file container
+``rgl``                RGL material database ``.bsdf`` (Dupuy and Jakob 2018)
+``png``, ``layerstack`` DLP layer images and SL1 layer-stack archives
+``atomic``             write-then-rename, so a reader never sees half a file
+=====================  ==========================================================
 """
 
 from __future__ import annotations
