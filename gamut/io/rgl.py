@@ -49,7 +49,7 @@ References
 ----------
 Dupuy2018 (BIBLIOGRAPHY.bib): J. Dupuy, W. Jakob, "An adaptive parameterization
 for efficient material acquisition and rendering", ACM TOG 37(6), 2018.
-Heitz2014: E. Heitz, E. d'Eon, "Importance sampling microfacet-based BSDFs
+HeitzDEon2014: E. Heitz, E. d'Eon, "Importance sampling microfacet-based BSDFs
 using the distribution of visible normals", EGSR 2014.
 """
 

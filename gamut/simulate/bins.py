@@ -153,6 +153,12 @@ class HemisphereGrid:
         return (4.0 * midpoint(32) - midpoint(16)) / 3.0
 
     def bin_average(self, f_of_wo: FloatArray, k: int) -> FloatArray:
-        """Cosine-weighted bin averages from values at :meth:`subcell_directions` (..., n^2, k^2) [1/sr]."""
+        """Cosine-weighted bin averages from values at :meth:`subcell_directions` (..., n^2, k^2) [1/sr].
+
+        ``sum_j f_j cos_j / sum_j cos_j`` over the bin's k x k equal-area sub-cells: the midpoint rule for the
+        numerator and the denominator alike, so a constant is returned exactly (dividing the rule's numerator
+        by the exact projected solid angle instead was off by up to 3 % at k = 4 in the grid's corner bins).
+        """
         w = self.subcell_directions(k)
-        return np.sum(f_of_wo * w[..., 2], axis=-1) * (self.solid_angle / (k * k)) / self.projected_solid_angle
+        cos = w[..., 2]
+        return np.asarray(np.sum(f_of_wo * cos, axis=-1) / np.sum(cos, axis=-1))

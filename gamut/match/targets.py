@@ -1,0 +1,611 @@
+"""Target BRDFs evaluated on a gamut's grid (DESIGN section 8).
+
+A target is compared with the gamut's tables, so it is evaluated as the same
+quantity the store holds: for each incidence ``wi_dir[i]`` and exit bin
+``k`` of the :class:`~gamut.simulate.bins.HemisphereGrid`, the
+cosine-weighted bin average
+
+``T[i, k] = int_bin_k f(wi_i, wo) cos theta_o d omega / int_bin_k cos theta_o d omega``  [1/sr]
+
+(DESIGN section 6). :func:`target_table` is the one front door. The
+analytic targets' diffuse part ``kd / pi`` is exact in every bin; their
+specular part is integrated by the equal-area midpoint rule over
+``k x k`` sub-cells of each bin with one Richardson step, starting at an
+order set by the lobe's width (:func:`quadrature_order`) and refining, bin by
+bin, those whose estimate still moves by more than 1e-6 of the incident
+power, up to 256 x 256 sub-cells (see :func:`target_table`'s Notes). Tested:
+albedo <= 1 + 2e-4 at the extremes of the valid parameters up to 80 degrees
+of incidence, and a Beckmann lobe of ``alpha = 0.01`` integrating to 1
+within 2e-4. Beyond about 85 degrees the lobes of the
+sharpest targets (``alpha < 0.01``, exponents above 1e4) are squeezed to a
+fraction of a sub-cell across the plane of incidence and their bin averages
+lose accuracy (a few per cent).
+
+Targets (every one has the diffuse part ``kd / pi``; directions follow
+DESIGN section 3, ``wi`` toward the light, ``wo`` toward the viewer, local
+frame with the normal +z and the anisotropy axis u = +x):
+
+:class:`BlinnPhongTarget`
+    ``ks (m + 8) / (8 pi) (n.h)^m`` [BlinnPhong1977]_; valid when ``kd + ks a(m) <= 1``.
+:class:`AshikhminShirleyTarget`
+    the Ashikhmin-Shirley lobe without Fresnel [Ashikhmin2000]_; ``kd + ks <= 1``.
+:class:`MicrofacetTarget`
+    ``ks D G / (4 cos theta_i cos theta_o)`` with a GGX or Beckmann ``D`` and
+    separable Smith ``G`` [Walter2007]_; ``kd + ks <= 1``.
+:class:`TabulatedTarget`
+    scattered samples ``(wi, wo, value)``, binned; values >= 0.
+:class:`FunctionTarget`
+    any callable ``f(wi, wo)``, e.g. a measured BRDF's evaluator.
+
+The validity conditions are energy conservation (albedo <= 1 at every
+incidence). ``a(m)`` is :func:`gamut.simulate.materials.blinn_phong_albedo`, the
+largest albedo of the Blinn-Phong lobe (1.075 at m = 10). The Blinn-Phong and
+Ashikhmin-Shirley targets evaluate the very functions of
+:mod:`gamut.simulate.fit`, so a fitted model and a target with the same
+parameters give the same numbers.
+
+References
+----------
+.. [Heitz2014] E. Heitz, "Understanding the masking-shadowing function in
+   microfacet-based BRDFs", Journal of Computer Graphics Techniques 3(2),
+   2014: the anisotropic GGX and Beckmann distributions and their Smith
+   ``Lambda`` through the projected roughness.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+from scipy.special import erf
+
+from gamut.errors import InvalidParameterError
+from gamut.ndf.base import FloatArray
+from gamut.simulate.bins import HemisphereGrid, square_to_directions
+from gamut.simulate.fit import ashikhmin_shirley_brdf, blinn_phong_brdf
+from gamut.simulate.materials import blinn_phong_albedo
+
+BoolArray = NDArray[np.bool_]
+MicrofacetModel = Literal["ggx", "beckmann"]
+
+#: exponents of the Phong-type targets, as in :mod:`gamut.simulate.materials`
+MAX_EXPONENT = 1.0e5
+#: microfacet roughness range: below 0.002 the lobe is narrower than a 64 x 64 bin can be integrated over
+ALPHA_RANGE = (0.002, 1.0)
+#: sub-cells per bin side for the analytic targets' quadrature
+SUB_RANGE = (2, 8)
+#: sub-cells per lobe width (1 sigma) at the starting order
+SAMPLES_PER_WIDTH = 1.0
+#: a bin is refined while its two last quadratures differ by more than this fraction of the incident power
+POWER_TOLERANCE = 1e-6
+#: the finest quadrature order, sub-cells per bin side
+MAX_ORDER = 256
+#: directions evaluated at once while refining (bounds the working memory)
+REFINE_POINTS = 1 << 21
+
+
+def _check_fraction(name: str, value: float) -> None:
+    if not (isinstance(value, int | float | np.floating | np.integer) and math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise InvalidParameterError(name, f"must be a number in [0, 1], got {value!r}")
+
+
+def _check_range(name: str, value: float, lo: float, hi: float) -> None:
+    if not (isinstance(value, int | float | np.floating | np.integer) and math.isfinite(value) and lo <= value <= hi):
+        raise InvalidParameterError(name, f"must be in [{lo:g}, {hi:g}], got {value!r}")
+
+
+def _check_energy(kd: float, ks_albedo: float, what: str) -> None:
+    if kd + ks_albedo > 1.0 + 1e-12:
+        raise InvalidParameterError("ks", f"kd + {what} = {kd + ks_albedo:.6g} exceeds 1 (the target would create energy); "
+                                          "lower kd or ks")
+
+
+def _half(wi: FloatArray, wo: FloatArray) -> FloatArray:
+    h = wi + wo
+    return np.asarray(h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300))
+
+
+def _above(wi: FloatArray, wo: FloatArray) -> BoolArray:
+    return np.asarray((wi[..., 2] > 0.0) & (wo[..., 2] > 0.0))
+
+
+@runtime_checkable
+class AnalyticTarget(Protocol):
+    """A target that can be evaluated at any pair of directions."""
+
+    @property
+    def kd(self) -> float:
+        """Diffuse albedo [dimensionless]: the part ``kd / pi`` that every bin holds exactly."""
+        ...
+
+    def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return ``f(wi, wo) - kd / pi`` [1/sr] for local unit vectors (..., 3); 0 where either is below the surface."""
+        ...
+
+    def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return ``f(wi, wo)`` [1/sr] for local unit vectors (..., 3); 0 where either is below the surface."""
+        ...
+
+    @property
+    def lobe_width(self) -> float:
+        """Angular width (about one standard deviation) of the narrowest lobe in exit directions [rad]."""
+        ...
+
+
+@dataclass(frozen=True)
+class BlinnPhongTarget:
+    """Lambert plus the energy-normalised Blinn-Phong lobe [BlinnPhong1977]_ (DESIGN section 6).
+
+    ``f = kd / pi + ks (m + 8) / (8 pi) (n.h)^m``, ``h`` the half vector; the
+    lobe's albedo is largest at normal incidence, ``a(m)`` of
+    :func:`~gamut.simulate.materials.blinn_phong_albedo`.
+
+    Parameters
+    ----------
+    kd : float [dimensionless]
+        Diffuse albedo, in [0, 1].
+    ks : float [dimensionless]
+        Specular weight, ``kd + ks a(m) <= 1``.
+    m : float [dimensionless]
+        Exponent, in [1, 1e5].
+    """
+
+    kd: float
+    ks: float
+    m: float
+
+    def __post_init__(self) -> None:
+        _check_fraction("kd", self.kd)
+        _check_fraction("ks", self.ks)
+        _check_range("m", self.m, 1.0, MAX_EXPONENT)
+        _check_energy(self.kd, self.ks * blinn_phong_albedo(self.m), "ks a(m)")
+
+    def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return the lobe ``ks (m + 8) / (8 pi) (n.h)^m`` [1/sr] (:func:`gamut.simulate.fit.blinn_phong_brdf`, ``kd = 0``)."""
+        return blinn_phong_brdf(wi, wo, 0.0, self.ks, self.m)
+
+    def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return ``f(wi, wo)`` [1/sr] (:func:`gamut.simulate.fit.blinn_phong_brdf`)."""
+        return blinn_phong_brdf(wi, wo, self.kd, self.ks, self.m)
+
+    @property
+    def lobe_width(self) -> float:
+        """``2 / sqrt(m)`` [rad]: ``(n.h)^m ~ exp(-m theta_h^2 / 2)`` and ``theta_o`` moves twice as fast as ``theta_h``."""
+        return 2.0 / math.sqrt(self.m)
+
+
+@dataclass(frozen=True)
+class AshikhminShirleyTarget:
+    """Lambert plus the Ashikhmin-Shirley anisotropic Phong lobe without Fresnel [Ashikhmin2000]_.
+
+    ``f = kd / pi + ks sqrt((nu + 1)(nv + 1)) / (8 pi) (n.h)^e / ((h.wi) max(cos theta_i, cos theta_o))``,
+    ``e = (nu h_x^2 + nv h_y^2) / (1 - (n.h)^2)``, u = +x. Deviations from the
+    paper, shared with :func:`gamut.simulate.fit.ashikhmin_shirley_brdf`
+    which this evaluates: ``ks`` replaces Schlick's Fresnel factor, and the
+    diffuse part is Lambertian. The lobe's albedo is at most 1 (the paper's
+    normalisation; checked by quadrature in the tests), so
+    ``kd + ks <= 1`` conserves energy.
+
+    Parameters
+    ----------
+    kd, ks : float [dimensionless]
+        Diffuse albedo and specular weight, each in [0, 1], ``kd + ks <= 1``.
+    nu, nv : float [dimensionless]
+        Exponents along u (+x) and v (+y), in [1, 1e5].
+    """
+
+    kd: float
+    ks: float
+    nu: float
+    nv: float
+
+    def __post_init__(self) -> None:
+        _check_fraction("kd", self.kd)
+        _check_fraction("ks", self.ks)
+        _check_range("nu", self.nu, 1.0, MAX_EXPONENT)
+        _check_range("nv", self.nv, 1.0, MAX_EXPONENT)
+        _check_energy(self.kd, self.ks, "ks")
+
+    def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return the lobe [1/sr] (:func:`gamut.simulate.fit.ashikhmin_shirley_brdf`, ``kd = 0``)."""
+        return ashikhmin_shirley_brdf(wi, wo, 0.0, self.ks, self.nu, self.nv)
+
+    def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return ``f(wi, wo)`` [1/sr] (:func:`gamut.simulate.fit.ashikhmin_shirley_brdf`)."""
+        return ashikhmin_shirley_brdf(wi, wo, self.kd, self.ks, self.nu, self.nv)
+
+    @property
+    def lobe_width(self) -> float:
+        """``2 / sqrt(max(nu, nv))`` [rad], the lobe's narrow direction."""
+        return 2.0 / math.sqrt(max(self.nu, self.nv))
+
+
+def microfacet_ndf(h: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_v: float) -> FloatArray:
+    """Evaluate the anisotropic GGX or Beckmann NDF ``D(h)`` [1/sr], area-normalised (``int D (h.n) d omega = 1``).
+
+    GGX ([Walter2007]_ Eq. 33, anisotropic form of [Heitz2014]_):
+    ``D = 1 / (pi a_u a_v (h_x^2 / a_u^2 + h_y^2 / a_v^2 + h_z^2)^2)``.
+    Beckmann ([Walter2007]_ Eq. 25): ``D = exp(-(h_x^2 / a_u^2 + h_y^2 / a_v^2) / h_z^2) / (pi a_u a_v h_z^4)``.
+    Both give ``D(n) = 1 / (pi a_u a_v)``; 0 for ``h_z <= 0``.
+
+    Parameters
+    ----------
+    h : (..., 3) float
+        Unit micro-normals in the local frame.
+    model : {"ggx", "beckmann"}
+    alpha_u, alpha_v : float [dimensionless]
+        Roughness along u (+x) and v (+y).
+    """
+    hz = np.asarray(h[..., 2])
+    pos = hz > 0.0
+    hz_safe = np.where(pos, hz, 1.0)
+    sx, sy = h[..., 0] / alpha_u, h[..., 1] / alpha_v
+    if model == "ggx":
+        d = 1.0 / (np.pi * alpha_u * alpha_v * (sx * sx + sy * sy + hz_safe * hz_safe) ** 2)
+    else:
+        d = np.exp(-(sx * sx + sy * sy) / (hz_safe * hz_safe)) / (np.pi * alpha_u * alpha_v * hz_safe**4)
+    return np.asarray(np.where(pos, d, 0.0))
+
+
+def smith_lambda(w: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_v: float) -> FloatArray:
+    """Smith's ``Lambda(w)`` [dimensionless] of the GGX or Beckmann NDF, so that ``G1 = 1 / (1 + Lambda)``.
+
+    With the projected roughness ``a_w^2 = (w_x^2 a_u^2 + w_y^2 a_v^2) / (w_x^2 + w_y^2)`` and
+    ``s = a_w tan theta`` ([Heitz2014]_):
+    GGX ``Lambda = (sqrt(1 + s^2) - 1) / 2`` (equivalent to [Walter2007]_ Eq. 34);
+    Beckmann ``Lambda = (erf(c) - 1) / 2 + exp(-c^2) / (2 c sqrt(pi))``, ``c = 1 / s``
+    (the exact form behind [Walter2007]_ Eqs. 26 to 27, not the rational approximation).
+
+    Parameters
+    ----------
+    w : (..., 3) float
+        Unit directions above the surface (``w_z > 0``).
+    model : {"ggx", "beckmann"}
+    alpha_u, alpha_v : float [dimensionless]
+    """
+    wz = np.maximum(np.asarray(w[..., 2]), 1e-300)
+    s2 = ((w[..., 0] * alpha_u) ** 2 + (w[..., 1] * alpha_v) ** 2) / (wz * wz)
+    if model == "ggx":
+        return np.asarray(0.5 * (np.sqrt(1.0 + s2) - 1.0))
+    # below s = 0.05 (c > 20) Lambda < 1e-175: clamp so that c^2 cannot overflow
+    c = 1.0 / np.maximum(np.sqrt(s2), 0.05)
+    return np.asarray(0.5 * (erf(c) - 1.0) + np.exp(-c * c) / (2.0 * c * np.sqrt(np.pi)))
+
+
+@dataclass(frozen=True)
+class MicrofacetTarget:
+    """Lambert plus a Cook-Torrance microfacet lobe in the form of Walter et al. [Walter2007]_ Eq. 20.
+
+    ``f = kd / pi + ks D(h) G(wi, wo) / (4 cos theta_i cos theta_o)``, ``D`` of
+    :func:`microfacet_ndf`, ``G = G1(wi) G1(wo)``, ``G1 = 1 / (1 + Lambda)``
+    (:func:`smith_lambda`): the separable Smith form, as Mitsuba's
+    ``roughconductor`` uses. Reciprocal by construction.
+
+    Parameters
+    ----------
+    model : {"ggx", "beckmann"}
+    kd, ks : float [dimensionless]
+        Diffuse albedo and specular weight, each in [0, 1], ``kd + ks <= 1``.
+    alpha_u, alpha_v : float [dimensionless]
+        Roughness along u (+x) and v (+y), in [0.002, 1]; equal values give the isotropic model.
+
+    Notes
+    -----
+    Fresnel: ``ks`` stands for a constant Fresnel reflectance ``F``, as in
+    :mod:`gamut.simulate.fit`'s models, so that ``kd`` and ``ks`` mean the
+    same in every target; a Schlick or dielectric ``F(h.wi)`` would rise
+    towards grazing angles. With ``F`` constant the single-scattering lobe's
+    albedo is at most ``ks`` (``int D G1(wo) max(0, wo.h) dh = cos theta_o``
+    bounds it), which is why ``kd + ks <= 1`` conserves energy.
+    """
+
+    model: MicrofacetModel
+    kd: float
+    ks: float
+    alpha_u: float
+    alpha_v: float
+
+    def __post_init__(self) -> None:
+        if self.model not in ("ggx", "beckmann"):
+            raise InvalidParameterError("model", f"must be 'ggx' or 'beckmann', got {self.model!r}")
+        _check_fraction("kd", self.kd)
+        _check_fraction("ks", self.ks)
+        _check_range("alpha_u", self.alpha_u, *ALPHA_RANGE)
+        _check_range("alpha_v", self.alpha_v, *ALPHA_RANGE)
+        _check_energy(self.kd, self.ks, "ks")
+
+    @classmethod
+    def isotropic(cls, model: MicrofacetModel, kd: float, ks: float, alpha: float) -> MicrofacetTarget:
+        """Return the isotropic target (``alpha_u = alpha_v = alpha``)."""
+        return cls(model, kd, ks, alpha, alpha)
+
+    def ndf(self, h: FloatArray) -> FloatArray:
+        """``D(h)`` [1/sr] (:func:`microfacet_ndf`)."""
+        return microfacet_ndf(h, self.model, self.alpha_u, self.alpha_v)
+
+    def g1(self, w: FloatArray) -> FloatArray:
+        """Smith masking ``G1(w) = 1 / (1 + Lambda(w))`` [dimensionless]."""
+        return np.asarray(1.0 / (1.0 + smith_lambda(w, self.model, self.alpha_u, self.alpha_v)))
+
+    def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return the lobe ``ks D G / (4 cos theta_i cos theta_o)`` [1/sr] for local unit vectors (..., 3)."""
+        wi, wo = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+        ok = _above(wi, wo)
+        ci = np.where(ok, wi[..., 2], 1.0)
+        co = np.where(ok, wo[..., 2], 1.0)
+        spec = self.ndf(_half(wi, wo)) * self.g1(wi) * self.g1(wo) / (4.0 * ci * co)
+        return np.asarray(np.where(ok, self.ks * spec, 0.0))
+
+    def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return ``f(wi, wo)`` [1/sr] for local unit vectors (..., 3)."""
+        wi, wo = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+        return np.asarray(np.where(_above(wi, wo), self.kd / np.pi, 0.0) + self.specular(wi, wo))
+
+    @property
+    def lobe_width(self) -> float:
+        """``2 min(alpha_u, alpha_v)`` [rad]: the slope spread is ``alpha``, the exit direction's twice that."""
+        return 2.0 * min(self.alpha_u, self.alpha_v)
+
+
+@dataclass(frozen=True, eq=False)
+class FunctionTarget:
+    """Any BRDF given as a function, e.g. the evaluator of a measured file (MERL, RGL) from :mod:`gamut.io`.
+
+    Parameters
+    ----------
+    function : callable
+        ``function(wi, wo) -> f`` [1/sr] for local unit vectors (..., 3), broadcasting.
+    lobe_width : float [rad]
+        About one standard deviation of its narrowest lobe in exit directions;
+        sets the quadrature (default 0.1: smooth).
+    """
+
+    function: Callable[[FloatArray, FloatArray], FloatArray]
+    lobe_width: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not callable(self.function):
+            raise InvalidParameterError("function", "must be callable as function(wi, wo)")
+        _check_range("lobe_width", self.lobe_width, 1e-4, 10.0)
+
+    @property
+    def kd(self) -> float:
+        """No separate diffuse part: the whole function is integrated."""
+        return 0.0
+
+    def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return ``function(wi, wo)`` [1/sr] (the whole BRDF), 0 where either direction is below the surface."""
+        wi, wo = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+        return np.asarray(np.where(_above(wi, wo), np.asarray(self.function(wi, wo), float), 0.0))
+
+    def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
+        """Return ``function(wi, wo)`` [1/sr], 0 where either direction is below the surface."""
+        return self.specular(wi, wo)
+
+
+def _unit(name: str, v: ArrayLike) -> FloatArray:
+    a = np.asarray(v, float)
+    if a.ndim != 2 or a.shape[1] != 3 or not np.all(np.isfinite(a)):
+        raise InvalidParameterError(name, f"must be finite directions of shape (n, 3), got shape {a.shape}")
+    norm = np.linalg.norm(a, axis=1, keepdims=True)
+    if np.any(norm == 0.0):
+        raise InvalidParameterError(name, "holds a zero vector")
+    a = a / norm
+    if np.any(a[:, 2] <= 0.0):
+        raise InvalidParameterError(name, "every direction must be above the surface (z > 0)")
+    return np.asarray(a)
+
+
+@dataclass(frozen=True, eq=False)
+class TabulatedTarget:
+    """A BRDF known at scattered samples ``value[n] = f(wi[n], wo[n])``, binned onto the grid.
+
+    Parameters
+    ----------
+    wi, wo : (n, 3) float
+        Incident and exit directions (local frame, above the surface; normalised here).
+    value : (n,) float [1/sr]
+        BRDF values, finite and >= 0.
+    wi_tolerance_deg : float [deg]
+        A sample belongs to the grid incidence ``wi_dir[i]`` when its ``wi``
+        is within this angle of it (with ``isotropic``, when its polar angle
+        is). In (0, 30], default 2.
+    reciprocal : bool
+        Also use every sample as ``f(wo, wi)`` (Helmholtz reciprocity), which
+        fills incidences that were only measured as exit directions. Default True.
+    isotropic : bool
+        The BRDF is invariant under rotations about the normal: match
+        incidences by polar angle only and rotate each sample's ``wo`` by the
+        difference in azimuth. Default False.
+
+    Notes
+    -----
+    Binning (:func:`target_table`). The value of bin ``(i, k)`` is the
+    ``cos theta_o``-weighted mean of the matched samples whose ``wo`` falls
+    in bin ``k``, ``sum v cos theta_o / sum cos theta_o``: the store's
+    cosine-weighted bin average, estimated from samples spread over the bin.
+    Empty bins of an incidence that has samples take the value of the nearest
+    filled bin of the same incidence (by angle between bin centres), so the
+    table is defined everywhere; incidences without a sample read 0. Either
+    way their weight in :func:`target_mask` is 0, so a metric given that mask
+    compares only measured bins.
+    """
+
+    wi: FloatArray
+    wo: FloatArray
+    value: FloatArray
+    wi_tolerance_deg: float = 2.0
+    reciprocal: bool = True
+    isotropic: bool = False
+
+    def __post_init__(self) -> None:
+        wi, wo = _unit("wi", self.wi), _unit("wo", self.wo)
+        v = np.asarray(self.value, float)
+        if wi.shape != wo.shape or v.shape != (len(wi),):
+            raise InvalidParameterError("value", f"need wi (n, 3), wo (n, 3), value (n,), got {wi.shape}, {wo.shape}, {v.shape}")
+        if len(v) == 0:
+            raise InvalidParameterError("value", "needs at least one sample")
+        if not np.all(np.isfinite(v)) or np.any(v < 0.0):
+            raise InvalidParameterError("value", "values must be finite and >= 0 [1/sr]")
+        _check_range("wi_tolerance_deg", self.wi_tolerance_deg, 1e-9, 30.0)
+        object.__setattr__(self, "wi", wi)
+        object.__setattr__(self, "wo", wo)
+        object.__setattr__(self, "value", v)
+
+    def _samples(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if not self.reciprocal:
+            return self.wi, self.wo, self.value
+        return (np.concatenate([self.wi, self.wo]), np.concatenate([self.wo, self.wi]),
+                np.concatenate([self.value, self.value]))
+
+    def binned(self, wi_dir: FloatArray, grid: HemisphereGrid) -> tuple[FloatArray, FloatArray]:
+        """Return the sums ``sum v cos theta_o`` and ``sum cos theta_o`` per (incidence, bin), each (n_wi, n_wo)."""
+        swi, swo, sv = self._samples()
+        tol = math.radians(self.wi_tolerance_deg)
+        num = np.zeros((len(wi_dir), grid.size))
+        den = np.zeros((len(wi_dir), grid.size))
+        for i, w in enumerate(wi_dir):
+            if self.isotropic:
+                theta_g = math.acos(min(max(float(w[2]), -1.0), 1.0))
+                keep = np.abs(np.arccos(np.clip(swi[:, 2], -1.0, 1.0)) - theta_g) <= tol
+                dphi = math.atan2(float(w[1]), float(w[0])) - np.arctan2(swi[keep, 1], swi[keep, 0])
+                c, s = np.cos(dphi), np.sin(dphi)
+                x, y = swo[keep, 0], swo[keep, 1]
+                wo_i = np.stack([c * x - s * y, s * x + c * y, swo[keep, 2]], axis=1)
+            else:
+                keep = swi @ w >= math.cos(tol)
+                wo_i = swo[keep]
+            k = grid.bin_index(wo_i)
+            cos_o = wo_i[:, 2]
+            np.add.at(num[i], k, sv[keep] * cos_o)
+            np.add.at(den[i], k, cos_o)
+        return num, den
+
+
+Target = BlinnPhongTarget | AshikhminShirleyTarget | MicrofacetTarget | FunctionTarget | TabulatedTarget
+
+
+def _check_directions(wi_dir: ArrayLike) -> FloatArray:
+    w = np.atleast_2d(np.asarray(wi_dir, float))
+    if w.ndim != 2 or w.shape[1] != 3 or not np.all(np.isfinite(w)) or np.any(w[:, 2] <= 0.0):
+        raise InvalidParameterError("wi_dir", f"must be unit vectors above the surface, shape (n_wi, 3), got {w.shape}")
+    return np.asarray(w / np.linalg.norm(w, axis=1, keepdims=True))
+
+
+def quadrature_order(target: AnalyticTarget, grid: HemisphereGrid, cos_theta_i: float = 1.0) -> int:
+    """Return the starting sub-cells per bin side for ``target`` at incidence ``cos_theta_i``, in [2, 8].
+
+    ``SAMPLES_PER_WIDTH`` sub-cells per lobe width, the width taken as
+    ``lobe_width max(cos theta_i, 0.1)``: towards grazing incidence a lobe is
+    squeezed across the plane of incidence by about ``cos theta_i``.
+    """
+    bin_width = math.sqrt(grid.solid_angle)
+    width = target.lobe_width * max(cos_theta_i, 0.1)
+    return int(min(max(math.ceil(SAMPLES_PER_WIDTH * bin_width / width), SUB_RANGE[0]), SUB_RANGE[1]))
+
+
+def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub: int | None = None) -> FloatArray:
+    """Evaluate ``target`` as the cosine-weighted bin averages a gamut stores, (n_wi, n_wo) [1/sr].
+
+    Parameters
+    ----------
+    target : Target
+        An analytic target, a :class:`FunctionTarget` or a :class:`TabulatedTarget`.
+    wi_dir : (n_wi, 3) float
+        The gamut's incident directions (toward the light), local frame.
+    grid : HemisphereGrid
+        The gamut's exit bins.
+    sub : int, optional
+        Coarser quadrature order, sub-cells per bin side, in [1, 32], for
+        analytic targets (default: :func:`quadrature_order`); ignored for
+        tabulated ones.
+
+    Returns
+    -------
+    (n_wi, n_wo) float [1/sr]
+        ``int_bin f cos theta_o d omega / int_bin cos theta_o d omega``; for a
+        :class:`TabulatedTarget` its binned samples (see its Notes; pair with
+        :func:`target_mask`).
+
+    Notes
+    -----
+    Analytic targets: the diffuse part ``kd / pi`` is every bin's exact
+    average; the specular part is integrated with the equal-area midpoint
+    rule of :meth:`HemisphereGrid.bin_average` at ``sub`` and ``2 sub``
+    sub-cells per side and one Richardson step, ``(4 T_2sub - T_sub) / 3``
+    (the rule's error is ``c h^2``; the concentric map's kinks along the
+    square's diagonals make it large for a lobe at the pole), clipped at 0.
+    Bins whose last two plain estimates differ by more than
+    ``POWER_TOLERANCE`` (1e-6) of the incident power are refined, doubling
+    the order, up to ``MAX_ORDER`` (256). A Beckmann lobe of ``alpha = 0.01``
+    at normal incidence then integrates to its albedo within 1e-4, where the
+    plain rule at 6 x 6 sub-cells is 1 % off.
+    """
+    w = _check_directions(wi_dir)
+    if isinstance(target, TabulatedTarget):
+        num, den = target.binned(w, grid)
+        filled = den > 0.0
+        if not filled.any():
+            raise InvalidParameterError("wi_tolerance_deg", f"no sample lies within {target.wi_tolerance_deg:g} deg of any "
+                                        "incidence of the grid; widen wi_tolerance_deg, or set isotropic=True for an "
+                                        "isotropic BRDF")
+        out = np.zeros_like(num)
+        out[filled] = num[filled] / den[filled]
+        centres = grid.centres
+        for i in np.flatnonzero(filled.any(axis=1) & ~filled.all(axis=1)):
+            have = np.flatnonzero(filled[i])
+            _, nearest = cKDTree(centres[have]).query(centres[~filled[i]])
+            out[i, ~filled[i]] = out[i, have[nearest]]
+        return out
+    if sub is not None and not (isinstance(sub, int) and 1 <= sub <= 32):
+        raise InvalidParameterError("sub", f"must be an integer in [1, 32], got {sub!r}")
+    return np.stack([target.kd / np.pi + _specular_row(target, v, grid, quadrature_order(target, grid, float(v[2]))
+                                                       if sub is None else sub) for v in w])
+
+
+def _subcell_directions(grid: HemisphereGrid, bins: NDArray[np.int64], k: int) -> FloatArray:
+    """Centres of ``k x k`` equal-area sub-cells of the listed bins only, (len(bins), k^2, 3)."""
+    row, col = np.divmod(bins, grid.n)
+    t = (np.arange(k) + 0.5) / k
+    a = -1.0 + (col[:, None, None] + t[None, None, :]) * (2.0 / grid.n)
+    b = -1.0 + (row[:, None, None] + t[None, :, None]) * (2.0 / grid.n)
+    a, b = np.broadcast_arrays(a, b)
+    return square_to_directions(a.reshape(len(bins), k * k), b.reshape(len(bins), k * k))
+
+
+def _specular_row(target: AnalyticTarget, wi: FloatArray, grid: HemisphereGrid, sub: int) -> FloatArray:
+    """Bin averages of ``target.specular(wi, .)`` (n_wo,) [1/sr], Richardson-extrapolated and refined where needed."""
+
+    def average(bins: NDArray[np.int64] | None, k: int) -> FloatArray:
+        d = grid.subcell_directions(k) if bins is None else _subcell_directions(grid, bins, k)
+        f = target.specular(np.broadcast_to(wi, d.shape), d)
+        w = grid.projected_solid_angle if bins is None else grid.projected_solid_angle[bins]
+        return np.asarray(np.sum(f * d[..., 2], axis=-1) * (grid.solid_angle / (k * k)) / w)
+
+    coarse, fine = average(None, sub), average(None, 2 * sub)
+    out = (4.0 * fine - coarse) / 3.0
+    bins = np.arange(grid.size)
+    k = 2 * sub
+    while True:
+        flagged = np.abs(fine - coarse) * grid.projected_solid_angle[bins] > POWER_TOLERANCE
+        if not flagged.any() or 2 * k > MAX_ORDER:
+            break
+        bins, coarse = bins[flagged], fine[flagged]
+        k *= 2
+        batch = max(1, REFINE_POINTS // (k * k))
+        fine = np.concatenate([average(bins[i:i + batch], k) for i in range(0, len(bins), batch)])
+        out[bins] = (4.0 * fine - coarse) / 3.0
+    return np.asarray(np.maximum(out, 0.0))
+
+
+def target_mask(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid) -> BoolArray:
+    """Bins where ``target`` is known, (n_wi, n_wo) bool: everywhere for analytic targets, the filled bins for tabulated ones."""
+    w = _check_directions(wi_dir)
+    if isinstance(target, TabulatedTarget):
+        return np.asarray(target.binned(w, grid)[1] > 0.0)
+    return np.ones((len(w), grid.size), bool)

@@ -1,0 +1,103 @@
+"""Continuous density: interpolated targets recover their alpha, Eq. 1 mixtures exactly, bounds hold."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gamut.errors import InvalidParameterError
+from gamut.match.density import interpolate_tables, solve_density, solve_density_albedo
+from gamut.match.targets import BlinnPhongTarget, target_table
+from gamut.simulate import HemisphereGrid, incidence_directions
+
+GRID = HemisphereGrid(16)
+WI = incidence_directions([0.0, 45.0])
+ALPHAS = np.array([0.1, 0.3, 0.5, 0.7, 0.9])
+F_BASE = target_table(BlinnPhongTarget(0.05, 0.0, 1.0), WI, GRID)  # a dark matte base
+F_MICRO = target_table(BlinnPhongTarget(0.0, 0.9, 30.0), WI, GRID)  # a glossy dome lobe
+
+
+def eq1(alpha):
+    return (1 - alpha) * F_BASE + alpha * F_MICRO
+
+
+def nonlinear_sweep():
+    """Tables that do not follow Eq. 1: the lobe sharpens and brightens non-linearly with alpha."""
+    return np.stack([target_table(BlinnPhongTarget(0.05 * (1 - a), 0.9 * a**1.5, 10.0 + 60 * a * a), WI, GRID) for a in ALPHAS])
+
+
+SWEEP = nonlinear_sweep()
+
+
+@pytest.mark.parametrize("metric", ["log", "cuberoot"])
+def test_eq1_mixture_is_recovered_exactly(metric):
+    fit = solve_density(ALPHAS, np.stack([eq1(a) for a in ALPHAS]), eq1(0.4321), WI, GRID, metric)
+    assert fit.alpha == pytest.approx(0.4321, abs=1e-7)
+    assert fit.error < 1e-7
+    assert fit.segment == 1 and fit.at_bound is None
+    np.testing.assert_allclose(fit.table, eq1(0.4321), rtol=1e-6)
+
+
+@given(st.floats(0.1, 0.9), st.sampled_from(["log", "cuberoot"]))
+@settings(max_examples=30, deadline=None)
+def test_interpolated_target_recovers_its_alpha(alpha, metric):
+    target = interpolate_tables(ALPHAS, SWEEP, alpha)
+    fit = solve_density(ALPHAS, SWEEP, target, WI, GRID, metric)
+    assert abs(fit.alpha - alpha) <= 1e-3 * 0.2
+    assert ALPHAS[0] <= fit.alpha <= ALPHAS[-1]
+
+
+@pytest.mark.parametrize("j", range(len(ALPHAS)))
+def test_sweep_point_is_recovered_exactly(j):
+    fit = solve_density(ALPHAS, SWEEP, SWEEP[j], WI, GRID)
+    assert fit.alpha == ALPHAS[j]
+    assert fit.error == 0.0
+    assert fit.at_bound == ("lower" if j == 0 else "upper" if j == len(ALPHAS) - 1 else None)
+
+
+@given(st.floats(0.0, 3.0), st.floats(0.0, 3.0))
+@settings(max_examples=30, deadline=None)
+def test_alpha_stays_within_the_sweep(scale_base, scale_micro):
+    fit = solve_density(ALPHAS, SWEEP, scale_base * F_BASE + scale_micro * F_MICRO, WI, GRID)
+    assert ALPHAS[0] <= fit.alpha <= ALPHAS[-1]
+
+
+def test_targets_beyond_the_sweep_stop_at_the_bounds():
+    assert solve_density(ALPHAS, SWEEP, 3.0 * SWEEP[-1], WI, GRID).at_bound == "upper"
+    assert solve_density(ALPHAS, SWEEP, 0.2 * SWEEP[0], WI, GRID).at_bound == "lower"
+
+
+def test_density_and_base_albedo_are_recovered_together():
+    """Eq. 1 with a Lambertian base of albedo rho: bilinear in (alpha, rho), so exact."""
+    rhos = np.array([0.1, 0.4, 0.7])
+    lam = np.full_like(F_BASE, 1.0 / np.pi)
+
+    def table(alpha, rho):
+        return (1 - alpha) * rho * lam + alpha * F_MICRO
+
+    tables = np.stack([np.stack([table(a, r) for r in rhos]) for a in ALPHAS])
+    fit = solve_density_albedo(ALPHAS, rhos, tables, table(0.62, 0.23), WI, GRID)
+    assert fit.alpha == pytest.approx(0.62, abs=1e-4)
+    assert fit.base_albedo == pytest.approx(0.23, abs=1e-4)
+    assert fit.error < 1e-5
+    corner = solve_density_albedo(ALPHAS, rhos, tables, table(0.9, 0.7), WI, GRID)
+    assert (corner.alpha, corner.base_albedo, corner.error) == (0.9, 0.7, 0.0)
+    assert corner.at_bound == ("alpha_max", "base_albedo_max")
+
+
+def test_interpolation_is_linear_between_sweep_points():
+    np.testing.assert_allclose(interpolate_tables(ALPHAS, SWEEP, 0.35), 0.75 * SWEEP[1] + 0.25 * SWEEP[2], rtol=1e-12)
+    np.testing.assert_array_equal(interpolate_tables(ALPHAS, SWEEP, 0.9), SWEEP[-1])
+
+
+def test_bad_inputs():
+    with pytest.raises(InvalidParameterError, match="alphas"):
+        solve_density(ALPHAS[::-1], SWEEP, SWEEP[0], WI, GRID)
+    nan = SWEEP.copy()
+    nan[2, 0, 0] = np.nan
+    with pytest.raises(InvalidParameterError, match="not computed"):
+        solve_density(ALPHAS, nan, SWEEP[0], WI, GRID)
+    with pytest.raises(InvalidParameterError, match="tables"):
+        solve_density(ALPHAS, SWEEP[:3], SWEEP[0], WI, GRID)
+    with pytest.raises(InvalidParameterError, match="alpha"):
+        interpolate_tables(ALPHAS, SWEEP, 0.95)

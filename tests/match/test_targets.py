@@ -1,0 +1,259 @@
+"""Targets on the gamut grid: Lambert limit, reciprocity, energy, NDF normalisation, published microfacet values."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gamut.errors import InvalidParameterError
+from gamut.match.targets import (
+    AshikhminShirleyTarget,
+    BlinnPhongTarget,
+    FunctionTarget,
+    MicrofacetTarget,
+    TabulatedTarget,
+    microfacet_ndf,
+    smith_lambda,
+    target_mask,
+    target_table,
+)
+from gamut.simulate import HemisphereGrid, blinn_phong, incidence_directions
+from gamut.simulate.fit import ashikhmin_shirley_brdf, blinn_phong_brdf, fit_table
+from gamut.simulate.materials import blinn_phong_albedo
+from gamut.simulate.reference import analytic_table
+from gamut.simulate.table import BRDFTable
+
+GRID = HemisphereGrid(64)
+SMALL = HemisphereGrid(32)
+
+
+def analytic_targets(kd=0.2):
+    return [
+        BlinnPhongTarget(kd, 0.5, 80.0),
+        AshikhminShirleyTarget(kd, 0.6, 20.0, 400.0),
+        MicrofacetTarget("ggx", kd, 0.7, 0.1, 0.3),
+        MicrofacetTarget.isotropic("beckmann", kd, 0.7, 0.2),
+    ]
+
+
+def unit(v):
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("target", [BlinnPhongTarget(0.3, 0.0, 50.0), AshikhminShirleyTarget(0.3, 0.0, 5.0, 50.0),
+                                    MicrofacetTarget("ggx", 0.3, 0.0, 0.05, 0.2),
+                                    MicrofacetTarget("beckmann", 0.3, 0.0, 0.3, 0.3)])
+def test_lambert_limit_is_kd_over_pi_in_every_bin(target):
+    table = target_table(target, incidence_directions([0, 40, 80]), SMALL)
+    np.testing.assert_array_equal(table, np.full((3, SMALL.size), 0.3 / np.pi))
+
+
+direction = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.02, 1)).map(unit)
+
+
+@given(direction, direction)
+@settings(max_examples=200, deadline=None)
+def test_reciprocity(wi, wo):
+    for t in analytic_targets():
+        a, b = t.brdf(wi[None], wo[None])[0], t.brdf(wo[None], wi[None])[0]
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-300)
+
+
+def energy_extremes():
+    out = []
+    for m in (1.0, 10.0, 1000.0, 1e5):
+        out.append(BlinnPhongTarget(0.0, 1.0 / blinn_phong_albedo(m), m))
+    out += [AshikhminShirleyTarget(0.0, 1.0, nu, nv) for nu, nv in ((1.0, 1.0), (10.0, 1e4), (1e3, 1e3))]
+    for model in ("ggx", "beckmann"):
+        out += [MicrofacetTarget(model, 0.0, 1.0, au, av) for au, av in ((0.002, 0.002), (0.01, 0.3), (1.0, 1.0))]
+    out.append(MicrofacetTarget("ggx", 0.4, 0.6, 0.05, 0.05))
+    return out
+
+
+@pytest.mark.parametrize("target", energy_extremes(), ids=repr)
+def test_albedo_at_most_one(target):
+    """Directional albedo sum_k T_k Omega_perp_k <= 1 at the extremes of the valid parameters (0 to 80 deg)."""
+    table = target_table(target, incidence_directions([0, 45, 80]), GRID)
+    albedo = table @ GRID.projected_solid_angle
+    assert np.all(albedo <= 1.0 + 2e-4), albedo
+    assert np.all(albedo > 0.0)
+
+
+def test_narrow_lobe_integrates_to_its_albedo():
+    """A GGX lobe narrower than a bin (alpha = 0.01) at normal incidence: Smith's G = 1 near the peak, so albedo ~ 1."""
+    table = target_table(MicrofacetTarget("beckmann", 0.0, 1.0, 0.01, 0.01), incidence_directions([0, 30]), GRID)
+    assert table @ GRID.projected_solid_angle == pytest.approx([1.0, 1.0], abs=2e-4)
+
+
+def hemisphere_quadrature(panels=60, nodes=16, n_phi=256):
+    """Directions and weights [sr]: composite Gauss-Legendre in theta (dense near the pole), trapezoid in phi."""
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    edges = (np.pi / 2) * np.linspace(0.0, 1.0, panels + 1) ** 2
+    lo, hi = edges[:-1, None], edges[1:, None]
+    theta = (0.5 * (hi - lo) * x + 0.5 * (hi + lo)).ravel()
+    wt = (0.5 * (hi - lo) * w).ravel()
+    phi = (np.arange(n_phi) + 0.5) * (2 * np.pi / n_phi)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    dirs = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3)
+    weights = (wt[:, None] * np.sin(t) * (2 * np.pi / n_phi)).ravel()
+    return dirs, weights
+
+
+@pytest.mark.parametrize("model", ["ggx", "beckmann"])
+@pytest.mark.parametrize(("au", "av"), [(0.01, 0.01), (0.3, 0.05), (0.5, 0.9), (1.0, 1.0)])
+def test_microfacet_ndf_normalisation_and_projected_area(model, au, av):
+    """int D cos theta_h = 1, and Heitz 2014's projected-area identity int G1(wo) max(0, wo.h) D dh = cos theta_o."""
+    h, dw = hemisphere_quadrature()
+    d = microfacet_ndf(h, model, au, av)
+    assert np.sum(d * h[:, 2] * dw) == pytest.approx(1.0, abs=1e-6)
+    t = MicrofacetTarget(model, 0.0, 1.0, au, av)
+    for wo in incidence_directions([20.0, 60.0, 80.0], [30.0, 75.0, 140.0]):
+        g1 = t.g1(wo[None])[0]
+        assert g1 * np.sum(np.maximum(h @ wo, 0.0) * d * dw) == pytest.approx(wo[2], rel=1e-5)
+
+
+@pytest.mark.parametrize("model", ["ggx", "beckmann"])
+def test_normal_incidence_peak(model):
+    """f(n, n) = kd / pi + ks D(n) / 4 with D(n) = 1 / (pi a_u a_v) and G(n) = 1 (Walter 2007 Eqs. 20, 25, 33)."""
+    n = np.array([[0.0, 0.0, 1.0]])
+    t = MicrofacetTarget(model, 0.1, 0.8, 0.2, 0.4)
+    assert t.brdf(n, n)[0] == pytest.approx(0.1 / np.pi + 0.8 / (4.0 * np.pi * 0.2 * 0.4), rel=1e-12)
+
+
+def test_ggx_g1_is_walters_closed_form():
+    """Walter 2007 Eq. 34: G1 = 2 / (1 + sqrt(1 + alpha^2 tan^2 theta)) (isotropic)."""
+    theta = np.radians(np.linspace(1, 89, 50))
+    w = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=1)
+    t = MicrofacetTarget.isotropic("ggx", 0.0, 1.0, 0.35)
+    np.testing.assert_allclose(t.g1(w), 2.0 / (1.0 + np.sqrt(1.0 + 0.35**2 * np.tan(theta) ** 2)), rtol=1e-12)
+
+
+def test_beckmann_g1_matches_walters_rational_approximation():
+    """Walter 2007 Eq. 27: G1 ~ (3.535 a + 2.181 a^2) / (1 + 2.276 a + 2.577 a^2) for a < 1.6, a = 1 / (alpha tan theta)."""
+    a = np.linspace(0.05, 1.59, 80)
+    alpha = 0.5
+    theta = np.arctan(1.0 / (a * alpha))
+    w = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=1)
+    exact = 1.0 / (1.0 + smith_lambda(w, "beckmann", alpha, alpha))
+    approx = (3.535 * a + 2.181 * a**2) / (1.0 + 2.276 * a + 2.577 * a**2)
+    np.testing.assert_allclose(exact, approx, atol=4e-3)
+
+
+def test_anisotropic_lambda_uses_the_projected_roughness():
+    """Along +x only alpha_u matters, along +y only alpha_v."""
+    w = unit(np.array([[0.6, 0.0, 0.5], [0.0, 0.6, 0.5]]))
+    lam = smith_lambda(w, "ggx", 0.2, 0.7)
+    assert lam[0] == pytest.approx(smith_lambda(w[:1], "ggx", 0.2, 0.2)[0], rel=1e-12)
+    assert lam[1] == pytest.approx(smith_lambda(w[1:], "ggx", 0.7, 0.7)[0], rel=1e-12)
+
+
+def test_phong_targets_are_the_fit_models():
+    rng = np.random.default_rng(3)
+    wi, wo = unit(rng.normal(size=(500, 3)) * [1, 1, 0] + [0, 0, 1.2]), unit(rng.normal(size=(500, 3)) * [1, 1, 0] + [0, 0, 1.2])
+    np.testing.assert_array_equal(BlinnPhongTarget(0.2, 0.5, 80.0).brdf(wi, wo), blinn_phong_brdf(wi, wo, 0.2, 0.5, 80.0))
+    np.testing.assert_array_equal(AshikhminShirleyTarget(0.2, 0.6, 20.0, 400.0).brdf(wi, wo),
+                                  ashikhmin_shirley_brdf(wi, wo, 0.2, 0.6, 20.0, 400.0))
+
+
+def test_blinn_phong_table_agrees_with_the_simulator_reference_and_the_fit():
+    """Same bin averages as gamut.simulate.reference.analytic_table; fit_table gets the parameters back."""
+    wi = incidence_directions([0, 30, 60])
+    table = target_table(BlinnPhongTarget(0.15, 0.6, 60.0), wi, SMALL)
+    # the lobe only: the midpoint rule of analytic_table is not exact for the constant kd / pi (see the report)
+    ref = analytic_table(blinn_phong(0.0, [(0.6, 60.0)]), wi, SMALL, sub=16)
+    np.testing.assert_allclose(table - 0.15 / np.pi, ref, rtol=1e-3, atol=1e-5 * ref.max())
+    res = fit_table(BRDFTable(table, np.zeros_like(table), wi, SMALL), "blinn-phong")
+    assert res.params["kd"] == pytest.approx(0.15, rel=1e-3)
+    assert res.params["ks"] == pytest.approx(0.6, rel=1e-3)
+    assert res.params["m"] == pytest.approx(60.0, rel=1e-3)
+
+
+def test_function_target_integrates_any_brdf():
+    t = FunctionTarget(lambda wi, wo: np.full(wi.shape[:-1], 0.25 / np.pi))
+    table = target_table(t, incidence_directions([0, 50]), SMALL)
+    np.testing.assert_allclose(table, 0.25 / np.pi, rtol=1e-9)
+    with pytest.raises(InvalidParameterError, match="function"):
+        FunctionTarget(3.0)  # type: ignore[arg-type]
+
+
+def grid_samples(target, wi_dirs, per_bin=4, seed=0):
+    """Samples f(wi, wo) at the grid's incidences, wo spread over every bin (random sub-cell points)."""
+    rng = np.random.default_rng(seed)
+    wo = SMALL.subcell_directions(4).reshape(-1, 3)
+    wis, wos = [], []
+    for w in wi_dirs:
+        pick = rng.choice(len(wo), size=SMALL.size * per_bin, replace=False)
+        wis.append(np.broadcast_to(w, (len(pick), 3)))
+        wos.append(wo[pick])
+    wi, wo = np.concatenate(wis), np.concatenate(wos)
+    return wi, wo, target.brdf(wi, wo)
+
+
+def test_tabulated_target_reproduces_a_smooth_brdf():
+    truth = BlinnPhongTarget(0.3, 0.4, 8.0)
+    wi_dirs = incidence_directions([0, 40])
+    wi, wo, v = grid_samples(truth, wi_dirs, per_bin=16)  # every point of a 4 x 4 sub-cell lattice
+    t = TabulatedTarget(wi, wo, v, reciprocal=False)
+    table, mask = target_table(t, wi_dirs, SMALL), target_mask(t, wi_dirs, SMALL)
+    assert mask.all()
+    np.testing.assert_allclose(table, target_table(truth, wi_dirs, SMALL), rtol=0.01)
+
+
+def test_tabulated_lambert_is_exact_and_empty_bins_are_filled_and_masked():
+    rng = np.random.default_rng(1)
+    wi = np.tile([0.0, 0.0, 1.0], (200, 1))
+    wo = unit(rng.normal(size=(200, 3)) * [1, 1, 0] + [0, 0, 1.5])
+    t = TabulatedTarget(wi, wo, np.full(200, 0.4 / np.pi), reciprocal=False)
+    table, mask = target_table(t, wi[:1], SMALL), target_mask(t, wi[:1], SMALL)
+    np.testing.assert_allclose(table, 0.4 / np.pi, rtol=1e-12)  # filled bins hold their nearest sample's value
+    assert 0 < mask.sum() <= 200
+    assert set(np.flatnonzero(mask[0])) == set(SMALL.bin_index(wo).tolist())
+
+
+def test_tabulated_reciprocity_and_isotropy_fill_incidences():
+    truth = BlinnPhongTarget(0.2, 0.5, 20.0)
+    grid_wi = incidence_directions([30.0])
+    # measured with the light elsewhere and the camera at the grid incidence: reciprocity makes it an incidence
+    wo, wi, v = grid_samples(truth, grid_wi, per_bin=4)
+    far = wi @ grid_wi[0] < np.cos(np.radians(5.0))
+    wo, wi, v = wo[far], wi[far], v[far]
+    with pytest.raises(InvalidParameterError, match="wi_tolerance_deg"):
+        target_table(TabulatedTarget(wi, wo, v, reciprocal=False), grid_wi, SMALL)
+    t = TabulatedTarget(wi, wo, v)
+    assert target_mask(t, grid_wi, SMALL).mean() > 0.9
+    # measured at azimuth 90 deg: an isotropic BRDF rotated onto the grid's azimuth 0
+    wi_rot, wo_rot, v_rot = grid_samples(truth, incidence_directions([30.0], [90.0]), per_bin=16)
+    with pytest.raises(InvalidParameterError, match="isotropic"):
+        target_table(TabulatedTarget(wi_rot, wo_rot, v_rot, reciprocal=False), grid_wi, SMALL)
+    iso = TabulatedTarget(wi_rot, wo_rot, v_rot, reciprocal=False, isotropic=True)
+    mask = target_mask(iso, grid_wi, SMALL)
+    np.testing.assert_allclose(target_table(iso, grid_wi, SMALL)[mask], target_table(truth, grid_wi, SMALL)[mask], rtol=0.01)
+
+
+@pytest.mark.parametrize(("make", "field"), [
+    (lambda: BlinnPhongTarget(-0.1, 0.5, 10.0), "kd"),
+    (lambda: BlinnPhongTarget(0.1, 1.5, 10.0), "ks"),
+    (lambda: BlinnPhongTarget(0.1, 0.5, 0.5), "m"),
+    (lambda: BlinnPhongTarget(0.5, 0.5, 10.0), "ks"),  # kd + ks a(m) = 1.04 > 1
+    (lambda: AshikhminShirleyTarget(0.1, 0.5, 0.0, 10.0), "nu"),
+    (lambda: AshikhminShirleyTarget(0.1, 0.5, 10.0, math.inf), "nv"),
+    (lambda: MicrofacetTarget("phong", 0.1, 0.5, 0.1, 0.1), "model"),  # type: ignore[arg-type]
+    (lambda: MicrofacetTarget("ggx", 0.1, 0.5, 0.0, 0.1), "alpha_u"),
+    (lambda: MicrofacetTarget("ggx", 0.1, 0.5, 0.1, 2.0), "alpha_v"),
+    (lambda: MicrofacetTarget("ggx", 0.6, 0.5, 0.1, 0.1), "ks"),
+    (lambda: TabulatedTarget(np.ones((3, 3)), np.ones((3, 3)), -np.ones(3)), "value"),
+    (lambda: TabulatedTarget(np.ones((3, 3)), -np.ones((3, 3)), np.ones(3)), "wo"),
+    (lambda: TabulatedTarget(np.ones((3, 3)), np.ones((3, 3)), np.ones(3), wi_tolerance_deg=0.0), "wi_tolerance_deg"),
+])
+def test_invalid_parameters_name_the_field(make, field):
+    with pytest.raises(InvalidParameterError) as err:
+        make()
+    assert err.value.name == field
+
+
+def test_bad_incidences():
+    with pytest.raises(InvalidParameterError, match="wi_dir"):
+        target_table(BlinnPhongTarget(0.1, 0.1, 10.0), np.array([[0.0, 0.0, -1.0]]), SMALL)
