@@ -1,0 +1,266 @@
+"""DLP greyscale print recipes: the pattern, the calibration, predicted roughness and the print files (DESIGN section 9).
+
+For a sweep family's parameters (the table axes of :mod:`workers.spec`),
+
+================  ============  ======================================================
+family            pattern       parameters
+================  ============  ======================================================
+``dlp_noise``     ``noise``     ``A`` (amplitude), ``B`` [1/mm] (frequency) [, ``ground``]
+``dlp_sinusoid``  ``sinusoid``  ``lambda_u_um``, ``lambda_v_um`` [um] [, ``orientation_deg``, ``ground``]
+``dlp_ridges``    ``ridges``    ``pitch_um`` [um], ``inclination_deg`` [deg] [, ``orientation_deg``, ``ground``]
+================  ============  ======================================================
+
+angles in degrees (radians to :func:`gamut.dlp.make_pattern`), ``ground``
+(default true) whether the printer's own ground noise is part of the predicted
+surface, the recipe holds the pattern, the printer profile and calibration it
+is for, and the predicted areal roughness Sa and Sq [um] of the printed
+surface (:func:`gamut.dlp.printed_surface` over the sample's footprint,
+sampled at the pixel centres, levelled by the mean, :mod:`gamut.dlp.roughness`).
+Sa and Sq are statistics of the height distribution, so point samples at the
+pitch estimate them without bias even where the finest ground octave (2 um
+cells) is not resolved. Files:
+
+* ``layer.png``: the calibration-corrected top layer over the footprint,
+  8-bit greyscale at the projector pitch, its physical size in pHYs and in
+  ``pitch_um``, ``width_mm``, ``height_mm`` texts (:mod:`gamut.io.png`; pixel
+  values round(255 g), g = quantise(clamp(f^-1(I), 0, 1)), :mod:`gamut.dlp.layers`);
+* ``stack.zip``: the planar sample's layer stack, ``layers - 1`` full layers
+  and the greyscale top, as an SL1 archive (:mod:`gamut.io.layerstack`);
+* ``recipe.json``: :meth:`DLPRecipe.to_dict`.
+
+What the printer cannot print is refused with :class:`InvalidParameterError`
+naming the recipe's field: ridges taller than a full exposure cures
+(``inclination_deg``), sinusoid wavelengths or ridge pitches shorter than two
+pixels (below the projector's Nyquist limit the pattern aliases; the
+simulation samples the pattern between pixel centres, the printer cannot), a
+footprint larger than the projector frame (``size_mm``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gamut.dlp import DLPPrinter, LayerStack, Pattern, make_pattern, planar_sample, printed_surface, sa_um, sq_um
+from gamut.errors import InvalidParameterError
+from gamut.io.atomic import atomic_write
+from gamut.io.layerstack import write_sl1
+from gamut.io.png import write_png
+from gamut.recipes.params import check_params, number
+
+log = logging.getLogger(__name__)
+
+DLP_FAMILIES: dict[str, tuple[str, dict[str, str], tuple[str, ...]]] = {
+    "dlp_noise": ("noise", {"A": "amplitude", "B": "frequency"}, ()),
+    "dlp_sinusoid": ("sinusoid", {"lambda_u_um": "lambda_u_um", "lambda_v_um": "lambda_v_um"}, ("orientation_deg",)),
+    "dlp_ridges": ("ridges", {"pitch_um": "pitch_um", "inclination_deg": "inclination"}, ("orientation_deg",)),
+}
+"""family -> (pattern, required field -> pattern parameter, optional fields); every family also takes ``ground``."""
+
+FILES = ("layer.png", "stack.zip", "recipe.json")
+"""The files :meth:`DLPRecipe.write_files` writes."""
+
+_NYQUIST_FIELDS = ("lambda_u_um", "lambda_v_um", "pitch_um")
+
+
+@dataclass(frozen=True, eq=False)
+class DLPRecipe:
+    """How to print one DLP greyscale gamut point; build it with :func:`dlp_recipe`.
+
+    Attributes
+    ----------
+    family : str
+    params : dict
+        The parameters as given (sweep axis names, angles in degrees).
+    pattern : Pattern
+        The pattern (angles in radians).
+    printer : DLPPrinter
+        The profile the grey levels are calibrated for.
+    size_mm : (float, float) [mm]
+        The footprint, whole pixels: ``pixels x pitch``.
+    pixels : (int, int)
+        Footprint pixels ``(n_x, n_y)``.
+    layers : int
+        Layers of the planar sample (the last one greyscale).
+    ground : bool
+        Whether the prediction includes the printer's ground noise.
+    sa_um, sq_um : float [um]
+        Predicted Sa and Sq of the printed top surface.
+    height_range_um : (float, float) [um]
+        Lowest and highest predicted height above the previous full layer.
+    """
+
+    family: str
+    params: dict[str, Any]
+    pattern: Pattern = field(repr=False)
+    printer: DLPPrinter = field(repr=False)
+    size_mm: tuple[float, float]
+    pixels: tuple[int, int]
+    layers: int
+    ground: bool
+    sa_um: float
+    sq_um: float
+    height_range_um: tuple[float, float]
+
+    @property
+    def printer_kind(self) -> str:
+        """The printer kind, ``dlp``."""
+        return "dlp"
+
+    def pattern_params(self) -> dict[str, float]:
+        """Return the pattern's parameters as a user reads them: angles in degrees (``*_deg``), no printer fields."""
+        out = {}
+        for key, value in self.pattern.params().items():
+            if key in ("inclination", "orientation"):
+                out[f"{key}_deg"] = math.degrees(value)
+            elif key not in ("tau_um", "top"):
+                out[key] = value
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the recipe as plain JSON-ready data."""
+        return {
+            "printer": self.printer_kind,
+            "family": self.family,
+            "params": dict(self.params),
+            "pattern": {"name": self.pattern.name, **self.pattern_params()},
+            "calibration": self.printer.calibration(),
+            "profile": self.printer.to_dict(),
+            "pitch_um": self.printer.pitch_um,
+            "size_mm": list(self.size_mm),
+            "pixels": list(self.pixels),
+            "layers": self.layers,
+            "layer_height_um": self.printer.tau_um,
+            "grey_levels": self.printer.grey_levels,
+            "predicted": {
+                "sa_um": self.sa_um,
+                "sq_um": self.sq_um,
+                "height_range_um": list(self.height_range_um),
+                "ground": self.ground,
+                "level": "mean",
+                "sampled_at": "pixel centres",
+            },
+            "files": list(FILES),
+        }
+
+    def layer_stack(self) -> LayerStack:
+        """Return the planar sample's layer stack (full projector frames, the footprint centred)."""
+        return planar_sample(self.pattern, self.printer, self.size_mm, self.layers)
+
+    def write_files(self, folder: str | Path) -> dict[str, Path]:
+        """Write ``layer.png``, ``stack.zip`` and ``recipe.json`` into ``folder`` (created if missing); return name -> path."""
+        out = Path(folder)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {name: out / name for name in FILES}
+        stack = self.layer_stack()
+        (col, row), (nx, ny) = stack.offset_px, stack.footprint_px
+        text = {
+            "Description": "gamut DLP greyscale top layer: f^-1 of the wanted relative height, quantised",
+            "pattern": self.pattern.name,
+            "params": json.dumps(self.pattern_params()),
+            "grey_levels": str(self.printer.grey_levels),
+            "calibration": json.dumps(self.printer.calibration()),
+        }
+        write_png(paths["layer.png"], stack.top[row : row + ny, col : col + nx], pitch_um=self.printer.pitch_um, text=text)
+        write_sl1(
+            paths["stack.zip"],
+            [stack.frame(i) for i in range(stack.layers)],
+            pitch_um=self.printer.pitch_um,
+            layer_height_um=self.printer.tau_um,
+            job_name="gamut",
+            notes={"gamut_pattern": self.pattern.name, **{f"gamut_{k}": v for k, v in self.printer.calibration().items()},
+                   "gamut_grey_levels": self.printer.grey_levels},
+        )
+        with atomic_write(paths["recipe.json"], "w") as fh:
+            fh.write(json.dumps(self.to_dict(), indent=2) + "\n")
+        return paths
+
+
+def _ground(value: Any) -> bool:
+    if isinstance(value, bool | np.bool_) or (isinstance(value, int | np.integer) and value in (0, 1)):
+        return bool(value)
+    raise InvalidParameterError("ground", f"must be true or false, got {value!r}")
+
+
+def dlp_recipe(
+    family: str,
+    params: Mapping[str, Any],
+    *,
+    printer: DLPPrinter | None = None,
+    size_mm: tuple[float, float] = (10.0, 10.0),
+    layers: int = 20,
+) -> DLPRecipe:
+    """Return the recipe for the DLP gamut point ``params`` of ``family``.
+
+    Parameters
+    ----------
+    family : str
+        A key of :data:`DLP_FAMILIES`.
+    params : mapping
+        The family's fields (see the module table); angles in degrees.
+    printer : DLPPrinter, optional
+        The profile; default the published one (1x lens, 8 bit).
+    size_mm : (float, float) [mm]
+        Sample footprint (x, y), rounded to whole pixels; at most the projector frame.
+    layers : int
+        Layers of the planar sample, >= 1 (``layers - 1`` full layers, then the pattern).
+
+    Raises
+    ------
+    InvalidParameterError
+        Naming the recipe's field, for an unknown family, a missing or unknown
+        parameter, a value out of range, or a pattern the printer cannot print
+        (see the module notes).
+    """
+    if family not in DLP_FAMILIES:
+        raise InvalidParameterError("family", f"unknown DLP family {family!r}; choose one of {', '.join(DLP_FAMILIES)}")
+    name, fields, optional = DLP_FAMILIES[family]
+    check_params(family, params, tuple(fields), (*optional, "ground"))
+    printer = printer or DLPPrinter()
+    if not (isinstance(layers, int | np.integer) and layers >= 1):
+        raise InvalidParameterError("layers", f"must be an integer >= 1, got {layers!r}")
+    pixels = printer.region_px(size_mm)
+    ground = _ground(params.get("ground", True))
+    values: dict[str, float] = {}
+    for key in (*fields, *optional):
+        if params.get(key) is None:
+            continue
+        value = number(key, params[key])
+        if key in _NYQUIST_FIELDS and math.isfinite(value) and 0.0 < value < 2.0 * printer.pitch_um:
+            raise InvalidParameterError(
+                key, f"{value:g} um is shorter than two pixels ({2.0 * printer.pitch_um:g} um at the {printer.lens} lens): "
+                     "the projector cannot print it (it would alias); use a longer one or the 1x lens")
+        values[key] = value
+    kwargs = {fields.get(k, k.removesuffix("_deg")): (math.radians(v) if k.endswith("_deg") else v) for k, v in values.items()}
+    back = {v: k for k, v in fields.items()} | {"orientation": "orientation_deg"}
+    try:
+        pattern = make_pattern(name, tau_um=printer.tau_um, top=printer.reachable_fraction, **kwargs)
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(back.get(exc.name, exc.name), exc.message) from exc
+
+    size = (pixels[0] * printer.pitch_um / 1000.0, pixels[1] * printer.pitch_um / 1000.0)
+    heights = printed_surface(pattern, printer, size, ground=ground).heights_um
+    log.info("dlp recipe %s %s: %d x %d px, Sa %.3g um", family, dict(params), *pixels, sa_um(heights))
+    return DLPRecipe(
+        family=family,
+        params={**values, **({"ground": ground} if "ground" in params else {})},
+        pattern=pattern,
+        printer=printer,
+        size_mm=size,
+        pixels=pixels,
+        layers=int(layers),
+        ground=ground,
+        sa_um=sa_um(heights),
+        sq_um=sq_um(heights),
+        height_range_um=(float(heights.min()), float(heights.max())),
+    )
+
+
+__all__ = ["DLP_FAMILIES", "FILES", "DLPRecipe", "dlp_recipe"]
