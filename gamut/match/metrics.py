@@ -142,15 +142,21 @@ def transform(tables: ArrayLike, wi_dir: ArrayLike, metric: str = "log") -> Floa
     Raises
     ------
     InvalidParameterError
-        For a shape that does not end in (n_wi, n_wo) or negative values.
+        For a shape that does not end in (n_wi, n_wo), or values below ``-1 / cos theta_i``.
+
+    Notes
+    -----
+    A simulated bin is an unbiased Monte Carlo estimate and may dip slightly below 0 within its noise (the
+    splitting estimator of :mod:`gamut.simulate.gonio`); both maps are defined there (``log1p`` above -1, the
+    real cube root everywhere), so such values are used as they are, not clipped.
     """
     spec = get_metric(metric)
     w = np.atleast_2d(np.asarray(wi_dir, float))
     t = np.asarray(tables, float)
     if t.ndim < 2 or t.shape[-2] != len(w):
         raise InvalidParameterError("tables", f"must have shape (..., n_wi={len(w)}, n_wo), got {t.shape}")
-    if np.any(t < 0.0):
-        raise InvalidParameterError("tables", "BRDF values must be >= 0 [1/sr]")
+    if np.any(t * w[:, 2][:, None] <= -1.0):
+        raise InvalidParameterError("tables", "BRDF values must be > -1 / cos theta_i [1/sr] (a BRDF is >= 0 up to its noise)")
     return spec.transform(t, w[:, 2])
 
 

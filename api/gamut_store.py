@@ -1,0 +1,130 @@
+"""Read a gamut store (DESIGN section 7) into the in-memory :class:`~gamut.match.gamut.Gamut` the matcher searches.
+
+The store is the Zarr v3 group a sweep writes (:mod:`workers.store`):
+group attributes ``format = "gamut.gamut/1"`` and ``bins`` (the grid side);
+per family an array ``<family>[axes..., wi or wi_aniso, wo]`` of float32
+bin-average BRDF values [1/sr] (NaN where not computed yet) with attributes
+``printer`` and ``profile``, its ``<family>_stderr``, a coordinate array per
+sweep axis named like its dimension, and ``<wi dimension>_dir`` (wi, xyz)
+with the incident unit vectors. The axes and the incidence dimension are
+read from each array's ``dimension_names``, so a family keeps its own
+incidence set.
+
+Reading loads every table into memory (float32, as stored): a 64 x 64 grid
+with 3 incidences is 48 KiB a table. Consolidated metadata (written at the
+end of a sweep) is used where present, so an object store answers with one
+request for the whole hierarchy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from gamut.match.gamut import FamilyTables, Gamut
+from gamut.simulate.bins import HemisphereGrid
+from workers.spec import FAMILIES
+from workers.store import FORMAT, StoreError, is_url, open_store
+
+
+class GamutStoreError(StoreError):
+    """A location is not a readable ``gamut.gamut/1`` store, or the store is inconsistent."""
+
+
+def _open(location: str, storage_options: dict[str, Any] | None) -> Any:
+    if storage_options is not None and is_url(location):
+        from zarr.storage import FsspecStore
+
+        try:
+            return FsspecStore.from_url(location, storage_options=storage_options, read_only=True)
+        except (ImportError, ValueError) as exc:
+            raise GamutStoreError(f"cannot open {location}: {exc} (s3:// needs pip install 'gamut[s3]')") from exc
+    try:
+        return open_store(location, read_only=True)
+    except StoreError as exc:
+        raise GamutStoreError(str(exc)) from exc
+
+
+def _read(group: Any, name: str, location: str) -> np.ndarray:
+    if name not in group:
+        raise GamutStoreError(f"{location}: the gamut store has no array {name!r}; it was not written by a complete "
+                              "gamut sweep (recreate it with gamut sweep run)")
+    return np.asarray(group[name][...])
+
+
+def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, families: Sequence[str] | None = None,
+               with_stderr: bool = False) -> Gamut:
+    """Read the gamut store at ``location`` into a :class:`~gamut.match.gamut.Gamut`.
+
+    Parameters
+    ----------
+    location : str
+        A local folder (or ``file://`` URL) or an ``s3://`` URL.
+    storage_options : dict, optional
+        fsspec options for a URL (default: :func:`workers.store.storage_options`, the endpoint from
+        ``GAMUT_S3_ENDPOINT_URL``).
+    families : sequence of str, optional
+        Read only these families (default all in the store).
+    with_stderr : bool
+        Also read the standard errors ``<family>_stderr`` (doubles the memory).
+
+    Returns
+    -------
+    Gamut
+        Families in the store's order of :data:`workers.spec.FAMILIES`; tables float32 with NaN where not computed.
+
+    Raises
+    ------
+    GamutStoreError
+        For a location without a Zarr group, a group that is not ``gamut.gamut/1``, a family asked for that the
+        store lacks, or arrays that disagree in shape.
+    """
+    import zarr
+
+    store = _open(location, storage_options)
+    try:
+        group: Any = zarr.open_group(store, mode="r")
+    except (FileNotFoundError, KeyError, ValueError, zarr.errors.GroupNotFoundError, zarr.errors.NodeTypeValidationError) as exc:
+        raise GamutStoreError(f"{location} holds no Zarr group ({type(exc).__name__}); give the --store of a gamut "
+                              "sweep") from exc
+    attrs = dict(group.attrs)
+    if attrs.get("format") != FORMAT:
+        raise GamutStoreError(f"{location} is not a gamut store: its format is {attrs.get('format')!r}, expected {FORMAT!r} "
+                              "(a single table, gamut.brdf/1, is read with gamut.io.brdf_zarr)")
+    bins = attrs.get("bins")
+    if not isinstance(bins, int) or isinstance(bins, bool):
+        raise GamutStoreError(f"{location}: the group attribute 'bins' is {bins!r}, expected the grid side (an integer)")
+    grid = HemisphereGrid(bins)
+    present = [name for name in FAMILIES if name in group]
+    if families is not None:
+        missing = [f for f in families if f not in present]
+        if missing:
+            raise GamutStoreError(f"{location} has no family {', '.join(map(repr, missing))}; it has "
+                                  f"{', '.join(present) or 'none'}")
+        present = [name for name in present if name in families]
+    if not present:
+        raise GamutStoreError(f"{location} holds no family array (known families: {', '.join(FAMILIES)})")
+    out = []
+    for name in present:
+        arr: Any = group[name]
+        if not isinstance(arr, zarr.Array):
+            raise GamutStoreError(f"{location}: {name!r} is a group, expected the family's array")
+        dims = list(getattr(arr.metadata, "dimension_names", None) or ())
+        if len(dims) != arr.ndim or len(dims) < 2 or dims[-1] != "wo":
+            raise GamutStoreError(f"{location}: array {name!r} has dimensions {dims}, expected (axes..., wi, wo)")
+        axis_names, wi_dim = dims[:-2], dims[-2]
+        axes = tuple((axis, _read(group, axis, location)) for axis in axis_names)
+        wi_dir = _read(group, f"{wi_dim}_dir", location)
+        fattrs = dict(arr.attrs)
+        printer, profile = fattrs.get("printer"), fattrs.get("profile")
+        if not isinstance(printer, str) or not isinstance(profile, str):
+            raise GamutStoreError(f"{location}: array {name!r} lacks its 'printer' and 'profile' attributes")
+        if arr.shape[-1] != grid.size or arr.shape[-2] != len(wi_dir) or arr.shape[:-2] != tuple(len(v) for _, v in axes):
+            raise GamutStoreError(f"{location}: array {name!r} of shape {arr.shape} disagrees with its coordinates "
+                                  f"(axes {[len(v) for _, v in axes]}, {wi_dim} {len(wi_dir)}, wo {grid.size} = {bins}^2)")
+        tables = np.asarray(arr[...])
+        stderr = np.asarray(group[f"{name}_stderr"][...]) if with_stderr and f"{name}_stderr" in group else None
+        out.append(FamilyTables(name, printer, profile, axes, tables, wi_dir, stderr))
+    return Gamut(tuple(out), grid)

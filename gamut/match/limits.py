@@ -1,0 +1,320 @@
+"""Why a match is not closer: the target against the reach of a printer's gamut (DESIGN section 8).
+
+A match's error says how far the nearest printable setting is; this module
+says *why*, by comparing a few per-incidence statistics of the target with
+their range over the computed tables of each family of the printer,
+incidence by incidence. Each statistic is a function of one row
+``f[k]`` (incidence ``wi``, exit bins ``k`` of the
+:class:`~gamut.simulate.bins.HemisphereGrid`, cosine-weighted bin averages
+[1/sr]):
+
+=================  ===============================================  ========
+statistic          definition                                       unit
+=================  ===============================================  ========
+``albedo``         ``sum_k f_k Omega_perp_k`` (directional albedo)  1
+``peak_f_cos``     ``max_k f_k cos theta_k`` (bin centres)          1/sr
+``sharpness``      ``peak_f_cos / albedo``                          1/sr
+``anisotropy``     ``sigma_u / sigma_v`` of the lobe                1
+=================  ===============================================  ========
+
+``Omega_perp_k`` is the bin's projected solid angle. ``sharpness`` is the
+peak of the reflected radiance per unit of reflected power, so it measures
+how concentrated the lobe is whatever its brightness: ``1 / pi`` (times the
+top bin's ``cos theta``) for a Lambertian row, ``1 / Omega_k`` for a mirror
+whose whole lobe falls in one bin. ``anisotropy`` is the ratio of the
+power-weighted standard deviations of the exit directions' x (u) and y (v)
+components, as :func:`gamut.simulate.table.lobe_widths` defines them, taken
+over the row minus its smallest value (the lobe above the diffuse floor,
+which would otherwise make every row look round); it is NaN where that lobe
+holds less than :data:`LOBE_POWER_FRACTION` of the row's power, or where
+either width is below :data:`MIN_WIDTH_BINS` bin pitches ``sqrt(Omega_k)``
+(a lobe the grid does not resolve: a mirror's ratio would be the shape of
+the bin it falls in), and is compared only where both the target's and the
+family's are defined.
+
+Reasons (:func:`explain_limits`), each only where it holds at some
+incidence against every family of the printer (each family on its own
+incidences), with the worst incidence and both numbers in the message:
+
+* ``too specular``: the target's sharpness exceeds the printer's sharpest table by more than :data:`MARGIN`;
+* ``too diffuse``: its sharpness is below the printer's flattest by more than :data:`MARGIN`;
+* ``too dark`` / ``too bright``: its albedo lies below the darkest / above the brightest table, by :data:`MARGIN`;
+* ``anisotropy beyond the gamut``: its width ratio lies outside the gamut's range by more than the factor
+  :data:`ANISOTROPY_MARGIN`;
+* ``outside the gamut by error E``: none of the above, and the match's error exceeds
+  :data:`OUTSIDE_RELATIVE_ERROR` times the target's own size under the metric, ``|F(target)|`` of
+  :func:`gamut.match.metrics.feature_map` (the distance from a black table: both metrics map 0 to 0).
+
+The margins absorb the bin-average quadrature of the targets
+(:mod:`gamut.match.targets`) and the Monte Carlo noise of simulated tables
+(relative errors of 1e-3 to 1e-2), so a target made from a table of the
+gamut, or interpolated between two of them, gets no reason. Pure functions
+over tables; the direction convention is that of DESIGN section 3.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from gamut.errors import InvalidParameterError
+from gamut.ndf.base import FloatArray
+from gamut.simulate.bins import HemisphereGrid
+
+#: relative margin beyond the gamut's range before albedo or sharpness counts as a reason
+MARGIN = 0.10
+#: factor beyond the gamut's range of width ratios before anisotropy counts as a reason
+ANISOTROPY_MARGIN = 1.25
+#: the lobe's anisotropy is defined only where the power above the row's floor is at least this fraction of the row's
+LOBE_POWER_FRACTION = 0.10
+#: a lobe's anisotropy is defined only where both widths are at least this many bin pitches ``sqrt(Omega_k)``
+MIN_WIDTH_BINS = 0.6
+#: the generic reason holds when error > this times |F(target)| (module docstring)
+OUTSIDE_RELATIVE_ERROR = 0.10
+#: tables reduced at once (bounds the float64 working memory)
+CHUNK = 256
+
+
+@dataclass(frozen=True)
+class IncidenceStats:
+    """The statistics of the module docstring for tables (..., n_wi, n_wo): each array (..., n_wi).
+
+    Attributes
+    ----------
+    albedo : float array [dimensionless]
+    peak_f_cos : float array [1/sr]
+    sharpness : float array [1/sr]
+        ``peak_f_cos / albedo``; NaN for a black row.
+    anisotropy : float array [dimensionless]
+        ``sigma_u / sigma_v`` of the lobe above the floor; NaN where undefined.
+    """
+
+    albedo: FloatArray
+    peak_f_cos: FloatArray
+    sharpness: FloatArray
+    anisotropy: FloatArray
+
+
+def incidence_stats(tables: ArrayLike, grid: HemisphereGrid) -> IncidenceStats:
+    """Compute the per-incidence statistics of ``tables`` (..., n_wi, n_wo) [1/sr] (module docstring).
+
+    Parameters
+    ----------
+    tables : (..., n_wi, n_wo) float [1/sr]
+        Cosine-weighted bin averages on ``grid``, finite and >= 0.
+    grid : HemisphereGrid
+        Their exit bins.
+
+    Returns
+    -------
+    IncidenceStats
+    """
+    t = np.asarray(tables, float)
+    if t.ndim < 2 or t.shape[-1] != grid.size:
+        raise InvalidParameterError("tables", f"must have shape (..., n_wi, n_wo = {grid.size}), got {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise InvalidParameterError("tables", "must be finite [1/sr]; drop tables not computed yet (NaN)")
+    # simulated bins may dip below 0 within their Monte Carlo noise; a lobe's statistics count them as 0
+    t = np.maximum(t, 0.0)
+    omega = grid.projected_solid_angle
+    centres = grid.centres
+    albedo = t @ omega
+    peak = np.max(t * centres[:, 2], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sharp = np.where(albedo > 0.0, peak / np.where(albedo > 0.0, albedo, 1.0), np.nan)
+    lobe = (t - t.min(axis=-1, keepdims=True)) * omega
+    power = lobe.sum(axis=-1)
+    safe = np.where(power > 0.0, power, 1.0)
+    xy = centres[:, :2]
+    mean = (lobe @ xy) / safe[..., None]
+    second = (lobe @ (xy * xy)) / safe[..., None]
+    var = np.maximum(second - mean * mean, 0.0)
+    su, sv = np.sqrt(var[..., 0]), np.sqrt(var[..., 1])
+    resolved = MIN_WIDTH_BINS * math.sqrt(grid.solid_angle)
+    defined = (power >= LOBE_POWER_FRACTION * albedo) & (power > 0.0) & (su >= resolved) & (sv >= resolved)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        aniso = np.where(defined, su / np.where(sv > 0.0, sv, 1.0), np.nan)
+    return IncidenceStats(np.asarray(albedo), np.asarray(peak), np.asarray(sharp), np.asarray(aniso))
+
+
+@dataclass(frozen=True)
+class FamilyReach:
+    """The range of each statistic over one family's computed tables, per incidence of the family.
+
+    Attributes
+    ----------
+    family : str
+    wi_dir : (n_wi, 3) float
+        The family's incidences (toward the light, local frame).
+    albedo, sharpness, anisotropy : (n_wi, 2) float
+        ``[min, max]`` at each incidence; NaN where no table defines the statistic there.
+    tables : int
+        The tables the ranges come from (>= 1).
+    """
+
+    family: str
+    wi_dir: FloatArray
+    albedo: FloatArray
+    sharpness: FloatArray
+    anisotropy: FloatArray
+    tables: int
+
+
+@dataclass(frozen=True)
+class GamutReach:
+    """What a printer's gamut reaches: the :class:`FamilyReach` of each of its families with computed tables.
+
+    Attributes
+    ----------
+    printer : str
+    families : tuple of FamilyReach
+    """
+
+    printer: str
+    families: tuple[FamilyReach, ...]
+
+
+def _range(values: FloatArray) -> tuple[float, float]:
+    v = values[np.isfinite(values)]
+    return (float(v.min()), float(v.max())) if len(v) else (math.nan, math.nan)
+
+
+def family_reach(family: str, tables: ArrayLike, wi_dir: ArrayLike, grid: HemisphereGrid) -> FamilyReach:
+    """Reduce one family's complete tables (N, n_wi, n_wo) [1/sr] to the per-incidence ranges of :class:`FamilyReach`.
+
+    Parameters
+    ----------
+    family : str
+        Its name, for the messages.
+    tables : (N, n_wi, n_wo) float [1/sr]
+        Its computed (finite) tables, N >= 1.
+    wi_dir : (n_wi, 3) float
+        Its incidences.
+    grid : HemisphereGrid
+        The exit bins.
+
+    Returns
+    -------
+    FamilyReach
+    """
+    t = np.asarray(tables)
+    w = np.atleast_2d(np.asarray(wi_dir, float))
+    if t.ndim != 3 or len(t) == 0 or t.shape[1:] != (len(w), grid.size):
+        raise InvalidParameterError("tables", f"must have shape (N >= 1, n_wi = {len(w)}, n_wo = {grid.size}), got {t.shape}")
+    parts = [incidence_stats(t[s:s + CHUNK], grid) for s in range(0, len(t), CHUNK)]
+    ranges = {}
+    for name in ("albedo", "sharpness", "anisotropy"):
+        values = np.concatenate([getattr(p, name) for p in parts])
+        ranges[name] = np.asarray([_range(values[:, i]) for i in range(len(w))]).reshape(len(w), 2)
+    return FamilyReach(family, w, ranges["albedo"], ranges["sharpness"], ranges["anisotropy"], len(t))
+
+
+def gamut_reach(printer: str, families: Iterable[tuple[str, ArrayLike, ArrayLike]], grid: HemisphereGrid) -> GamutReach:
+    """Return the :class:`GamutReach` of ``printer`` from its families' ``(name, complete tables, wi_dir)``.
+
+    Families without a computed table (N = 0) are left out: they reach nothing yet.
+    """
+    out = tuple(family_reach(name, t, w, grid) for name, t, w in families if len(np.asarray(t)) > 0)
+    return GamutReach(printer, out)
+
+
+def _deg(w: FloatArray) -> str:
+    theta = math.degrees(math.acos(min(max(float(w[2]), -1.0), 1.0)))
+    if theta < 1e-6:
+        return "theta_i = 0 deg"
+    phi = math.degrees(math.atan2(float(w[1]), float(w[0]))) % 360.0
+    return f"theta_i = {theta:.0f} deg" + (f", phi_i = {phi:.0f} deg" if phi > 1e-6 else "")
+
+
+def _violations(table: ArrayLike, fam: FamilyReach, grid: HemisphereGrid, known: np.ndarray,
+                printer: str) -> dict[str, tuple[float, str]]:
+    """Return the worst violation of each reason over one family's incidences: key -> (excess factor > 1, message)."""
+    stats = incidence_stats(table, grid)
+    worst: dict[str, tuple[float, str]] = {}
+
+    def note(key: str, excess: float, message: str) -> None:
+        if key not in worst or excess > worst[key][0]:
+            worst[key] = (excess, message)
+
+    where = f"the {printer} gamut ({fam.family})"
+    for i, v in enumerate(fam.wi_dir):
+        if not known[i]:
+            continue
+        at = _deg(v)
+        alb, (alb_lo, alb_hi) = float(stats.albedo[i]), fam.albedo[i]
+        if alb < alb_lo * (1.0 - MARGIN):
+            note("dark", alb_lo / max(alb, 1e-300),
+                 f"too dark: the target's albedo {alb:.3g} at {at} is below the darkest entry of {where}, {alb_lo:.3g}")
+        if alb > alb_hi * (1.0 + MARGIN):
+            note("bright", alb / alb_hi,
+                 f"too bright: the target's albedo {alb:.3g} at {at} is above the brightest entry of {where}, {alb_hi:.3g}")
+        sh, (sh_lo, sh_hi) = float(stats.sharpness[i]), fam.sharpness[i]
+        if math.isfinite(sh) and sh > sh_hi * (1.0 + MARGIN):
+            note("specular", sh / sh_hi,
+                 f"too specular: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {at}, exceeds the sharpest lobe "
+                 f"{where} reaches, {sh_hi:.3g} 1/sr")
+        if math.isfinite(sh) and sh < sh_lo * (1.0 - MARGIN):
+            note("diffuse", sh_lo / sh,
+                 f"too diffuse: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {at}, is below the flattest "
+                 f"entry of {where}, {sh_lo:.3g} 1/sr")
+        an, (an_lo, an_hi) = float(stats.anisotropy[i]), fam.anisotropy[i]
+        if math.isfinite(an) and math.isfinite(an_lo) and (an > an_hi * ANISOTROPY_MARGIN or an < an_lo / ANISOTROPY_MARGIN):
+            note("anisotropy", max(an / an_hi, an_lo / an),
+                 f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an:.3g} at {at}, lies outside the "
+                 f"range of {where}, [{an_lo:.3g}, {an_hi:.3g}]")
+    return worst
+
+
+def explain_limits(targets: Sequence[ArrayLike], reach: GamutReach, grid: HemisphereGrid, *, error: float,
+                   target_size: float, metric: str = "log", masks: Sequence[ArrayLike | None] | None = None) -> list[str]:
+    """Return the reasons (module docstring) why a target's best match on ``reach``'s printer is not closer.
+
+    A reason holds for the printer when it holds, at some incidence, against every one of its families (each
+    family compared on its own incidences, so a family's range is never applied at an incidence it was not
+    simulated at); its message quotes the family that comes nearest, at its worst incidence.
+
+    Parameters
+    ----------
+    targets : sequence of (n_wi, n_wo) float [1/sr]
+        The target evaluated on each family of ``reach.families``, in that order
+        (:func:`gamut.match.targets.target_table` at the family's ``wi_dir``).
+    reach : GamutReach
+        The printer's ranges (:func:`gamut_reach`).
+    grid : HemisphereGrid
+        The exit bins.
+    error : float
+        The match's distance to the target (unit of ``metric``).
+    target_size : float
+        ``|F(target)|``, the target's distance from a black table under the same metric and weights.
+    metric : str
+        The metric's name, for the message.
+    masks : sequence of (n_wi, n_wo) arrays or None, optional
+        Per family, the bins where the target is known (:func:`gamut.match.targets.target_mask`); an incidence
+        without a known bin is skipped.
+
+    Returns
+    -------
+    list of str
+        Empty when the target lies within the printer's reach and the error is small.
+    """
+    if len(targets) != len(reach.families) or (masks is not None and len(masks) != len(targets)):
+        raise InvalidParameterError("targets", f"need one table (and mask) per family of the reach ({len(reach.families)}), "
+                                               f"got {len(targets)}")
+    per_family = []
+    for n, (table, fam) in enumerate(zip(targets, reach.families, strict=True)):
+        known = np.ones(len(fam.wi_dir), bool)
+        if masks is not None and masks[n] is not None:
+            known = np.asarray(masks[n], float).sum(axis=-1) > 0.0
+        per_family.append(_violations(table, fam, grid, known, reach.printer))
+    reasons = []
+    for key in ("specular", "diffuse", "dark", "bright", "anisotropy"):
+        if per_family and all(key in v for v in per_family):
+            reasons.append(min((v[key] for v in per_family), key=lambda x: x[0])[1])
+    if not reasons and target_size > 0.0 and error > OUTSIDE_RELATIVE_ERROR * target_size:
+        reasons.append(f"outside the gamut by error {error:.3g} ({metric} metric; {100.0 * error / target_size:.0f} % of the "
+                       f"target's own size {target_size:.3g})")
+    return reasons
