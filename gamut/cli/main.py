@@ -21,6 +21,7 @@ from gamut import __version__
 from gamut.cli.demo import demo_command
 from gamut.cli.dlp import dlp_app
 from gamut.cli.dome import dome_command
+from gamut.cli.match import match_command
 from gamut.cli.simulate import fit_command, simulate_app
 
 app = typer.Typer(
@@ -36,6 +37,7 @@ app.command("demo")(demo_command)
 app.add_typer(dlp_app, name="dlp")
 app.add_typer(simulate_app, name="simulate")
 app.command("fit")(fit_command)
+app.command("match")(match_command)
 for _ep in entry_points(group="gamut.cli"):
     app.add_typer(_ep.load(), name=_ep.name)
 
