@@ -77,12 +77,12 @@ def _text_chunk(keyword: str, text: str) -> bytes:
 
 
 def encode_png(values: ArrayLike, *, pitch_um: float | None = None, text: dict[str, str] | None = None, level: int = 6) -> bytes:
-    """Return the bytes of an 8-bit greyscale PNG of ``values``.
+    """Return the bytes of an 8-bit greyscale (or RGB) PNG of ``values``.
 
     Parameters
     ----------
-    values : array_like (rows, columns) of uint8
-        Pixel values 0..255.
+    values : array_like (rows, columns) or (rows, columns, 3) of uint8
+        Pixel values 0..255; a third axis of 3 makes an RGB image (plots; layer images are greyscale).
     pitch_um : float, optional [um]
         Pixel pitch, written to pHYs and to the ``pitch_um``, ``width_mm``
         and ``height_mm`` texts.
@@ -92,14 +92,16 @@ def encode_png(values: ArrayLike, *, pitch_um: float | None = None, text: dict[s
         zlib compression level, 0 to 9.
     """
     img = np.asarray(values)
-    if img.ndim != 2 or img.shape[0] < 1 or img.shape[1] < 1:
-        raise InvalidParameterError("values", f"must be a non-empty 2-D image, got shape {img.shape}")
+    rgb = img.ndim == 3 and img.shape[2] == 3
+    if not (img.ndim == 2 or rgb) or img.shape[0] < 1 or img.shape[1] < 1:
+        raise InvalidParameterError("values", f"must be a non-empty 2-D (or RGB) image, got shape {img.shape}")
     if img.dtype != np.uint8:
         if not np.issubdtype(img.dtype, np.integer) or img.min() < 0 or img.max() > 255:
             raise InvalidParameterError("values", f"must be 8-bit values 0..255, got {img.dtype}")
         img = img.astype(np.uint8)
-    rows, cols = img.shape
-    out = [SIGNATURE, _chunk(b"IHDR", struct.pack(">IIBBBBB", cols, rows, 8, 0, 0, 0, 0))]
+    rows, cols = img.shape[:2]
+    out = [SIGNATURE, _chunk(b"IHDR", struct.pack(">IIBBBBB", cols, rows, 8, 2 if rgb else 0, 0, 0, 0))]
+    img = img.reshape(rows, -1)  # RGB rows as bytes: the Up filter below works on bytes alike
     texts = {"Software": "gamut"}
     if pitch_um is not None:
         if not (math.isfinite(pitch_um) and pitch_um > 0.0):
@@ -111,7 +113,7 @@ def encode_png(values: ArrayLike, *, pitch_um: float | None = None, text: dict[s
         texts["height_mm"] = repr(rows * pitch_um / 1000.0)
     texts.update(text or {})
     out.extend(_text_chunk(k, v) for k, v in texts.items())
-    filtered = np.empty((rows, cols + 1), dtype=np.uint8)
+    filtered = np.empty((rows, img.shape[1] + 1), dtype=np.uint8)
     filtered[:, 0] = 2  # Up
     filtered[0, 1:] = img[0]
     np.subtract(img[1:], img[:-1], out=filtered[1:, 1:])  # modulo 256

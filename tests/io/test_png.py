@@ -117,8 +117,24 @@ def test_bad_files_and_images_are_refused():
     with pytest.raises(PNGFormatError, match="colour type 2"):
         decode_png(bytes(rgb))
     with pytest.raises(InvalidParameterError):
-        encode_png(np.zeros((2, 2, 3), dtype=np.uint8))
+        encode_png(np.zeros((2, 2, 4), dtype=np.uint8))  # RGBA is not written
     with pytest.raises(InvalidParameterError):
         encode_png(np.full((2, 2), 300))
     with pytest.raises(InvalidParameterError):
         encode_png(np.zeros((2, 2), dtype=np.uint8), text={"bad\nkey": "x"})
+
+
+def test_rgb_images_are_written_as_colour_type_2():
+    """Plots are RGB; the bytes are checked by hand: IHDR colour type 2, rows of 3 bytes a pixel, Up filter."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, size=(5, 7, 3), dtype=np.uint8)
+    data = encode_png(img)
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    cols, rows, depth, colour = struct.unpack(">IIBB", data[16:26])
+    assert (cols, rows, depth, colour) == (7, 5, 8, 2)
+    start = data.index(b"IDAT") + 4
+    (length,) = struct.unpack(">I", data[start - 8:start - 4])
+    raw = np.frombuffer(zlib.decompress(data[start:start + length]), dtype=np.uint8).reshape(5, 1 + 7 * 3)
+    assert np.all(raw[:, 0] == 2)  # Up
+    rows_out = np.cumsum(raw[:, 1:].astype(np.int64), axis=0) % 256
+    assert np.array_equal(rows_out.reshape(5, 7, 3), img)
