@@ -8,7 +8,20 @@ endpoint                      answer
 ``GET /v1/sweeps``            every sweep with its progress, newest first
 ``GET /v1/sweeps/{sweep_id}`` one sweep: status, shard counts, tables done, fraction done,
                               failed shards with their errors, timings (404 if unknown)
+``GET /v1/health``            ``{"status", "version", "gamut": Gamut.summary() or null, "reason"}``
+``GET /v1/printers``          the gamut's printers with their profiles and families
+``GET /v1/gamut``             ``Gamut.summary()`` (503 without a readable store)
+``POST /v1/match``            the ``k`` printable settings nearest a target (:mod:`api.schemas`),
+                              each with its predicted BRDF, error, limits and a ``recipe_id``
+``POST /v1/targets``          upload a MERL ``.binary`` or RGL ``.bsdf`` (multipart field ``file``
+                              or the raw body) -> ``{"target_id", "format", ...}``
+``GET /v1/recipes/{id}``      the recipe (``to_dict()``) and its ``files``
+``GET /v1/recipes/{id}/...``  ``files/{name}``: one file, with its media type
 ============================  ==============================================================
+
+Every error has the one body of :mod:`api.errors`; the guards of
+:mod:`api.guards` (body limit, API key when deployed, rate limit) sit in
+front of everything. The OpenAPI documentation is at ``/docs``.
 
 Run it with ``uvicorn api.app:app`` (settings from ``GAMUT_*`` variables, see
 :mod:`api.settings`). Building the app opens no database: the catalog is
@@ -24,16 +37,36 @@ import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from datetime import datetime
+from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request, Response
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
 
 from api.catalog import Catalog, CatalogError, NotFoundError, ShardRecord, SweepRecord
 from api.catalog.models import utc_now
+from api.errors import ApiError, install_error_handlers
+from api.guards import DEFAULT_MAX_BODY_BYTES, DEFAULT_RATE, ApiKeyMiddleware, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
+from api.matching import MatchService, to_target, upload_content
+from api.recipes import RecipeStore, recipe_options
+from api.schemas import (
+    FamilyInfo,
+    HealthV1,
+    MatchOut,
+    MatchRequest,
+    MatchResponse,
+    Predicted,
+    PrinterInfo,
+    PrintersResponse,
+    RecipeOut,
+    UploadedTarget,
+)
 from api.settings import Settings, get_settings
 from gamut import __version__
+from gamut.match.gamut import Gamut, Match
 
 logger = logging.getLogger(__name__)
 
@@ -167,35 +200,81 @@ def _failed_shard(shard: ShardRecord) -> FailedShard:
 # -- the app -----------------------------------------------------------------------------------
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+_DEFAULT_STORE = object()
+
+#: error answers documented on every /v1 route
+_ERRORS: dict[int | str, dict[str, Any]] = {422: {"description": "invalid request, naming the field"},
+                                            503: {"description": "the gamut store cannot be read"}}
+_UPLOAD_BODY = {"requestBody": {"required": True, "content": {
+    "multipart/form-data": {"schema": {"type": "object", "required": ["file"],
+                                       "properties": {"file": {"type": "string", "format": "binary"}}}},
+    "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}}
+
+
+def _printers(gamut: Gamut) -> PrintersResponse:
+    out = []
+    for printer in gamut.printers:
+        fams = [f for f in gamut.families if f.printer == printer]
+        out.append(PrinterInfo(printer=printer, profiles=list(dict.fromkeys(f.profile for f in fams)),
+                               families=[FamilyInfo(family=f.family, profile=f.profile, axes=list(f.axis_names)) for f in fams]))
+    return PrintersResponse(printers=out)
+
+
+def _match_out(match: Match, gamut: Gamut, recipe_id: str) -> MatchOut:
+    grid = gamut.grid
+    predicted = Predicted(wi=np.asarray(match.wi_dir, float).tolist(), wo=np.asarray(grid.centres, float).tolist(),
+                          wo_solid_angle=[float(grid.solid_angle)] * grid.size, brdf=np.asarray(match.table, float).tolist())
+    return MatchOut(rank=match.rank, printer=match.printer, family=match.family, profile=match.profile, params=dict(match.params),
+                    error=float(match.error), metric=match.metric, recipe_id=recipe_id, predicted=predicted,
+                    limits=list(match.limits))
+
+
+def create_app(settings: Settings | None = None, *, store: str | object | None = _DEFAULT_STORE,
+               recipes_dir: str | Path | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
+               rate: RateLimit | None = DEFAULT_RATE) -> FastAPI:
     """Build the gamut HTTP service.
 
     Parameters
     ----------
     settings : Settings, optional
         Its settings; the process's (:func:`api.settings.get_settings`) by default.
+    store : str or None, optional
+        The gamut store to match against (default ``settings.store``); ``None``: no store (matching answers 503).
+    recipes_dir : path, optional
+        Where issued recipes and their files live (default a temporary folder, removed at shutdown).
+    max_body_bytes : int
+        Request body limit [bytes] (:class:`api.guards.BodyLimitMiddleware`).
+    rate : RateLimit or None
+        Token bucket per client address (:class:`api.guards.RateLimitMiddleware`); ``None`` turns it off.
 
     Returns
     -------
     fastapi.FastAPI
-        The app. No database is touched until a request needs the catalog.
+        The app. No database and no store is touched until a request needs them.
     """
     settings = settings or get_settings()
     lazy = _LazyCatalog(settings)
+    service = MatchService(settings.store if store is _DEFAULT_STORE else store if isinstance(store, str) else None)
+    recipes = RecipeStore(recipes_dir)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
         lazy.close()
+        recipes.close()
 
-    app = FastAPI(title="gamut", version=__version__, summary="The realisable BRDF gamut of 3D printers", lifespan=lifespan)
+    app = FastAPI(title="gamut", version=__version__, summary="The realisable BRDF gamut of 3D printers", lifespan=lifespan,
+                  docs_url="/docs")
     app.state.catalog = lazy
     app.state.settings = settings
-
-    @app.exception_handler(CatalogError)
-    async def _catalog_unavailable(_request: Request, exc: CatalogError) -> JSONResponse:
-        logger.warning("catalog error: %s", exc)
-        return JSONResponse(status_code=503, content={"detail": str(exc)})
+    app.state.matching = service
+    app.state.recipes = recipes
+    install_error_handlers(app)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=max_body_bytes)
+    if settings.environment == "deployed":
+        app.add_middleware(ApiKeyMiddleware, api_key=settings.api_key.get_secret_value())
+    if rate is not None:
+        app.add_middleware(RateLimitMiddleware, rate=rate)
 
     @app.get("/health", response_model=Health, responses={503: {"model": Health, "description": "catalog unreachable"}})
     def health(request: Request, response: Response) -> Health:
@@ -231,6 +310,65 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             driver=record.driver,
             failed=[_failed_shard(s) for s in failed],
         )
+
+    @app.get("/v1/health", response_model=HealthV1)
+    def health_v1() -> HealthV1:
+        """Report the version and the gamut's summary (null, with the reason, when the store cannot be read)."""
+        try:
+            summary = service.gamut().summary()
+        except ApiError as exc:
+            return HealthV1(status="degraded", version=__version__, gamut=None, reason=exc.message)
+        return HealthV1(status="ok", version=__version__, gamut=summary, reason=None)
+
+    @app.get("/v1/printers", response_model=PrintersResponse, responses={503: _ERRORS[503]})
+    def printers() -> PrintersResponse:
+        """List the printers of the gamut with their profiles and families."""
+        return _printers(service.gamut())
+
+    @app.get("/v1/gamut", responses={503: _ERRORS[503]})
+    def gamut_summary() -> dict[str, Any]:
+        """Describe the gamut: per family its printer, profile, axes, tables and missing ones (Gamut.summary())."""
+        return service.gamut().summary()
+
+    @app.post("/v1/match", response_model=MatchResponse, responses={**_ERRORS, 404: {"description": "unknown target_id"}})
+    def match(query: MatchRequest) -> MatchResponse:
+        """Return the k printable settings nearest the target, best first, each with a recipe id."""
+        target = to_target(query.target, service.uploaded)
+        gamut = service.gamut()
+        found = service.match(target, query.printer, query.k, query.metric)
+        spec = service.spec()
+        out = []
+        for m in found:
+            options = recipe_options(m.printer, m.family, m.params, spec)
+            out.append(_match_out(m, gamut, recipes.issue(m.printer, m.family, m.params, options)))
+        return MatchResponse(matches=out)
+
+    @app.post("/v1/targets", response_model=UploadedTarget, status_code=201, openapi_extra=_UPLOAD_BODY,
+              responses={422: {"description": "not a MERL or RGL file, or a malformed one"},
+                         413: {"description": "over the body limit"}})
+    async def upload_target(request: Request) -> UploadedTarget:
+        """Upload a MERL .binary or RGL .bsdf (detected by content) as a target for POST /v1/match."""
+        body = await request.body()
+        filename, data = upload_content(request.headers.get("content-type", ""), body)
+        up = await run_in_threadpool(service.upload, data, filename)
+        return UploadedTarget(target_id=up.target_id, format=up.format, name=up.name,  # type: ignore[arg-type]
+                              missing_fraction=up.missing_fraction)
+
+    @app.get("/v1/recipes/{recipe_id}", response_model=RecipeOut, responses={404: {"description": "unknown recipe"}})
+    def get_recipe(recipe_id: str) -> RecipeOut:
+        """Return the recipe (printer, family, parameters, geometry or pattern, profile) and the names of its files."""
+        data = recipes.recipe(recipe_id).to_dict()
+        data["recipe_id"] = recipe_id
+        return RecipeOut(**data)
+
+    @app.get("/v1/recipes/{recipe_id}/files/{name}", response_class=FileResponse,
+             responses={404: {"description": "unknown recipe or file"},
+                        200: {"content": {t: {} for t in ("model/stl", "model/3mf", "image/png", "application/zip",
+                                                          "application/json")}}})
+    def get_recipe_file(recipe_id: str, name: str) -> FileResponse:
+        """Download one file of a recipe (STL, 3MF, PNG, layer archive, JSON), written at the first request."""
+        path, media_type = recipes.file(recipe_id, name)
+        return FileResponse(path, media_type=media_type, filename=name)
 
     return app
 

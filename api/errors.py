@@ -1,0 +1,179 @@
+"""The one error body of the HTTP service, and the handlers that turn every failure into it.
+
+Every error answer, whatever raised it, has the body::
+
+    {"error": {"status": 422, "code": "validation_error", "message": "...", "field": "target.m"},
+     "detail": ...}
+
+``field`` names the request field at fault (dotted, list indices in brackets:
+``target.samples[0].wi``) or is ``null``. ``detail`` repeats the message
+(FastAPI's historical key; for a validation error the list of pydantic
+errors) so that clients of the first API version keep working; new clients
+read ``error``.
+
+=========  ======================  ==============================================================
+status     code                    raised by
+=========  ======================  ==============================================================
+401        ``unauthorized``        :mod:`api.guards` (deployed, no or a wrong ``X-API-Key``)
+404        ``not_found``           an unknown route, sweep, recipe, recipe file or uploaded target
+405        ``method_not_allowed``  a known route with another method
+413        ``payload_too_large``   :mod:`api.guards` (the request body limit)
+422        ``validation_error``    a request that does not fit its schema (pydantic)
+422        ``invalid_parameter``   a value the library refuses (:class:`gamut.errors.InvalidParameterError`)
+                                   or a file it cannot read
+422        ``no_candidates``       no computed table for the printer asked
+429        ``rate_limited``        :mod:`api.guards` (with ``Retry-After`` seconds)
+503        ``unavailable``         the catalog or the gamut store cannot be reached or read
+500        ``internal_error``      anything else; logged with its traceback, answered without internals
+=========  ======================  ==============================================================
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Awaitable, Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from api.catalog import CatalogError
+from gamut.errors import GamutError, InvalidParameterError
+from gamut.match.gamut import NoCandidatesError
+
+logger = logging.getLogger(__name__)
+
+#: status -> code for errors that carry no code of their own
+STATUS_CODES = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "method_not_allowed", 413: "payload_too_large",
+                422: "validation_error", 429: "rate_limited", 500: "internal_error", 503: "unavailable"}
+
+#: tags of the target union (:mod:`api.schemas`): pydantic puts them in an error's location; a field name never has them
+UNION_TAGS = frozenset({"blinn-phong", "ashikhmin-shirley", "ggx", "beckmann", "tabulated", "uploaded"})
+
+
+class ApiError(GamutError):
+    """An error answered with :func:`error_body`: its status, code, message and the field at fault.
+
+    Parameters
+    ----------
+    status : int
+        HTTP status.
+    message : str
+        What is wrong and what to do next.
+    code : str, optional
+        Machine-readable code (default from :data:`STATUS_CODES`).
+    field : str, optional
+        The request field at fault (dotted path).
+    headers : mapping, optional
+        Extra response headers (``Retry-After``...).
+    """
+
+    def __init__(self, status: int, message: str, *, code: str | None = None, field: str | None = None,
+                 headers: Mapping[str, str] | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+        self.message = message
+        self.code = code or STATUS_CODES.get(status, "error")
+        self.field = field
+        self.headers = dict(headers or {})
+
+
+def error_body(status: int, code: str, message: str, field: str | None = None, detail: Any = None) -> dict[str, Any]:
+    """Return the one error body (module docstring); ``detail`` defaults to the message."""
+    return {"error": {"status": status, "code": code, "message": message, "field": field},
+            "detail": message if detail is None else detail}
+
+
+def error_response(status: int, message: str, *, code: str | None = None, field: str | None = None, detail: Any = None,
+                   headers: Mapping[str, str] | None = None) -> JSONResponse:
+    """Return a JSON response with the one error body."""
+    body = error_body(status, code or STATUS_CODES.get(status, "error"), message, field, detail)
+    return JSONResponse(status_code=status, content=body, headers=dict(headers or {}))
+
+
+def error_bytes(status: int, message: str, *, code: str | None = None, field: str | None = None) -> bytes:
+    """Return the one error body encoded as JSON, for ASGI middleware that answers without FastAPI."""
+    return json.dumps(error_body(status, code or STATUS_CODES.get(status, "error"), message, field)).encode()
+
+
+async def send_error(send: Callable[[dict[str, Any]], Awaitable[None]], status: int, message: str, *, code: str | None = None,
+                     headers: Iterable[tuple[str, str]] = ()) -> None:
+    """Send a whole error response on an ASGI ``send`` (headers and body)."""
+    body = error_bytes(status, message, code=code)
+    raw = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    raw += [(k.lower().encode("latin-1"), v.encode("latin-1")) for k, v in headers]
+    await send({"type": "http.response.start", "status": status, "headers": raw})
+    await send({"type": "http.response.body", "body": body})
+
+
+def field_path(loc: Sequence[str | int], prefix: str | None = None) -> str | None:
+    """Return the dotted field name of a pydantic location, dropping ``body``/``query``/``path`` and union tags.
+
+    ``("body", "target", "tabulated", "samples", 0, "wi")`` gives ``target.samples[0].wi``; ``prefix`` is put
+    in front of a library parameter's name (``target`` + ``m``).
+    """
+    parts = list(loc)
+    if parts and parts[0] in ("body", "query", "path", "header"):
+        parts = parts[1:]
+    out = prefix or ""
+    for p in parts:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        elif p in UNION_TAGS:
+            continue
+        else:
+            out = f"{out}.{p}" if out else str(p)
+    return out or None
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Answer every error of ``app`` with the one error body (module table)."""
+
+    @app.exception_handler(ApiError)
+    async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
+        return error_response(exc.status, exc.message, code=exc.code, field=exc.field, headers=exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = list(exc.errors())
+        first: dict[str, Any] = dict(errors[0]) if errors else {"loc": (), "msg": "invalid request"}
+        if first.get("type") == "json_invalid":
+            field = None
+            ctx = first.get("ctx") or {}
+            message = f"the request body is not valid JSON ({ctx.get('error', 'parse error') if isinstance(ctx, dict) else ctx})"
+        else:
+            field = field_path(first.get("loc", ()))
+            given = first.get("input")
+            if first.get("type") == "invalid_target" and isinstance(given, dict) and "model" in given:
+                field = f"{field}.model" if field else "model"  # an unknown model: the tag is the field at fault
+            message = f"{field}: {first.get('msg')}" if field else str(first.get("msg"))
+        if len(errors) > 1:
+            message += f" (and {len(errors) - 1} more error{'s' if len(errors) > 2 else ''})"
+        detail = [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in errors]
+        return error_response(422, message, field=field, detail=detail)
+
+    @app.exception_handler(InvalidParameterError)
+    async def _invalid(_request: Request, exc: InvalidParameterError) -> JSONResponse:
+        return error_response(422, str(exc), code="invalid_parameter", field=exc.name)
+
+    @app.exception_handler(NoCandidatesError)
+    async def _no_candidates(_request: Request, exc: NoCandidatesError) -> JSONResponse:
+        return error_response(422, str(exc), code="no_candidates", field="printer")
+
+    @app.exception_handler(CatalogError)
+    async def _catalog(_request: Request, exc: CatalogError) -> JSONResponse:
+        logger.warning("catalog error: %s", exc)
+        return error_response(503, str(exc))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        message = exc.detail if isinstance(exc.detail, str) else STATUS_CODES.get(exc.status_code, "error").replace("_", " ")
+        return error_response(exc.status_code, message, headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        logger.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
+        return error_response(500, "internal error; the service logged it (see the server log)")

@@ -1,0 +1,279 @@
+r"""The matcher service: the gamut read once, targets built from requests and uploaded files, matches answered.
+
+:class:`MatchService` reads the gamut store (:func:`api.gamut_store.load_gamut`)
+at the first request that needs it, keeps one
+:class:`~gamut.match.gamut.Matcher` per metric, and holds the uploaded
+targets. :func:`to_target` turns a request's target (:mod:`api.schemas`) into
+a target of :mod:`gamut.match.targets`.
+
+Uploaded files (``POST /v1/targets``) are told apart by content: an RGL
+``.bsdf`` starts with the tensor-file magic ``tensor_file\0``; a MERL
+``.binary`` with the int32 dimensions (90, 90, 180). Either becomes a
+:class:`~gamut.match.targets.FunctionTarget` over the file's luminance BRDF
+[1/sr] (Rec. 709 weights). Missing MERL data (negative values in the file,
+NaN after reading: mostly configurations the gonioreflectometer could not
+reach, at large theta_d) is filled before matching: a missing cell takes the
+value of the nearest measured cell at smaller theta_d with the same theta_h
+and phi_d (the same half vector, a less grazing difference angle), and 0
+where no such cell exists; the fraction filled is answered as
+``missing_fraction``. At most :data:`MAX_UPLOADS` targets are kept, the
+oldest dropped first.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+import threading
+import uuid
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from api.errors import ApiError
+from api.gamut_store import GamutStoreError, load_gamut
+from api.schemas import (
+    AshikhminShirleySpec,
+    BlinnPhongSpec,
+    MicrofacetSpec,
+    TabulatedSpec,
+    TargetSpec,
+    UploadedSpec,
+)
+from gamut.errors import GamutError, InvalidParameterError
+from gamut.match.gamut import Gamut, Match, Matcher
+from gamut.match.targets import (
+    AshikhminShirleyTarget,
+    BlinnPhongTarget,
+    FunctionTarget,
+    MicrofacetTarget,
+    TabulatedTarget,
+    Target,
+)
+from workers.store import StoreError, store_attrs
+
+logger = logging.getLogger(__name__)
+
+#: uploaded targets kept in memory (a MERL file is 35 MB as float64)
+MAX_UPLOADS = 16
+#: the RGL tensor file's magic
+RGL_MAGIC = b"tensor_file\0"
+#: the MERL header, int32 (90, 90, 180) little-endian
+MERL_HEADER = np.array([90, 90, 180], dtype="<i4").tobytes()
+
+
+def to_target(spec: TargetSpec, uploaded: Callable[[str], Target]) -> Target:
+    """Return the library target of a request's target; 422 naming ``target.<field>`` for a value the library refuses.
+
+    Parameters
+    ----------
+    spec : TargetSpec
+        The validated request target.
+    uploaded : callable
+        ``uploaded(target_id)`` returns an uploaded target (404 when unknown).
+    """
+    try:
+        if isinstance(spec, BlinnPhongSpec):
+            return BlinnPhongTarget(spec.kd, spec.ks, spec.m)
+        if isinstance(spec, AshikhminShirleySpec):
+            return AshikhminShirleyTarget(spec.kd, spec.ks, spec.nu, spec.nv)
+        if isinstance(spec, MicrofacetSpec):
+            if spec.alpha is not None and spec.alpha_u is None and spec.alpha_v is None:
+                return MicrofacetTarget.isotropic(spec.model, spec.kd, spec.ks, spec.alpha)
+            if spec.alpha is None and spec.alpha_u is not None and spec.alpha_v is not None:
+                return MicrofacetTarget(spec.model, spec.kd, spec.ks, spec.alpha_u, spec.alpha_v)
+            raise InvalidParameterError("alpha", "give alpha (isotropic), or both alpha_u and alpha_v, not both forms")
+        if isinstance(spec, TabulatedSpec):
+            wi = np.array([s.wi for s in spec.samples], float)
+            wo = np.array([s.wo for s in spec.samples], float)
+            value = np.array([s.value for s in spec.samples], float)
+            try:
+                return TabulatedTarget(wi, wo, value, wi_tolerance_deg=spec.wi_tolerance_deg, isotropic=spec.isotropic)
+            except InvalidParameterError as exc:
+                field = exc.name if exc.name == "wi_tolerance_deg" else "samples"
+                raise InvalidParameterError(field, f"{exc.name}: {exc.message}") from exc
+    except InvalidParameterError as exc:
+        raise ApiError(422, f"target.{exc.name}: {exc.message}", code="invalid_parameter", field=f"target.{exc.name}") from exc
+    if isinstance(spec, UploadedSpec):
+        return uploaded(spec.target_id)
+    raise ApiError(422, "unknown target", field="target")  # pragma: no cover - the union is exhaustive
+
+
+def fill_missing_merl(table: np.ndarray) -> np.ndarray:
+    """Fill NaN cells of a MERL table (3, 90, 90, 180) from the nearest measured cell at smaller theta_d, else 0."""
+    ok = ~np.isnan(table)
+    idx = np.where(ok, np.arange(table.shape[2])[None, None, :, None], 0)
+    np.maximum.accumulate(idx, axis=2, out=idx)
+    filled = np.take_along_axis(table, idx, axis=2)
+    return np.asarray(np.nan_to_num(filled, nan=0.0))
+
+
+@dataclass(frozen=True)
+class Upload:
+    """An uploaded target and what was read from its file."""
+
+    target_id: str
+    format: str
+    name: str
+    missing_fraction: float
+    target: FunctionTarget
+
+
+def read_target_file(data: bytes, filename: str = "") -> tuple[str, str, float, FunctionTarget]:
+    """Read an uploaded BRDF file (format by content); return ``(format, name, missing_fraction, target)``.
+
+    Raises
+    ------
+    ApiError
+        422 with the reader's message for a file that is neither format or that its reader refuses.
+    """
+    from gamut.io.merl import MerlBRDF, read_merl
+    from gamut.io.rgl import read_rgl_bsdf
+
+    if data.startswith(RGL_MAGIC):
+        fmt, suffix = "rgl", ".bsdf"
+    elif data[:12] == MERL_HEADER:
+        fmt, suffix = "merl", ".binary"
+    else:
+        raise ApiError(422, f"{filename or 'the file'} is neither an RGL .bsdf (magic 'tensor_file\\0') nor a MERL .binary "
+                            f"(int32 dimensions 90, 90, 180 first); its first bytes are {data[:12]!r}",
+                       code="invalid_parameter", field="file")
+    stem = Path(filename).stem if filename else "upload"
+    with tempfile.TemporaryDirectory(prefix="gamut-upload-") as tmp:
+        path = Path(tmp) / f"{stem or 'upload'}{suffix}"
+        path.write_bytes(data)
+        try:
+            if fmt == "merl":
+                merl = read_merl(path)
+                missing = merl.missing_fraction
+                brdf: Any = MerlBRDF(fill_missing_merl(merl.table), merl.name) if missing > 0 else merl
+                name = merl.name
+            else:
+                brdf = read_rgl_bsdf(path)
+                missing = 0.0
+                name = (brdf.description or stem).strip()[:200]
+        except GamutError as exc:
+            message = str(exc).replace(str(path), filename or path.name)
+            raise ApiError(422, message, code="invalid_parameter", field="file") from exc
+    luminance = brdf.luminance
+
+    def function(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        shape = np.broadcast_shapes(np.shape(wi), np.shape(wo))[:-1]
+        a = np.broadcast_to(wi, (*shape, 3)).reshape(-1, 3)
+        b = np.broadcast_to(wo, (*shape, 3)).reshape(-1, 3)
+        return np.asarray(np.nan_to_num(luminance(a, b), nan=0.0)).reshape(shape)
+
+    return fmt, name, missing, FunctionTarget(function)
+
+
+class MatchService:
+    """The gamut, its matchers and the uploaded targets of one app (module docstring).
+
+    Parameters
+    ----------
+    store : str or None
+        The gamut store (path or URL); ``None``: no store, matching answers 503.
+    """
+
+    def __init__(self, store: str | None) -> None:
+        self.store = store
+        self._lock = threading.Lock()
+        self._gamut: Gamut | None = None
+        self._spec: dict[str, Any] | None = None
+        self._matchers: dict[str, Matcher] = {}
+        self._uploads: OrderedDict[str, Upload] = OrderedDict()
+
+    def gamut(self) -> Gamut:
+        """Return the gamut, read at the first call (again after a failure); 503 when it cannot be read."""
+        with self._lock:
+            if self._gamut is None:
+                if self.store is None:
+                    raise ApiError(503, "no gamut store configured: set GAMUT_STORE to a sweep's store", code="unavailable")
+                try:
+                    gamut = load_gamut(self.store)
+                    attrs = store_attrs(self.store) or {}
+                except (GamutStoreError, StoreError) as exc:
+                    logger.warning("gamut store: %s", exc)
+                    raise ApiError(503, f"the gamut store cannot be read: {exc}", code="unavailable") from exc
+                self._gamut, self._spec = gamut, attrs.get("spec") if isinstance(attrs.get("spec"), dict) else None
+            return self._gamut
+
+    def spec(self) -> dict[str, Any] | None:
+        """Return the sweep spec stored with the gamut (group attribute ``spec``), or ``None``."""
+        self.gamut()
+        return self._spec
+
+    def matcher(self, metric: str) -> Matcher:
+        """Return the matcher for ``metric``, built at its first use."""
+        gamut = self.gamut()
+        with self._lock:
+            if metric not in self._matchers:
+                self._matchers[metric] = Matcher(gamut, metric)
+            return self._matchers[metric]
+
+    def match(self, target: Target, printer: str, k: int, metric: str) -> list[Match]:
+        """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`)."""
+        return self.matcher(metric).match(target, printer=printer, k=k)
+
+    def upload(self, data: bytes, filename: str = "") -> Upload:
+        """Read an uploaded file into a target and keep it; return it with its new id."""
+        fmt, name, missing, target = read_target_file(data, filename)
+        up = Upload(f"t_{uuid.uuid4().hex}", fmt, name, missing, target)
+        with self._lock:
+            self._uploads[up.target_id] = up
+            while len(self._uploads) > MAX_UPLOADS:
+                self._uploads.popitem(last=False)
+        logger.info("target %s: %s file %r, %.3g missing", up.target_id, fmt, name, missing)
+        return up
+
+    def uploaded(self, target_id: str) -> Target:
+        """Return the uploaded target ``target_id``; 404 naming it when unknown (or dropped)."""
+        with self._lock:
+            up = self._uploads.get(target_id)
+        if up is None:
+            raise ApiError(404, f"no uploaded target {target_id!r}: upload the file with POST /v1/targets (the service "
+                                f"keeps the last {MAX_UPLOADS})", field="target.target_id")
+        return up.target
+
+
+def upload_content(content_type: str, body: bytes) -> tuple[str, bytes]:
+    """Return ``(filename, data)`` of an upload: the first file part of a ``multipart/form-data`` body, or a raw body.
+
+    Parameters
+    ----------
+    content_type : str
+        The request's ``Content-Type``; anything but ``multipart/form-data`` is taken as the file itself.
+    body : bytes
+        The request body (its size is bounded by :mod:`api.guards`).
+
+    Raises
+    ------
+    ApiError
+        422 for a multipart body without a boundary or without a file part.
+    """
+    kind, _, rest = content_type.partition(";")
+    if kind.strip().lower() != "multipart/form-data":
+        return "", body
+    params = dict(p.strip().split("=", 1) for p in rest.split(";") if "=" in p)
+    boundary = params.get("boundary", "").strip('"')
+    if not boundary:
+        raise ApiError(422, "multipart/form-data without a boundary; send the file as a form field named 'file'", field="file")
+    delimiter = b"--" + boundary.encode("latin-1")
+    for part in body.split(delimiter)[1:]:
+        if part.startswith(b"--"):
+            break
+        head, sep, data = part.partition(b"\r\n\r\n")
+        if not sep:
+            continue
+        lines = [line for line in head.decode("latin-1").split("\r\n") if line.lower().startswith("content-disposition")]
+        if not lines:
+            continue
+        disposition = lines[0]
+        fields = dict(p.strip().split("=", 1) for p in disposition.split(";")[1:] if "=" in p)
+        if "filename" in fields or fields.get("name", "").strip('"') == "file":
+            return fields.get("filename", "").strip('"'), data.removesuffix(b"\r\n")
+    raise ApiError(422, "the multipart body has no file part: send the BRDF file as the form field 'file'", field="file")

@@ -1,0 +1,201 @@
+"""POST /v1/match, /v1/targets, /v1/printers, /v1/gamut and /v1/health over real HTTP on a synthetic gamut store.
+
+Targets built from gamut entries (tests.api.gamut_fixture) must come back first with their parameters:
+the tables are exact Eq. 1 mixtures, so the entry is at distance ~0 (float32 storage) and a density between
+sweep points is recovered by the continuous solve.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import httpx
+import numpy as np
+import pytest
+
+import gamut
+from gamut.io.merl import write_merl
+from gamut.simulate import HemisphereGrid
+from tests.api.gamut_fixture import ALPHA_SPACING, assert_error, dlp_entry, gamut_client, polyjet_entry, write_store
+
+KD_LAMBERT = 0.3
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory) -> str:
+    return write_store(str(tmp_path_factory.mktemp("gamut") / "store"))
+
+
+@pytest.fixture(scope="module")
+def client(store, tmp_path_factory) -> Iterator[httpx.Client]:
+    with gamut_client(store, tmp_path_factory.mktemp("app")) as c:
+        yield c
+
+
+def match(client: httpx.Client, target: dict, **query) -> list[dict]:
+    r = client.post("/v1/match", json={"target": target, **query})
+    assert r.status_code == 200, r.text
+    return list(r.json()["matches"])
+
+
+def test_a_polyjet_entry_between_sweep_points_comes_back_first(client):
+    matches = match(client, polyjet_entry(30.0, 0.4), k=3)
+    assert [m["rank"] for m in matches] == [1, 2, 3]
+    best = matches[0]
+    assert (best["printer"], best["family"], best["profile"]) == ("polyjet", "polyjet_isotropic", "polyjet-black")
+    assert set(best["params"]) == {"m", "alpha"} and best["params"]["m"] == 30.0
+    assert abs(best["params"]["alpha"] - 0.4) < ALPHA_SPACING
+    assert best["params"]["alpha"] == pytest.approx(0.4, abs=1e-2)  # interpolation of exact mixtures: solved, not looked up
+    assert best["error"] < 1e-4 and best["metric"] == "log"
+    errors = [m["error"] for m in matches]
+    assert errors == sorted(errors) and errors[1] > 100 * errors[0]
+    assert len({m["recipe_id"] for m in matches}) == 3
+
+
+def test_the_prediction_is_on_the_gamut_grid(client):
+    (best,) = match(client, polyjet_entry(100.0, 0.7), k=1)
+    p = best["predicted"]
+    grid = HemisphereGrid(16)
+    wi, wo, brdf = np.array(p["wi"]), np.array(p["wo"]), np.array(p["brdf"])
+    assert wi.shape == (3, 3) and wo.shape == (grid.size, 3) and brdf.shape == (3, grid.size)
+    np.testing.assert_allclose(np.linalg.norm(wo, axis=1), 1.0, atol=1e-9)
+    assert sum(p["wo_solid_angle"]) == pytest.approx(2 * np.pi)  # equal-area bins cover the hemisphere
+    assert np.all(brdf >= 0.0)
+    assert isinstance(best["limits"], list)
+
+
+def test_a_dlp_entry_with_the_printer_filter(client):
+    matches = match(client, dlp_entry(3.0, 50.0, True), printer="dlp", k=4, metric="cuberoot")
+    assert all(m["printer"] == "dlp" and m["family"] == "dlp_noise" for m in matches)
+    assert matches[0]["params"] == {"A": 3.0, "B": 50.0, "ground": True}
+    assert matches[0]["metric"] == "cuberoot" and matches[0]["error"] < 1e-3
+    only_polyjet = match(client, dlp_entry(3.0, 50.0, True), printer="polyjet", k=5)
+    assert {m["printer"] for m in only_polyjet} == {"polyjet"}
+
+
+def test_k_defaults_to_five(client):
+    assert len(match(client, {"model": "ashikhmin-shirley", "kd": 0.2, "ks": 0.5, "nu": 50, "nv": 50})) == 5
+
+
+def test_a_tabulated_target_of_a_gamut_entry(client):
+    """Samples of the entry's own Blinn-Phong BRDF at the grid's bin centres and incidences bin back onto it."""
+    from gamut.match.targets import BlinnPhongTarget
+    from gamut.simulate import incidence_directions
+
+    grid = HemisphereGrid(16)
+    target = BlinnPhongTarget(**{k: v for k, v in polyjet_entry(10.0, 0.5).items() if k != "model"})
+    wi = np.repeat(incidence_directions([0.0, 30.0, 60.0]), grid.size, axis=0)
+    wo = np.tile(grid.centres, (3, 1))
+    values = target.brdf(wi, wo)
+    samples = [{"wi": a.tolist(), "wo": b.tolist(), "value": float(v)} for a, b, v in zip(wi, wo, values, strict=True)]
+    best = match(client, {"model": "tabulated", "samples": samples}, k=1)[0]
+    assert (best["family"], best["params"]["m"]) == ("polyjet_isotropic", 10.0)
+    assert abs(best["params"]["alpha"] - 0.5) < ALPHA_SPACING
+
+
+@pytest.mark.parametrize(("target", "query", "field"), [
+    ({"model": "phong", "kd": 0.1, "ks": 0.1, "m": 10}, {}, "target.model"),
+    ({"kd": 0.1}, {}, "target"),
+    ({"model": "blinn-phong", "kd": 0.1, "ks": 0.1}, {}, "target.m"),
+    ({"model": "blinn-phong", "kd": -1, "ks": 0.1, "m": 10}, {}, "target.kd"),
+    ({"model": "blinn-phong", "kd": 0.1, "ks": 0.1, "m": 10, "colour": 1}, {}, "target.colour"),
+    ({"model": "blinn-phong", "kd": 0.5, "ks": 0.9, "m": 10}, {}, "target.ks"),  # the library: energy
+    ({"model": "ggx", "kd": 0.1, "ks": 0.1}, {}, "target.alpha"),
+    ({"model": "ggx", "kd": 0.1, "ks": 0.1, "alpha_u": 0.1}, {}, "target.alpha"),
+    ({"model": "beckmann", "kd": 0.1, "ks": 0.1, "alpha": 2.0}, {}, "target.alpha"),
+    ({"model": "tabulated", "samples": [{"wi": [0, 0], "wo": [0, 0, 1], "value": 0.3}]}, {}, "target.samples[0].wi"),
+    ({"model": "tabulated", "samples": [{"wi": [0, 0, -1], "wo": [0, 0, 1], "value": 0.3}]}, {}, "target.samples"),
+    ({"model": "tabulated", "samples": []}, {}, "target.samples"),
+    ({"model": "blinn-phong", "kd": 0.1, "ks": 0.1, "m": 10}, {"k": 0}, "k"),
+    ({"model": "blinn-phong", "kd": 0.1, "ks": 0.1, "m": 10}, {"k": 51}, "k"),
+    ({"model": "blinn-phong", "kd": 0.1, "ks": 0.1, "m": 10}, {"printer": "fdm"}, "printer"),
+    ({"model": "blinn-phong", "kd": 0.1, "ks": 0.1, "m": 10}, {"metric": "l2"}, "metric"),
+])
+def test_invalid_queries_are_422_naming_the_field(client, target, query, field):
+    err = assert_error(client.post("/v1/match", json={"target": target, **query}), 422, field)
+    assert err["code"] in ("validation_error", "invalid_parameter")
+    assert field.split(".")[-1].split("[")[0] in err["message"]
+
+
+def test_a_body_that_is_not_json_is_422(client):
+    r = client.post("/v1/match", content=b"{not json", headers={"content-type": "application/json"})
+    assert "not valid JSON" in assert_error(r, 422, None)["message"]
+
+
+def test_an_unknown_target_id_is_404_naming_it(client):
+    err = assert_error(client.post("/v1/match", json={"target": {"target_id": "t_nope"}}), 404, "target.target_id")
+    assert "t_nope" in err["message"]
+
+
+def test_uploads(client):
+    garbage = client.post("/v1/targets", files={"file": ("mystery.binary", b"\x00\x01 not a brdf" * 10)})
+    assert "neither an RGL .bsdf" in assert_error(garbage, 422, "file")["message"]
+    truncated = np.array([90, 90, 180], "<i4").tobytes() + b"\x00" * 64
+    err = assert_error(client.post("/v1/targets", files={"file": ("short.binary", truncated)}), 422, "file")
+    assert "truncated" in err["message"] and "gamut-upload-" not in err["message"]  # the reader's message, naming the upload
+    rgl = assert_error(client.post("/v1/targets", content=b"tensor_file\0\x01\x00garbage"), 422, "file")
+    assert rgl["code"] == "invalid_parameter"
+
+
+def test_a_merl_upload_matches_like_its_analytic_brdf(client, tmp_path):
+    """A Lambert MERL file (no lobe) is matched as the analytic Lambert target is: same settings, same errors."""
+    path = write_merl(tmp_path / "lambert.binary", lambda wi, wo: np.full((len(wi), 3), KD_LAMBERT / np.pi))
+    with open(path, "rb") as fh:
+        r = client.post("/v1/targets", files={"file": ("lambert.binary", fh, "application/octet-stream")})
+    assert r.status_code == 201, r.text
+    up = r.json()
+    assert (up["format"], up["name"]) == ("merl", "lambert") and up["target_id"].startswith("t_")
+    assert 0.0 <= up["missing_fraction"] < 0.5  # cells whose centre is below the horizon are written missing
+    measured = match(client, {"target_id": up["target_id"]}, k=3)
+    analytic = match(client, {"model": "blinn-phong", "kd": KD_LAMBERT, "ks": 0.0, "m": 1}, k=3)
+    assert len(measured) == len(analytic) == 3
+    for a, b in zip(measured, analytic, strict=True):
+        assert a["family"] == b["family"]
+        assert a["params"] == pytest.approx(b["params"], abs=1e-3)
+    np.testing.assert_allclose([m["error"] for m in measured], [m["error"] for m in analytic], rtol=1e-4, atol=1e-6)
+
+
+def test_printers_gamut_and_health(client):
+    printers = client.get("/v1/printers").json()["printers"]
+    assert printers == [
+        {"printer": "polyjet", "profiles": ["polyjet-black"],
+         "families": [{"family": "polyjet_isotropic", "profile": "polyjet-black", "axes": ["m", "alpha"]}]},
+        {"printer": "dlp", "profiles": ["dlp"],
+         "families": [{"family": "dlp_noise", "profile": "dlp", "axes": ["A", "B", "ground"]}]},
+    ]
+    summary = client.get("/v1/gamut").json()
+    assert (summary["bins"], summary["tables"], summary["complete"], summary["missing"]) == (16, 15 + 8, 23, 0)
+    health = client.get("/v1/health").json()
+    assert (health["status"], health["version"], health["gamut"]) == ("ok", gamut.__version__, summary)
+    assert client.get("/docs").status_code == 200
+    paths = client.get("/openapi.json").json()["paths"]
+    assert {"/v1/match", "/v1/targets", "/v1/recipes/{recipe_id}", "/v1/recipes/{recipe_id}/files/{name}"} <= set(paths)
+
+
+def test_without_a_store(tmp_path):
+    with gamut_client(str(tmp_path / "absent"), tmp_path) as c:
+        health = c.get("/v1/health").json()
+        assert (health["status"], health["gamut"]) == ("degraded", None) and "absent" in health["reason"]
+        assert_error(c.get("/v1/gamut"), 503)
+        assert_error(c.post("/v1/match", json={"target": polyjet_entry(30.0, 0.4)}), 503)
+    with gamut_client(None, tmp_path) as c:
+        assert c.get("/v1/health").json()["gamut"] is None
+        assert "GAMUT_STORE" in assert_error(c.get("/v1/printers"), 503)["message"]
+
+
+def test_unknown_routes_and_methods_have_the_error_body(client):
+    assert_error(client.get("/v1/nothing-here"), 404)
+    assert_error(client.get("/v1/match"), 405)
+
+
+def test_missing_merl_cells_take_the_nearest_measured_cell_at_smaller_theta_d():
+    from api.matching import fill_missing_merl
+
+    table = np.arange(3 * 90 * 90 * 180, dtype=float).reshape(3, 90, 90, 180)
+    table[:, 5, 80:, 7] = np.nan  # grazing difference angles missing for one (theta_h, phi_d)
+    table[1, 6, :, 9] = np.nan  # a whole theta_d row missing in one channel: nothing to fill from
+    filled = fill_missing_merl(table)
+    np.testing.assert_array_equal(filled[:, 5, 80:, 7], np.repeat(table[:, 5, 79:80, 7], 10, axis=1))
+    assert np.all(filled[1, 6, :, 9] == 0.0)
+    ok = ~np.isnan(table)
+    np.testing.assert_array_equal(filled[ok], table[ok])

@@ -1,0 +1,111 @@
+"""Recipes issued by matches: ids resolve, files download with their media types and parse, unknowns are 404."""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from api.recipes import RecipeStore
+from tests.api.gamut_fixture import SPEC, assert_error, dlp_entry, gamut_client, polyjet_entry, write_store
+from workers.layout import dome_seed
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory) -> Iterator[tuple[httpx.Client, Path]]:
+    tmp = tmp_path_factory.mktemp("recipes")
+    store = write_store(str(tmp / "store"))
+    with gamut_client(store, tmp) as c:
+        yield c, tmp
+
+
+def best(client: httpx.Client, target: dict, printer: str = "any") -> dict:
+    r = client.post("/v1/match", json={"target": target, "printer": printer, "k": 1})
+    assert r.status_code == 200, r.text
+    return dict(r.json()["matches"][0])
+
+
+def check_stl(data: bytes) -> int:
+    """Return the triangle count of a binary STL after checking its size, 80 + 4 + 50 n bytes."""
+    (n,) = struct.unpack_from("<I", data, 80)
+    assert n > 0 and len(data) == 84 + 50 * n
+    return int(n)
+
+
+def test_a_polyjet_recipe_is_the_swept_dome(served):
+    client, _ = served
+    m = best(client, polyjet_entry(30.0, 0.4))
+    r = client.get(f"/v1/recipes/{m['recipe_id']}")
+    assert r.status_code == 200, r.text
+    recipe = r.json()
+    assert recipe["recipe_id"] == m["recipe_id"]
+    assert (recipe["printer"], recipe["family"], recipe["profile"]) == ("polyjet", "polyjet_isotropic", "polyjet-black")
+    assert recipe["params"] == m["params"] and recipe["alpha"] == pytest.approx(m["params"]["alpha"])
+    # the sweep's dome: its seed, facet count and radius
+    assert recipe["dome"]["seed"] == dome_seed(SPEC["seed"], "polyjet_isotropic", {"m": 30.0})
+    assert recipe["dome"]["facets"] == SPEC["dome"]["facets"]
+    assert recipe["files"] == ["dome.stl", "dome.3mf", "tile.stl", "recipe.json"]
+    types = {"dome.stl": "model/stl", "dome.3mf": "model/3mf", "tile.stl": "model/stl", "recipe.json": "application/json"}
+    for name, media_type in types.items():
+        f = client.get(f"/v1/recipes/{m['recipe_id']}/files/{name}")
+        assert f.status_code == 200 and f.headers["content-type"].split(";")[0] == media_type
+        if name.endswith(".stl"):
+            check_stl(f.content)
+        elif name.endswith(".3mf"):
+            with zipfile.ZipFile(io.BytesIO(f.content)) as z:
+                assert "3D/3dmodel.model" in z.namelist()
+        else:
+            assert json.loads(f.content)["params"] == m["params"]
+
+
+def test_a_dlp_recipe(served):
+    client, _ = served
+    m = best(client, dlp_entry(3.0, 50.0, True), printer="dlp")
+    recipe = client.get(f"/v1/recipes/{m['recipe_id']}").json()
+    assert (recipe["printer"], recipe["family"], recipe["params"]) == ("dlp", "dlp_noise", {"A": 3.0, "B": 50.0, "ground": True})
+    assert recipe["size_mm"] == pytest.approx(SPEC.get("dlp", {}).get("size_mm", [2.0, 2.0]), abs=0.05)
+    png = client.get(f"/v1/recipes/{m['recipe_id']}/files/layer.png")
+    assert png.headers["content-type"] == "image/png" and png.content.startswith(PNG_SIGNATURE)
+    archive = client.get(f"/v1/recipes/{m['recipe_id']}/files/stack.zip")
+    assert archive.headers["content-type"] == "application/zip"
+    with zipfile.ZipFile(io.BytesIO(archive.content)) as z:
+        pngs = [n for n in z.namelist() if n.endswith(".png")]
+        assert len(pngs) == recipe["layers"]
+        assert z.read(pngs[-1]).startswith(PNG_SIGNATURE)
+
+
+def test_the_same_match_issues_the_same_recipe_and_it_survives_a_restart(served):
+    client, tmp = served
+    a = best(client, polyjet_entry(100.0, 0.7))
+    b = best(client, polyjet_entry(100.0, 0.7))
+    assert a["recipe_id"] == b["recipe_id"]
+    fresh = RecipeStore(tmp / "recipes")  # a restarted service reads the request back from disk
+    assert fresh.recipe(a["recipe_id"]).to_dict()["params"] == a["params"]
+
+
+def test_unknown_recipes_and_files_are_404_naming_them(served):
+    client, _ = served
+    err = assert_error(client.get("/v1/recipes/r_000000000000000000000000"), 404)
+    assert "r_000000000000000000000000" in err["message"]
+    assert_error(client.get("/v1/recipes/..%2F..%2Fetc"), 404)
+    m = best(client, polyjet_entry(10.0, 0.3))
+    err = assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/layer.png"), 404)
+    assert "layer.png" in err["message"] and "dome.stl" in err["message"]
+    assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/..%2Frequest.json"), 404)
+
+
+def test_an_internal_error_has_the_error_body_without_internals(served):
+    client, tmp = served
+    broken = tmp / "recipes" / "r_0123456789abcdef01234567"
+    broken.mkdir(parents=True)
+    (broken / "request.json").write_text('{"printer": "polyjet", "family"')  # a torn write
+    err = assert_error(client.get(f"/v1/recipes/{broken.name}"), 500)
+    assert err["code"] == "internal_error" and "JSONDecodeError" not in err["message"] and str(tmp) not in err["message"]
