@@ -6,7 +6,7 @@ light's side (left) through the normal (up) to grazing on the mirror side
 (right); a curve's distance from the panel's origin (bottom centre) is
 ``f(wi, wo) cos theta_o`` [1/sr] at that direction, read from the table's
 bin nearest to it, on a scale shared by the panel's curves (the largest
-value reaches 90 % of the panel's height). A grey ray shows the incidence,
+value reaches the panel's half disc). A grey ray shows the incidence,
 a grey line the surface. The default colours: the target black, the match
 orange, further rows blue and green; :func:`gamut.io.png.encode_png` writes
 the image, the caller states the legend (e.g. in a PNG text chunk).
@@ -56,7 +56,7 @@ def _line(img: NDArray[np.uint8], x0: float, y0: float, x1: float, y1: float, co
 
 def lobe_plot(grid: HemisphereGrid, wi_dir: FloatArray, rows: list[FloatArray], *, panel: int = 240,
               colours: tuple[tuple[int, int, int], ...] = COLOURS) -> NDArray[np.uint8]:
-    """Return an RGB image (panel, panel * n_wi, 3) of the tables ``rows`` ((n_wi, n_wo) each) per incidence.
+    """Return an RGB image (panel // 2 + 12, panel * n_wi, 3) of the tables ``rows`` ((n_wi, n_wo) each) per incidence.
 
     Parameters
     ----------
@@ -78,10 +78,11 @@ def lobe_plot(grid: HemisphereGrid, wi_dir: FloatArray, rows: list[FloatArray], 
             raise InvalidParameterError("rows", f"each table must have shape ({len(wi)}, {grid.size}), got {t.shape}")
     if panel < 32:
         raise InvalidParameterError("panel", f"must be >= 32 pixels, got {panel}")
-    img = np.full((panel, panel * len(wi), 3), 255, np.uint8)
-    radius = 0.9 * (panel - 8)
+    height = panel // 2 + 12
+    img = np.full((height, panel * len(wi), 3), 255, np.uint8)
+    radius = panel / 2.0 - 8.0  # a half disc of this radius fits the panel
     for i, w in enumerate(wi):
-        ox, oy = panel * i + panel / 2.0, panel - 4.0
+        ox, oy = panel * i + panel / 2.0, height - 4.0
         _line(img, panel * i + 4, oy, panel * (i + 1) - 4, oy, GREY, 1)
         theta_i = float(np.arccos(np.clip(w[2], -1.0, 1.0)))
         _line(img, ox, oy, ox - radius * np.sin(theta_i), oy - radius * np.cos(theta_i), GREY, 1)

@@ -26,10 +26,10 @@ def test_glossy_peak_is_drawn_on_the_mirror_side_at_the_mirror_angle():
     # a bin spans about 2.8 degrees at 32 x 32 and the cos factor pulls the f cos peak 0.6 degrees toward the normal
     assert abs(np.degrees(theta[np.argmax(v)]) - 40.0) <= 5.0
     img = lobe_plot(GRID, wi, [lobe], panel=200)
-    assert img.shape == (200, 200, 3) and img.dtype == np.uint8
+    assert img.shape == (112, 200, 3) and img.dtype == np.uint8
     ys, xs = np.nonzero(np.all(img == COLOURS[0], axis=-1))
-    tip = np.argmax(np.hypot(xs - 100, 196 - ys))  # the curve's farthest pixel from the origin
-    angle = np.degrees(np.arctan2(xs[tip] - 100, 196 - ys[tip]))
+    tip = np.argmax(np.hypot(xs - 100, 108 - ys))  # the curve's farthest pixel from the origin (100, 108)
+    angle = np.degrees(np.arctan2(xs[tip] - 100, 108 - ys[tip]))
     assert abs(angle - 40.0) <= 6.0 and xs[tip] > 100  # right of the normal: the mirror side
 
 
@@ -37,7 +37,7 @@ def test_two_tables_two_colours_and_bad_input():
     wi = incidence_directions([0.0, 60.0])
     a = np.full((2, GRID.size), 0.1)
     img = lobe_plot(GRID, wi, [a, 2 * a], panel=64)
-    assert img.shape == (64, 128, 3)
+    assert img.shape == (44, 128, 3)
     for colour in COLOURS[:2]:
         assert np.any(np.all(img == colour, axis=-1))
     with pytest.raises(InvalidParameterError, match="rows"):

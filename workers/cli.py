@@ -69,7 +69,8 @@ def _open_catalog(url: str) -> Any:
         _fail("--db", str(exc))
 
 
-def _with_progress(label: str, work: Callable[[Any], Any]) -> Any:
+def with_progress(label: str, work: Callable[[Any], Any]) -> Any:
+    """Run ``work(progress)`` under a rich progress bar of units on stderr; return its result."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -92,7 +93,7 @@ def _run_and_report(work: Callable[[Any], Any], label: str) -> None:
     from workers.store import StoreError
 
     try:
-        outcome = _with_progress(label, work)
+        outcome = with_progress(label, work)
     except KeyboardInterrupt:
         typer.echo("interrupted: the units done so far are recorded; `gamut sweep list` shows the sweep, "
                    "`gamut sweep resume ID` finishes it", err=True)

@@ -39,7 +39,11 @@ app.add_typer(simulate_app, name="simulate")
 app.command("fit")(fit_command)
 app.command("match")(match_command)
 for _ep in entry_points(group="gamut.cli"):
-    app.add_typer(_ep.load(), name=_ep.name)
+    _obj = _ep.load()
+    if isinstance(_obj, typer.Typer):
+        app.add_typer(_obj, name=_ep.name)
+    else:
+        app.command(_ep.name)(_obj)
 
 
 def _print_version(value: bool) -> None:

@@ -1,0 +1,147 @@
+"""The main job: the small gamut on the embedded default, example queries on both printers, recipes, files, plots.
+
+:func:`run_quickstart` does, in ``out/``:
+
+1. ``gamut sweep run --preset small`` on a LocalCluster into ``out/small.zarr``, recorded in the SQLite
+   catalog ``out/gamut.db`` (a completed sweep is found and not recomputed);
+2. starts the HTTP service (:func:`api.app.create_app`) on a free loopback port, in this process;
+3. asks it, through the SDK (:class:`gamut.client.Client`), for the best match of each example target of
+   :data:`EXAMPLES` -- glossy and satin plastics for the PolyJet printer, glossy and matte resins for DLP,
+   and an anisotropic target on either -- and downloads each match's recipe and files into
+   ``out/<example>/``, with ``lobes.png``: the target (black) against the match (orange), f cos theta_o in
+   the plane of each incidence (:func:`gamut.plot.lobe_plot`);
+4. writes ``out/matches.json``, prints a table of the matches, and stops the service and the cluster: nothing
+   is left running.
+
+The examples are chosen near the `small` gamut of the illustrative ``polyjet-black`` and ``dlp`` profiles
+(dark plastics and resins with a few per cent of specular reflection); their limits say where they are not.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+EXAMPLES: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("glossy-black-plastic", "polyjet", {"model": "blinn-phong", "kd": 0.02, "ks": 0.04, "m": 300.0}),
+    ("satin-black-plastic", "polyjet", {"model": "ggx", "kd": 0.03, "ks": 0.03, "alpha": 0.2}),
+    ("glossy-resin", "dlp", {"model": "ggx", "kd": 0.0, "ks": 0.04, "alpha": 0.05}),
+    ("matte-resin", "dlp", {"model": "beckmann", "kd": 0.005, "ks": 0.03, "alpha": 0.4}),
+    ("brushed", "any", {"model": "ashikhmin-shirley", "kd": 0.02, "ks": 0.04, "nu": 20.0, "nv": 400.0}),
+)
+"""(name, printer, target) of the example queries."""
+
+
+@contextmanager
+def running_service(app: Any) -> Iterator[str]:
+    """Serve ``app`` with uvicorn on a free loopback port in a thread; yield its URL; stop it on exit."""
+    import uvicorn
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 30
+        while not server.started:
+            if not thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("the HTTP service did not start")
+            time.sleep(0.02)
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(30)
+        sock.close()
+
+
+def _target_object(target: dict[str, Any]) -> Any:
+    from gamut.match import AshikhminShirleyTarget, BlinnPhongTarget, MicrofacetTarget
+
+    p = {k: v for k, v in target.items() if k != "model"}
+    if target["model"] == "blinn-phong":
+        return BlinnPhongTarget(**p)
+    if target["model"] == "ashikhmin-shirley":
+        return AshikhminShirleyTarget(**p)
+    return MicrofacetTarget.isotropic(target["model"], p["kd"], p["ks"], p["alpha"])
+
+
+def _plot(folder: Path, target: dict[str, Any], match: Any, bins: int) -> Path:
+    from gamut.io.png import write_png
+    from gamut.match import target_table
+    from gamut.plot import lobe_plot
+    from gamut.simulate.bins import HemisphereGrid
+
+    grid = HemisphereGrid(bins)
+    wi = np.asarray(match.predicted.wi, float)
+    predicted = np.asarray(match.predicted.brdf, float)
+    wanted = target_table(_target_object(target), wi, grid)
+    path = folder / "lobes.png"
+    theta = np.degrees(np.arccos(np.clip(wi[:, 2], -1, 1))).round(1).tolist()
+    write_png(path, lobe_plot(grid, wi, [wanted, predicted]),
+              text={"legend": "black: target, orange: match; f cos theta_o in the plane of incidence",
+                    "theta_i_deg": json.dumps(theta)})
+    return path
+
+
+def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -> list[dict[str, Any]]:
+    """Run the main job into ``out`` (see the module notes); return the matches it printed.
+
+    ``spec`` (a :class:`workers.spec.SweepSpec`) replaces the ``small`` preset (the tests use a tinier one).
+    """
+    from rich.console import Console
+    from rich.table import Table
+
+    from api.app import create_app
+    from api.settings import Settings
+    from gamut.client import Client
+    from workers.cli import with_progress
+    from workers.driver import run_sweep
+    from workers.spec import load_preset
+
+    out.mkdir(parents=True, exist_ok=True)
+    spec = spec or load_preset("small")
+    store, db = str(out / f"{spec.name}.zarr"), f"sqlite:///{out / 'gamut.db'}"
+    sweep = with_progress("sweep small", lambda progress: run_sweep(spec, store=store, db_url=db, workers=workers,
+                                                                     progress=progress))
+    console = Console()
+    console.print(f"gamut: sweep {sweep.sweep_id} {sweep.status}, {spec.tables} tables in {store} "
+                  f"({sweep.tables} computed now)")
+    rows: list[dict[str, Any]] = []
+    app = create_app(Settings(store=store, db_url=db), store=store, recipes_dir=out / "recipes")
+    with running_service(app) as url, Client(url) as client:
+        for name, printer, target in EXAMPLES:
+            match = client.match(target, printer=printer, k=1)[0]
+            folder = out / name
+            folder.mkdir(exist_ok=True)
+            recipe = client.recipe(match.recipe_id) if match.recipe_id else {}
+            files = []
+            for fname in recipe.get("files", []):
+                (folder / fname).write_bytes(client.recipe_file(match.recipe_id or "", fname))
+                files.append(fname)
+            files.append(_plot(folder, target, match, spec.bins).name)
+            rows.append({"example": name, "printer": match.printer, "family": match.family, "params": match.params,
+                         "error": match.error, "metric": match.metric, "recipe_id": match.recipe_id, "limits": match.limits,
+                         "target": target, "files": [str(folder / f) for f in files]})
+    (out / "matches.json").write_text(json.dumps(rows, indent=2), encoding="utf-8")
+    table = Table("example", "printer", "family", "parameters", "error", "limits", title="best matches")
+    for r in rows:
+        params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r["params"].items())
+        limits = "; ".join(reason.split(":")[0].split(" (")[0] for reason in r["limits"]) or "-"  # in full in matches.json
+        table.add_row(r["example"], r["printer"], r["family"].replace("polyjet_", "").replace("dlp_", ""), params,
+                      f"{r['error']:.4f}", limits)
+    console.print(table)
+    console.print(f"recipes, files and lobe plots under {out}/<example>/; all matches in {out / 'matches.json'}")
+    return rows

@@ -1,0 +1,39 @@
+"""The main job end to end on a tiny spec: sweep, service, SDK, recipes, files, plots; nothing left running."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import psutil
+
+from api.quickstart import EXAMPLES, run_quickstart
+from gamut.io.png import SIGNATURE
+from tests.workers.conftest import SPEC
+from workers.spec import parse_spec
+
+
+def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("GAMUT_RENDER_THREADS", "1")
+    spec = parse_spec({**SPEC, "name": "qs", "families": {k: v for k, v in SPEC["families"].items()
+                                                          if k in ("polyjet_isotropic", "dlp_noise")}})
+    before = {t.ident for t in threading.enumerate()}
+    rows = run_quickstart(tmp_path, workers=1, spec=spec)
+    assert [r["example"] for r in rows] == [name for name, _, _ in EXAMPLES]
+    assert {r["printer"] for r in rows} == {"polyjet", "dlp"}
+    for r, (_, printer, _) in zip(rows, EXAMPLES, strict=True):
+        assert printer in ("any", r["printer"])
+        names = {Path(f).name for f in r["files"]}
+        expected = {"dome.stl", "dome.3mf", "tile.stl"} if r["printer"] == "polyjet" else {"layer.png", "stack.zip"}
+        assert expected | {"recipe.json", "lobes.png"} <= names
+        for f in r["files"]:
+            assert Path(f).stat().st_size > 0
+        assert Path(r["files"][-1]).read_bytes()[:8] == SIGNATURE
+        assert r["error"] >= 0.0 and r["params"]
+    assert json.loads((tmp_path / "matches.json").read_text())[0]["example"] == rows[0]["example"]
+    # nothing left running: no server thread, no cluster process
+    alive = [t for t in threading.enumerate() if t.ident not in before and t.is_alive() and not t.daemon]
+    assert alive == []
+    assert [p for p in psutil.Process().children(recursive=True) if "spawn_main" in " ".join(p.cmdline())] == []
+    assert [c for c in psutil.Process().net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN] == []
