@@ -1,0 +1,81 @@
+"""The SDK against the real service: in-process (ASGI transport) and a live ``gamut serve`` on loopback."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+
+from api.app import create_app
+from api.settings import Settings
+from gamut.client import AsyncClient, Client, NotFoundError, RetryPolicy, ValidationError
+from tests.api.gamut_fixture import ALPHA_SPACING, polyjet_entry, write_store
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> str:
+    return write_store(str(tmp_path_factory.mktemp("sdk") / "g.zarr"))
+
+
+def test_async_client_in_process_finds_a_gamut_entry(store: str, tmp_path: Path) -> None:
+    app = create_app(Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}"), store=store, recipes_dir=tmp_path / "r", rate=None)
+
+    async def run() -> None:
+        transport = httpx.ASGITransport(app=app)
+        async with AsyncClient("http://gamut.local", transport=transport) as c:
+            best = (await c.match(polyjet_entry(30.0, 0.4), printer="polyjet", k=3))[0]
+            assert best.family == "polyjet_isotropic" and best.params["m"] == 30.0
+            assert abs(best.params["alpha"] - 0.4) < ALPHA_SPACING / 2 and best.error < 1e-3
+            recipe = await c.recipe(best.recipe_id or "")
+            assert "dome.stl" in recipe["files"]
+            stl = await c.recipe_file(best.recipe_id or "", "dome.stl")
+            assert len(stl) == 84 + 50 * int.from_bytes(stl[80:84], "little")
+            with pytest.raises(ValidationError) as info:
+                await c.match({"model": "blinn-phong", "kd": 0.1, "ks": 0.2}, k=1)
+            assert info.value.field == "target.m"
+
+    asyncio.run(run())
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_sync_client_against_a_live_gamut_serve(store: str, tmp_path: Path) -> None:
+    port = _free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GAMUT_")} | {"PYTHONWARNINGS": "ignore"}
+    proc = subprocess.Popen([sys.executable, "-m", "gamut.cli.main", "serve", "--store", store, "--db",
+                             f"sqlite:///{tmp_path / 'c.db'}", "--port", str(port), "--recipes-dir", str(tmp_path / "r")],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        url = f"http://127.0.0.1:{port}"
+        with Client(url, retry=RetryPolicy(retries=40, backoff=0.25, max_backoff=0.25)) as c:  # waits for the start
+            assert c.health()["status"] == "ok"
+            assert c.gamut()["families"]
+            e = polyjet_entry(100.0, 0.5)
+            best = c.match(f"blinn-phong:kd={e['kd']!r},ks={e['ks']!r},m=100", printer="polyjet", k=1)[0]
+            assert best.family == "polyjet_isotropic" and best.params["m"] == 100.0
+            assert set(c.recipe(best.recipe_id or "")["files"]) >= {"dome.stl", "dome.3mf", "tile.stl"}
+            with pytest.raises(NotFoundError):
+                c.recipe("r_nosuch")
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    assert proc.returncode is not None
+
+
+def test_serve_refuses_a_store_that_is_not_a_gamut(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "gamut.cli.main", "serve", "--store", str(tmp_path / "none.zarr")],
+                       capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 2 and "--store" in r.stderr and "gamut sweep run" in r.stderr
