@@ -12,6 +12,7 @@ closer. Pure numerics: the store, the catalog and
 HTTP live in ``workers/`` and ``api/``.
 """
 
+from gamut.match import hnsw as _hnsw  # noqa: F401  (registers "hnsw" where hnswlib is installed)
 from gamut.match.density import DensityAlbedoFit, DensityFit, interpolate_tables, solve_density, solve_density_albedo
 from gamut.match.gamut import FamilyTables, Gamut, Match, Matcher, NoCandidatesError
 from gamut.match.index import PCA, ApproximateIndex, ExactIndex, NeighbourIndex, fit_pca, make_index

@@ -62,7 +62,7 @@ import numpy as np
 
 from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.density import solve_density, solve_density_albedo
-from gamut.match.index import ExactIndex
+from gamut.match.index import APPROXIMATE_INDEXES, ExactIndex, NeighbourIndex
 from gamut.match.limits import GamutReach, explain_limits, gamut_reach
 from gamut.match.metrics import distances, feature_map, get_metric
 from gamut.match.targets import Target, target_mask, target_table
@@ -308,6 +308,10 @@ def _bracket(values: FloatArray, x: float) -> tuple[float, float]:
     return (float(lo.max()) if len(lo) else float(values[0]), float(hi.min()) if len(hi) else float(values[-1]))
 
 
+APPROXIMATE_ABOVE = 50_000
+"""Tables in a family above which ``Matcher(index="auto")`` searches it with HNSW (where installed)."""
+
+
 class Matcher:
     """Nearest printable settings to a target BRDF over a :class:`Gamut` (module docstring).
 
@@ -316,16 +320,23 @@ class Matcher:
     gamut : Gamut
     metric : {"log", "cuberoot"}
         The distance of :mod:`gamut.match.metrics`.
+    index : {"auto", "exact", "hnsw"}
+        The candidate search per family. ``auto``: exact up to :data:`APPROXIMATE_ABOVE` tables in a
+        family, HNSW above it where hnswlib is installed (:mod:`gamut.match.hnsw`); candidates are
+        re-ranked by the exact metric either way.
     """
 
-    def __init__(self, gamut: Gamut, metric: str = "log") -> None:
+    def __init__(self, gamut: Gamut, metric: str = "log", index: str = "auto") -> None:
         if not isinstance(gamut, Gamut):
             raise InvalidParameterError("gamut", f"must be a Gamut, got {type(gamut).__name__}")
         get_metric(metric)
         self.gamut = gamut
         self.metric = metric
         self._ids: list[np.ndarray] = []
-        self._index: list[ExactIndex | None] = []
+        if index not in ("auto", "exact", *APPROXIMATE_INDEXES):
+            known = ", ".join(APPROXIMATE_INDEXES) or "(no approximate index installed)"
+            raise InvalidParameterError("index", f"choose auto, exact or one of {known}, got {index!r}")
+        self._index: list[NeighbourIndex | None] = []
         self._reach: dict[str, GamutReach] = {}
         self._lock = threading.Lock()  # the target cache is shared by concurrent queries (the API's thread pool)
         self._targets: OrderedDict[tuple[Target, bytes], tuple[FloatArray, FloatArray | None]] = OrderedDict()
@@ -335,7 +346,10 @@ class Matcher:
             if len(ids) == 0:
                 self._index.append(None)
                 continue
-            self._index.append(ExactIndex(self._features(fam, ids), ids))
+            kind = index if index != "auto" else ("hnsw" if len(ids) > APPROXIMATE_ABOVE and "hnsw" in APPROXIMATE_INDEXES
+                                                  else "exact")
+            features = self._features(fam, ids)
+            self._index.append(ExactIndex(features, ids) if kind == "exact" else APPROXIMATE_INDEXES[kind](features, ids))
 
     def _complete_tables(self, fam: FamilyTables, ids: np.ndarray) -> np.ndarray:
         return np.asarray(fam.tables.reshape(-1, *fam.tables.shape[-2:])[ids])
