@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 from gamut.errors import InvalidParameterError
+from gamut.match.hnsw import HNSWIndex
 from gamut.match.index import APPROXIMATE_INDEXES, ExactIndex, make_index
-
-pytest.importorskip("hnswlib")
-from gamut.match.hnsw import HNSWIndex  # noqa: E402
 
 
 def _data(n: int = 3000, d: int = 24, seed: int = 1) -> np.ndarray:
