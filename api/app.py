@@ -17,6 +17,11 @@ endpoint                      answer
                               or the raw body) -> ``{"target_id", "format", ...}``
 ``GET /v1/recipes/{id}``      the recipe (``to_dict()``) and its ``files``
 ``GET /v1/recipes/{id}/...``  ``files/{name}``: one file, with its media type
+``POST /v1/svbrdf``           a label map PNG and per-label targets (multipart) -> the best match per label and
+                              one print job (:mod:`api.svbrdf`)
+``GET /v1/jobs/{id}/...``     ``files/{name}``: one file of a spatially varying job
+``POST /v1/sweeps``           ``{"preset"}`` or ``{"spec"}`` -> 202 ``{"sweep_id", "status_url"}``; the sweep runs in
+                              the background (:mod:`api.sweeps`)
 ============================  ==============================================================
 
 Every error has the one body of :mod:`api.errors`; the guards of
@@ -42,6 +47,7 @@ from typing import Annotated, Any
 
 import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request, Response
+from fastapi import Path as PathParam
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
@@ -65,6 +71,8 @@ from api.schemas import (
     UploadedTarget,
 )
 from api.settings import Settings, get_settings
+from api.svbrdf import JobStore, SVJobOut, SVRegionOut, form_parts, make_job, parse_request
+from api.sweeps import SweepRequest, SweepStarted, start_sweep
 from gamut import __version__
 from gamut.match.gamut import Gamut, Match
 
@@ -256,6 +264,7 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
     lazy = _LazyCatalog(settings)
     service = MatchService(settings.store if store is _DEFAULT_STORE else store if isinstance(store, str) else None)
     recipes = RecipeStore(recipes_dir)
+    jobs = JobStore(recipes)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
@@ -293,7 +302,8 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         return [SweepSummary(**_summary_fields(r)) for r in catalog.list_sweeps()]
 
     @app.get("/v1/sweeps/{sweep_id}", response_model=SweepProgress, responses={404: {"description": "no such sweep"}})
-    def get_sweep(sweep_id: int, catalog: CatalogDep) -> SweepProgress:
+    def get_sweep(sweep_id: Annotated[int, PathParam(ge=1, le=2**31 - 1, description="the sweep's id (GET /v1/sweeps)")],
+                  catalog: CatalogDep) -> SweepProgress:
         """Return one sweep's progress: shard counts, fraction done, failed shards with their errors, timings."""
         try:
             record = catalog.get_sweep(sweep_id)
@@ -368,6 +378,34 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
     def get_recipe_file(recipe_id: str, name: str) -> FileResponse:
         """Download one file of a recipe (STL, 3MF, PNG, layer archive, JSON), written at the first request."""
         path, media_type = recipes.file(recipe_id, name)
+        return FileResponse(path, media_type=media_type, filename=name)
+
+    @app.post("/v1/sweeps", response_model=SweepStarted, status_code=202,
+              responses={422: _ERRORS[422], 409: {"description": "the store already exists"}})
+    def post_sweep(query: SweepRequest) -> SweepStarted:
+        """Validate a sweep spec (or preset) and run it in the background; follow it with GET /v1/sweeps/{id}."""
+        return start_sweep(query, settings)
+
+    @app.post("/v1/svbrdf", response_model=SVJobOut, responses={**_ERRORS, 404: {"description": "unknown target_id"}},
+              openapi_extra={"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": {
+                  "type": "object", "required": ["labels", "targets", "printer", "size_mm"],
+                  "properties": {"labels": {"type": "string", "format": "binary"}, "targets": {"type": "string"},
+                                 "printer": {"type": "string", "enum": ["polyjet", "dlp"]}, "size_mm": {"type": "string"}}}}}}})
+    async def post_svbrdf(request: Request) -> SVJobOut:
+        """Match every label of a label map to its target and return one print job with a recipe per region."""
+        parts = form_parts(request.headers.get("content-type", ""), await request.body())
+        query = parse_request(parts)
+        job_id, job, found = await run_in_threadpool(make_job, query, service, recipes, jobs)
+        gamut = service.gamut()
+        regions = [SVRegionOut(label=label, pixels=job.pixels[label], match=_match_out(m, gamut, rid))
+                   for label, (m, rid) in found.items()]
+        return SVJobOut(job_id=job_id, printer=job.printer, regions=regions, files=list(job.files))
+
+    @app.get("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse,
+             responses={404: {"description": "unknown job or file"}})
+    def get_job_file(job_id: str, name: str) -> FileResponse:
+        """Download one file of a spatially varying job (PNG, layer archive, STL, JSON)."""
+        path, media_type = jobs.file(job_id, name)
         return FileResponse(path, media_type=media_type, filename=name)
 
     return app

@@ -18,7 +18,8 @@ status     code                    raised by
 404        ``not_found``           an unknown route, sweep, recipe, recipe file or uploaded target
 405        ``method_not_allowed``  a known route with another method
 413        ``payload_too_large``   :mod:`api.guards` (the request body limit)
-422        ``validation_error``    a request that does not fit its schema (pydantic)
+422        ``validation_error``    a request that does not fit its schema (pydantic), or a body that is not
+                                   JSON text (FastAPI's 400)
 422        ``invalid_parameter``   a value the library refuses (:class:`gamut.errors.InvalidParameterError`)
                                    or a file it cannot read
 422        ``no_candidates``       no computed table for the printer asked
@@ -170,6 +171,14 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400:
+            # FastAPI's answer to a body it cannot parse before validation (JSON that is not UTF-8 text): a request
+            # that does not fit its schema, answered 422 as every other one
+            cause = exc.__cause__
+            reason = f"not UTF-8 text: {cause.reason} at byte {cause.start}" if isinstance(cause, UnicodeDecodeError) else (
+                str(cause or exc.detail))
+            message = f"the request body is not valid JSON ({reason})"
+            return error_response(422, message, detail=[{"loc": ["body"], "msg": message, "type": "json_invalid"}])
         message = exc.detail if isinstance(exc.detail, str) else STATUS_CODES.get(exc.status_code, "error").replace("_", " ")
         return error_response(exc.status_code, message, headers=getattr(exc, "headers", None))
 

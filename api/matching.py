@@ -88,8 +88,8 @@ def to_target(spec: TargetSpec, uploaded: Callable[[str], Target]) -> Target:
                 return MicrofacetTarget(spec.model, spec.kd, spec.ks, spec.alpha_u, spec.alpha_v)
             raise InvalidParameterError("alpha", "give alpha (isotropic), or both alpha_u and alpha_v, not both forms")
         if isinstance(spec, TabulatedSpec):
-            wi = np.array([s.wi for s in spec.samples], float)
-            wo = np.array([s.wo for s in spec.samples], float)
+            wi = _rescaled(np.array([s.wi for s in spec.samples], float))
+            wo = _rescaled(np.array([s.wo for s in spec.samples], float))
             value = np.array([s.value for s in spec.samples], float)
             try:
                 return TabulatedTarget(wi, wo, value, wi_tolerance_deg=spec.wi_tolerance_deg, isotropic=spec.isotropic)
@@ -101,6 +101,16 @@ def to_target(spec: TargetSpec, uploaded: Callable[[str], Target]) -> Target:
     if isinstance(spec, UploadedSpec):
         return uploaded(spec.target_id)
     raise ApiError(422, "unknown target", field="target")  # pragma: no cover - the union is exhaustive
+
+
+def _rescaled(directions: np.ndarray) -> np.ndarray:
+    """Divide each direction (n, 3) by its largest absolute component, so that normalising it cannot overflow.
+
+    A direction's length carries no meaning; any finite components are accepted (``[1e300, 0, 1e300]`` is 45 degrees),
+    and a zero vector stays zero (the library refuses it, naming the field).
+    """
+    scale = np.max(np.abs(directions), axis=1, keepdims=True)
+    return np.asarray(directions / np.where(scale > 0.0, scale, 1.0))
 
 
 def fill_missing_merl(table: np.ndarray) -> np.ndarray:

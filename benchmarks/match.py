@@ -55,6 +55,7 @@ import time
 import numpy as np
 import psutil
 
+from gamut.match.hnsw import HNSWIndex, available
 from gamut.match.index import ExactIndex, fit_pca
 from gamut.match.metrics import feature_map
 from gamut.match.targets import AshikhminShirleyTarget, BlinnPhongTarget, MicrofacetTarget, target_table
@@ -69,6 +70,10 @@ ANN_LIBRARIES = ("hnswlib", "faiss", "pynndescent", "annoy")
 GOAL_EXACT_1E5_MS = 2.0
 GOAL_APPROX_1E6_MS = 5.0
 GOAL_RECALL = 0.99
+
+HNSW = available()  # hnswlib installed
+
+
 
 
 def log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -246,21 +251,25 @@ def main() -> None:
     approx_label = (f"PCA-{args.prefilter_dims} prefilter + exact re-rank"
                     + ("" if have else " (no HNSW library installed)"))
     full_label = f"exact full-{n_feat} (what Matcher indexes today)"
-    width = max(len(approx_label), len(full_label))
+    hnsw_label = f"HNSW on PCA-{args.dims} (hnswlib, M=16) + exact re-rank"
+    width = max(len(approx_label), len(full_label), len(hnsw_label))
     print()
     print(f"{'N':>9} | {'index':<{width}} | {'build s':>7} | {'index MB':>8} | {'RSS +MB':>7} | {'p50 ms':>7} | "
           f"{'p99 ms':>7} | {'batch q/s':>9} | {'recall@10':>9} | {'vs metric':>9}")
     results: dict[int, dict[str, dict]] = {}
     for n in sizes:
         feats = entries[:n]
-        rows = [measure(f"exact PCA-{args.dims}", lambda f=feats: ExactIndex(f), queries),
-                measure(approx_label, lambda f=feats: PrefilterIndex(f, args.prefilter_dims, args.candidates), queries)]
+        named = {"exact": measure(f"exact PCA-{args.dims}", lambda f=feats: ExactIndex(f), queries),
+                 "approx": measure(approx_label, lambda f=feats: PrefilterIndex(f, args.prefilter_dims, args.candidates),
+                                   queries)}
+        if HNSW:
+            named["hnsw"] = measure(hnsw_label, lambda f=feats: HNSWIndex(f, threads=os.cpu_count() or 1), queries)
         if n <= full_keep:
-            rows.append(measure(full_label, lambda n=n: ExactIndex(full[:n]), q_full))
-        reference = rows[0]["ids"]
-        truth = rows[2]["ids"] if len(rows) == 3 else None
+            named["full"] = measure(full_label, lambda n=n: ExactIndex(full[:n]), q_full)
+        reference = named["exact"]["ids"]
+        truth = named["full"]["ids"] if "full" in named else None
         results[n] = {}
-        for key, r in zip(("exact", "approx", "full"), rows, strict=False):
+        for key, r in named.items():
             r["recall"] = recall(r["ids"], reference)
             r["recall_metric"] = recall(r["ids"], truth) if truth is not None else float("nan")
             results[n][key] = r
@@ -282,7 +291,7 @@ def main() -> None:
     else:
         print("  exact p50 at 1e5: not measured (add 1e5 to --sizes)")
     if 1_000_000 in results:
-        for key in ("exact", "approx"):
+        for key in [k for k in ("exact", "approx", "hnsw") if k in results[1_000_000]]:
             r = results[1_000_000][key]
             ok = r["p50_ms"] <= GOAL_APPROX_1E6_MS and r["recall"] >= GOAL_RECALL
             print(f"  p50 at 1e6 <= {GOAL_APPROX_1E6_MS:g} ms with recall@10 >= {GOAL_RECALL:g}: {r['name']}: "

@@ -1,0 +1,187 @@
+"""HTTP match throughput and latency: POST /v1/match over loopback, against GET /v1/health as the baseline.
+
+    python benchmarks/http_load.py [--seconds 30] [--health-seconds 10] [--connections 8] [--k 5]
+
+The service runs as ``gamut serve`` runs it (:func:`api.app.create_app`
+served by uvicorn, one worker, log level warning, no access log) in a
+subprocess of this script, over the synthetic gamut store of
+:mod:`tests.api.gamut_fixture` (polyjet_isotropic 3 x 5 and dlp_noise
+2 x 2 x 2 tables on a 16 x 16 grid at 3 incidences) written in a temporary
+folder; the rate limit is off. This process is the load generator: a pool of
+``--connections`` threads, each with its own keep-alive httpx connection,
+sending requests back to back (closed loop) for the given time, after a
+warm-up that reads the store and builds the matcher.
+
+The mix of match targets, all inside the gamut (``k`` = 5, metric log):
+half are drawn from 8 fixed targets (4 polyjet entries between sweep points,
+4 dlp entries) and repeated throughout, half are fresh: a polyjet entry at a
+random ``m`` in [10, 100] and ``alpha`` in [0.1, 0.9], or a dlp entry at
+random ``A`` in [1, 3], ``B`` in [10, 50] and ``ground``. Every request
+builds a new target object on the server, so a repeated target is evaluated
+again (the matcher's cache is per target object): the repeated half measures
+the same work as the fresh half, with a fixed set of bodies.
+
+Prints, for the health baseline and for the matches, the requests per
+second, p50 and p99 latency and the non-200 answers, and the goals next to
+the figures (>= 300 requests/s with p99 <= 50 ms) with "met" / "NOT met".
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: the synthetic store of tests/api
+
+GOAL_RPS = 300.0
+GOAL_P99_MS = 50.0
+FIXED = 8
+
+
+def serve(store: str, port: int, recipes: str) -> None:
+    """Run the service over ``store`` on ``127.0.0.1:port`` (the subprocess's side)."""
+    import uvicorn
+
+    from api.app import create_app
+    from api.settings import Settings
+
+    settings = Settings(db_url=f"sqlite:///{Path(recipes) / 'catalog.db'}")
+    app = create_app(settings, store=store, recipes_dir=Path(recipes) / "recipes", rate=None)
+    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def wait_ready(base_url: str, server: subprocess.Popen, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if server.poll() is not None:
+            raise SystemExit(f"the server exited with {server.returncode}")
+        try:
+            if httpx.get(f"{base_url}/v1/health", timeout=1.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.1)
+    raise SystemExit("the server did not answer within 60 s")
+
+
+def random_target(rng: np.random.Generator) -> dict:
+    from tests.api.gamut_fixture import dlp_entry, polyjet_entry
+
+    if rng.random() < 0.5:
+        return polyjet_entry(float(rng.uniform(10.0, 100.0)), float(rng.uniform(0.1, 0.9)))
+    return dlp_entry(float(rng.uniform(1.0, 3.0)), float(rng.uniform(10.0, 50.0)), bool(rng.random() < 0.5))
+
+
+def fixed_targets() -> list[dict]:
+    from tests.api.gamut_fixture import dlp_entry, polyjet_entry
+
+    return [polyjet_entry(m, a) for m, a in ((10.0, 0.2), (30.0, 0.4), (50.0, 0.6), (100.0, 0.8))] + [
+        dlp_entry(a, b, g) for a, b, g in ((1.0, 10.0, False), (2.0, 30.0, True), (3.0, 50.0, False), (1.5, 20.0, True))]
+
+
+def drive(base_url: str, seconds: float, connections: int, request: Callable[[httpx.Client, np.random.Generator], httpx.Response]
+          ) -> tuple[np.ndarray, int, float]:
+    """Send requests back to back from ``connections`` threads for ``seconds``; return (latencies [s], non-200, wall [s])."""
+    latencies: list[list[float]] = [[] for _ in range(connections)]
+    failures = [0] * connections
+    start = threading.Barrier(connections + 1)
+    stop = threading.Event()
+
+    def worker(i: int) -> None:
+        rng = np.random.default_rng(1000 + i)
+        with httpx.Client(base_url=base_url, timeout=30.0, limits=httpx.Limits(max_connections=1)) as client:
+            start.wait()
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                response = request(client, rng)
+                latencies[i].append(time.perf_counter() - t0)
+                failures[i] += response.status_code != 200
+
+    threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(connections)]
+    for t in threads:
+        t.start()
+    start.wait()
+    t0 = time.perf_counter()
+    time.sleep(seconds)
+    stop.set()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    return np.concatenate([np.asarray(x) for x in latencies]), sum(failures), wall
+
+
+def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: bool) -> None:
+    rps = len(latencies) / wall
+    p50, p99 = 1e3 * np.percentile(latencies, 50), 1e3 * np.percentile(latencies, 99)
+    line = (f"{name:<16} {len(latencies):>7} requests in {wall:5.1f} s: {rps:8.1f} requests/s, p50 {p50:6.2f} ms, "
+            f"p99 {p99:6.2f} ms, non-200 {failures}")
+    if goals:
+        rps_ok, p99_ok = rps >= GOAL_RPS, p99 <= GOAL_P99_MS
+        line += (f"\n{'':<16} goals: >= {GOAL_RPS:g} requests/s {'met' if rps_ok else 'NOT met'}, "
+                 f"p99 <= {GOAL_P99_MS:g} ms {'met' if p99_ok else 'NOT met'}")
+    print(line, flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seconds", type=float, default=30.0, help="duration of the match load [s]")
+    parser.add_argument("--health-seconds", type=float, default=10.0, help="duration of the health baseline [s]")
+    parser.add_argument("--connections", type=int, default=8, help="concurrent keep-alive connections")
+    parser.add_argument("--k", type=int, default=5, help="matches per request")
+    parser.add_argument("--serve", nargs=3, metavar=("STORE", "PORT", "FOLDER"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.serve:
+        serve(args.serve[0], int(args.serve[1]), args.serve[2])
+        return
+
+    from tests.api.gamut_fixture import write_store
+
+    fixed = fixed_targets()
+
+    def match(client: httpx.Client, rng: np.random.Generator) -> httpx.Response:
+        target = fixed[int(rng.integers(len(fixed)))] if rng.random() < 0.5 else random_target(rng)
+        return client.post("/v1/match", json={"target": target, "k": args.k})
+
+    def health(client: httpx.Client, _rng: np.random.Generator) -> httpx.Response:
+        return client.get("/v1/health")
+
+    with tempfile.TemporaryDirectory(prefix="gamut-bench-http-") as tmp:
+        store = write_store(str(Path(tmp) / "store"))
+        port = free_port()
+        base_url = f"http://127.0.0.1:{port}"
+        server = subprocess.Popen([sys.executable, __file__, "--serve", store, str(port), tmp])  # noqa: S603
+        try:
+            wait_ready(base_url, server)
+            with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: store read, matcher built
+                rng = np.random.default_rng(0)
+                for _ in range(20):
+                    match(client, rng).raise_for_status()
+            print(f"server: uvicorn, 1 worker, on {base_url}; client: {args.connections} threads, one keep-alive "
+                  f"connection each, closed loop")
+            print(f"match mix: k = {args.k}, metric log; 50 % drawn from {FIXED} fixed in-gamut targets (4 polyjet, 4 dlp), "
+                  f"50 % fresh random in-gamut targets (polyjet or dlp entries)", flush=True)
+            report("GET /v1/health", *drive(base_url, args.health_seconds, args.connections, health), goals=False)
+            report("POST /v1/match", *drive(base_url, args.seconds, args.connections, match), goals=True)
+        finally:
+            server.terminate()
+            server.wait(10)
+
+
+if __name__ == "__main__":
+    main()
