@@ -69,8 +69,8 @@ def test_float32_cancellation_is_reranked_exactly():
 def test_index_interfaces_and_errors():
     idx = make_index(np.eye(4))
     assert isinstance(idx, NeighbourIndex) and idx.exact and len(idx) == 4
-    with pytest.raises(InvalidParameterError, match="hnswlib"):
-        make_index(np.eye(4), kind="hnsw")
+    with pytest.raises(InvalidParameterError, match="hnswlib"):  # an index nobody registered: how to get one
+        make_index(np.eye(4), kind="annoy")
     with pytest.raises(InvalidParameterError, match="NaN"):
         ExactIndex(np.array([[np.nan, 0.0]]))
     with pytest.raises(InvalidParameterError, match="unique"):
