@@ -171,7 +171,8 @@ def measure(name: str, build, queries: np.ndarray, warmup: int = 5) -> dict:
     t0 = time.perf_counter()
     ids, _ = index.search(queries, K)
     t_batch = time.perf_counter() - t0
-    nbytes = index.nbytes() if hasattr(index, "nbytes") else array_bytes(index)
+    nb = getattr(index, "nbytes", None)
+    nbytes = (nb() if callable(nb) else int(nb)) if nb is not None else array_bytes(index)
     del index
     return {"name": name, "build_s": t_build, "bytes": nbytes, "rss": rss, "p50_ms": 1e3 * np.percentile(lat, 50),
             "p99_ms": 1e3 * np.percentile(lat, 99), "batch_qps": len(queries) / t_batch, "ids": ids}
