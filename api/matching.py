@@ -265,25 +265,14 @@ def upload_content(content_type: str, body: bytes) -> tuple[str, bytes]:
     ApiError
         422 for a multipart body without a boundary or without a file part.
     """
-    kind, _, rest = content_type.partition(";")
-    if kind.strip().lower() != "multipart/form-data":
+    from api import multipart
+
+    if not multipart.is_multipart(content_type):
         return "", body
-    params = dict(p.strip().split("=", 1) for p in rest.split(";") if "=" in p)
-    boundary = params.get("boundary", "").strip('"')
-    if not boundary:
+    bound = multipart.boundary(content_type)
+    if not bound:
         raise ApiError(422, "multipart/form-data without a boundary; send the file as a form field named 'file'", field="file")
-    delimiter = b"--" + boundary.encode("latin-1")
-    for part in body.split(delimiter)[1:]:
-        if part.startswith(b"--"):
-            break
-        head, sep, data = part.partition(b"\r\n\r\n")
-        if not sep:
-            continue
-        lines = [line for line in head.decode("latin-1").split("\r\n") if line.lower().startswith("content-disposition")]
-        if not lines:
-            continue
-        disposition = lines[0]
-        fields = dict(p.strip().split("=", 1) for p in disposition.split(";")[1:] if "=" in p)
-        if "filename" in fields or fields.get("name", "").strip('"') == "file":
-            return fields.get("filename", "").strip('"'), data.removesuffix(b"\r\n")
+    for fields, data in multipart.parts(body, bound):
+        if "filename" in fields or fields.get("name") == "file":
+            return fields.get("filename", ""), data
     raise ApiError(422, "the multipart body has no file part: send the BRDF file as the form field 'file'", field="file")

@@ -73,31 +73,20 @@ class SVJobOut(BaseModel):
 def form_parts(content_type: str, body: bytes) -> dict[str, tuple[str, bytes]]:
     """Return ``name -> (filename, data)`` of every part of a ``multipart/form-data`` body.
 
-    :func:`api.matching.upload_content` answers only the first file part; a job needs the named text fields too.
+    (:mod:`api.multipart`; :func:`api.matching.upload_content` takes only the first file part.)
 
     Raises
     ------
     ApiError
         422 (field ``labels``) for a body that is not ``multipart/form-data`` with a boundary.
     """
-    kind, _, rest = content_type.partition(";")
-    params = dict(p.strip().split("=", 1) for p in rest.split(";") if "=" in p)
-    boundary = params.get("boundary", "").strip('"')
-    if kind.strip().lower() != "multipart/form-data" or not boundary:
+    from api import multipart
+
+    bound = multipart.boundary(content_type)
+    if not multipart.is_multipart(content_type) or not bound:
         raise ApiError(422, "send multipart/form-data with the fields labels (PNG), targets (JSON), printer and size_mm",
                        field="labels")
-    out: dict[str, tuple[str, bytes]] = {}
-    for part in body.split(b"--" + boundary.encode("latin-1"))[1:]:
-        if part.startswith(b"--"):
-            break
-        head, sep, data = part.partition(b"\r\n\r\n")
-        disposition = [h for h in head.decode("latin-1").split("\r\n") if h.lower().startswith("content-disposition")]
-        if not sep or not disposition:
-            continue
-        fields = {k.strip(): v.strip().strip('"') for k, _, v in (p.partition("=") for p in disposition[0].split(";")[1:])}
-        if "name" in fields:
-            out[fields["name"]] = (fields.get("filename", ""), data.removesuffix(b"\r\n"))
-    return out
+    return {f["name"]: (f.get("filename", ""), data) for f, data in multipart.parts(body, bound) if "name" in f}
 
 
 def _text(parts: dict[str, tuple[str, bytes]], name: str) -> str:
