@@ -2,23 +2,20 @@
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
-import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
 from fastapi import FastAPI
 
 import gamut
 from api.app import create_app
 from api.catalog import Catalog, ShardPlan
+from api.quickstart import running_service
 from api.settings import Settings
 from tests.api.sample import new_sweep
 
@@ -29,25 +26,9 @@ SHARDS = [ShardPlan("polyjet_isotropic", 0, 2), ShardPlan("polyjet_isotropic", 1
 
 @contextmanager
 def serve(app: FastAPI) -> Iterator[httpx.Client]:
-    """Run the app with uvicorn on a free loopback port; yield a client for it."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
-    config = uvicorn.Config(app, log_level="warning", access_log=False, ws="none", http="h11", loop="asyncio", lifespan="on")
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    try:
-        deadline = time.monotonic() + 10
-        while not server.started:
-            assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
-            time.sleep(0.01)
-        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as client:
-            yield client
-    finally:
-        server.should_exit = True
-        thread.join(10)
-        sock.close()
+    """Run the app with uvicorn on a free loopback port (:func:`api.quickstart.running_service`); yield a client for it."""
+    with running_service(app) as url, httpx.Client(base_url=url, timeout=10) as client:
+        yield client
 
 
 @pytest.fixture
