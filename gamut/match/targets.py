@@ -66,7 +66,7 @@ from scipy.special import erf
 
 from gamut.errors import InvalidParameterError
 from gamut.ndf.base import FloatArray
-from gamut.simulate.bins import HemisphereGrid, square_to_directions
+from gamut.simulate.bins import HemisphereGrid
 from gamut.simulate.fit import ashikhmin_shirley_brdf, blinn_phong_brdf
 from gamut.simulate.materials import blinn_phong_albedo
 
@@ -568,21 +568,11 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
                                                        if sub is None else sub) for v in w])
 
 
-def _subcell_directions(grid: HemisphereGrid, bins: NDArray[np.int64], k: int) -> FloatArray:
-    """Centres of ``k x k`` equal-area sub-cells of the listed bins only, (len(bins), k^2, 3)."""
-    row, col = np.divmod(bins, grid.n)
-    t = (np.arange(k) + 0.5) / k
-    a = -1.0 + (col[:, None, None] + t[None, None, :]) * (2.0 / grid.n)
-    b = -1.0 + (row[:, None, None] + t[None, :, None]) * (2.0 / grid.n)
-    a, b = np.broadcast_arrays(a, b)
-    return square_to_directions(a.reshape(len(bins), k * k), b.reshape(len(bins), k * k))
-
-
 def _specular_row(target: AnalyticTarget, wi: FloatArray, grid: HemisphereGrid, sub: int) -> FloatArray:
     """Bin averages of ``target.specular(wi, .)`` (n_wo,) [1/sr], Richardson-extrapolated and refined where needed."""
 
     def average(bins: NDArray[np.int64] | None, k: int) -> FloatArray:
-        d = grid.subcell_directions(k) if bins is None else _subcell_directions(grid, bins, k)
+        d = grid.subcell_directions(k) if bins is None else grid.subcell_directions_of(bins, k)
         f = target.specular(np.broadcast_to(wi, d.shape), d)
         w = grid.projected_solid_angle if bins is None else grid.projected_solid_angle[bins]
         return np.asarray(np.sum(f * d[..., 2], axis=-1) * (grid.solid_angle / (k * k)) / w)

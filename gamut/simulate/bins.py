@@ -127,12 +127,20 @@ class HemisphereGrid:
         """
         key = f"sub{k}"
         if key not in self._cache:
-            t = (np.arange(self.n * k) + 0.5) / (self.n * k) * 2.0 - 1.0
-            a, b = np.meshgrid(t, t)  # b varies along rows
-            w = square_to_directions(a, b)  # (n k, n k, 3)
-            w = w.reshape(self.n, k, self.n, k, 3).transpose(0, 2, 1, 3, 4).reshape(self.size, k * k, 3)
-            self._cache[key] = w
+            self._cache[key] = self.subcell_directions_of(np.arange(self.size), k)
         return self._cache[key]
+
+    def subcell_directions_of(self, bins: np.ndarray, k: int) -> FloatArray:
+        """Directions at the centres of ``k x k`` equal-area sub-cells of the listed bins only, (len(bins), k^2, 3).
+
+        Sub-cell ``r k + c`` is row ``r``, column ``c`` of the bin's square cell (what :meth:`subcell_directions` holds).
+        """
+        row, col = np.divmod(np.asarray(bins, np.int64), self.n)
+        t = (np.arange(k) + 0.5) / k
+        a = -1.0 + (col[:, None, None] + t[None, None, :]) * (2.0 / self.n)
+        b = -1.0 + (row[:, None, None] + t[None, :, None]) * (2.0 / self.n)
+        a, b = np.broadcast_arrays(a, b)
+        return square_to_directions(a.reshape(len(row), k * k), b.reshape(len(row), k * k))
 
     @cached_property
     def centres(self) -> FloatArray:
