@@ -13,11 +13,20 @@ which is exact for the paper's Eq. 1 [Rouiller2013]_,
 ``f_eff = (1 - alpha) f_b + alpha f_micro`` (linear in alpha), and otherwise
 a first-order model of what the simulation adds (shadowing of the base by
 the domes, interreflections). The metric is not linear in the table
-(:mod:`gamut.match.metrics`), so each segment is a bounded scalar
-minimisation (:func:`scipy.optimize.minimize_scalar`, ``method="bounded"``)
-of the squared distance; the sweep points themselves are evaluated exactly
-(the bounded method never evaluates its bounds), and the best over segments
-and sweep points wins (the lower alpha on exact ties).
+(:mod:`gamut.match.metrics`), so each segment is a scalar minimisation of
+the squared distance over ``t`` in [0, 1]; the sweep points themselves are
+evaluated exactly, and the best over segments and sweep points wins (the
+lower alpha on exact ties).
+
+Search. All segments (of one candidate, or of many at once:
+:func:`solve_densities`) are solved together with array operations: a
+lattice of 5 points per segment brackets the best one, then safeguarded
+Newton steps on the derivative of the squared distance, with the metric's
+analytic first and second derivatives, shrink the bracket (a bisection
+where a Newton step would leave it), to ``1e-9`` in ``t``. A segment whose
+distance has two minima further apart than the lattice spacing (0.25 in
+``t``) may be solved to the worse one; the smooth, near-linear tables of a
+sweep have not shown one.
 
 Second axis. Where a family also sweeps ``base_albedo``
 (``polyjet_isotropic[m, alpha, base_albedo, wi, wo]``),
@@ -36,15 +45,21 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import minimize, minimize_scalar
+from scipy.optimize import minimize
 
 from gamut.errors import InvalidParameterError
-from gamut.match.metrics import feature_map
+from gamut.match.metrics import Metric, feature_map, get_metric, metric_weights
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
 
-#: absolute tolerance of the bounded scalar search, in the segment's unit parameter t
+#: the search stops when every Newton (or bisection) step is below this, in the segment's unit parameter t
 XATOL = 1e-9
+#: points per segment of the starting lattice (ends included: the sweep points)
+SEARCH_LATTICE = 5
+#: relative difference of squared distances below which a sweep point and a segment's interior tie
+TIE = 1e-12
+#: most Newton steps per segment (each at least halves the bracket where Newton fails)
+NEWTON_STEPS = 60
 #: per-cell starting lattice of the two-axis search
 LATTICE = 5
 
@@ -158,26 +173,138 @@ def solve_density(alphas: ArrayLike, tables: ArrayLike, target: ArrayLike, wi_di
     """
     a = _axis("alphas", alphas)
     t, y = _tables(tables, (len(a),), target)
-    # distances are Euclidean in feature space; F is not linear in the table, so map each trial table
-    fy = feature_map(y, wi_dir, grid, metric, mask)
-    fp = feature_map(t, wi_dir, grid, metric, mask)
+    return solve_densities(a, t[None], y, wi_dir, grid, metric, mask)[0]
 
-    def sq(table: FloatArray) -> float:
-        return float(np.sum((feature_map(table, wi_dir, grid, metric, mask) - fy) ** 2))
 
-    point_sq = np.sum((fp - fy) ** 2, axis=1)
-    j_best = int(np.argmin(point_sq))
-    best = (float(point_sq[j_best]), float(a[j_best]), j_best, t[j_best])
-    for j in range(len(a) - 1):
-        lo, hi = t[j], t[j + 1]
-        res = minimize_scalar(lambda s, lo=lo, hi=hi: sq((1.0 - s) * lo + s * hi), bounds=(0.0, 1.0), method="bounded",
-                              options={"xatol": XATOL})
-        s = float(res.x)
-        if float(res.fun) < best[0]:
-            best = (float(res.fun), float(a[j] + s * (a[j + 1] - a[j])), j, (1.0 - s) * lo + s * hi)
-    err, alpha, seg, table = best
-    bound = "lower" if alpha == a[0] else ("upper" if alpha == a[-1] else None)
-    return DensityFit(alpha, np.asarray(table), float(np.sqrt(err)), seg, bound)
+def solve_densities(alphas: ArrayLike, tables: ArrayLike, target: ArrayLike, wi_dir: ArrayLike, grid: HemisphereGrid,
+                    metric: str = "log", mask: ArrayLike | None = None) -> list[DensityFit]:
+    """:func:`solve_density` for ``G`` candidates on the same densities at once, ``tables`` (G, k+1, n_wi, n_wo) [1/sr].
+
+    Every segment of every candidate is solved together (module docstring, *Search*); returns one fit per candidate.
+    """
+    a = _axis("alphas", alphas)
+    t4 = np.asarray(tables, float)
+    if t4.ndim != 4:
+        raise InvalidParameterError("tables", f"must have shape (candidates, sweep points, n_wi, n_wo), got {t4.shape}")
+    t, y = _tables(t4, t4.shape[:2], target)
+    if len(a) != t.shape[1]:
+        raise InvalidParameterError("tables", f"need one table per alpha ({len(a)}), got {t.shape[1]}")
+    n_cand, n_pts = t.shape[:2]
+    n = y.size
+    spec = get_metric(metric)
+    w = metric_weights(wi_dir, grid, mask).reshape(n)
+    cos = np.broadcast_to(np.atleast_2d(np.asarray(wi_dir, float))[:, 2][:, None], y.shape).reshape(n)
+    if np.any(t * cos.reshape(y.shape) <= -1.0) or np.any(y * cos.reshape(y.shape) <= -1.0):
+        raise InvalidParameterError("tables", "BRDF values must be > -1 / cos theta_i [1/sr] (a BRDF is >= 0 up to its noise)")
+    gy = spec.transform(y, cos.reshape(y.shape)[:, 0]).reshape(n)
+    flat = t.reshape(n_cand, n_pts, n)
+    point_sq = np.einsum("n,cpn->cp", w, (spec.transform(flat.reshape(-1, *y.shape), cos.reshape(y.shape)[:, 0])
+                                           .reshape(n_cand, n_pts, n) - gy) ** 2)
+    # the sweep points themselves: exact, the lower alpha on ties
+    j_pt = np.argmin(point_sq, axis=1)
+    best_sq = point_sq[np.arange(n_cand), j_pt]
+    best_s = np.zeros(n_cand)
+    best_seg = j_pt.copy()
+    if n_pts >= 2:
+        s, sq = _segment_minima(flat, point_sq, gy, w, cos, spec, y.shape)  # (n_cand, n_pts - 1) each
+        j_seg = np.argmin(sq, axis=1)
+        seg_sq = sq[np.arange(n_cand), j_seg]
+        better = seg_sq < best_sq * (1.0 - TIE)  # a sweep point wins a tie (within rounding)
+        best_sq = np.where(better, seg_sq, best_sq)
+        best_seg = np.where(better, j_seg, best_seg)
+        best_s = np.where(better, s[np.arange(n_cand), j_seg], 0.0)
+    fits = []
+    for c in range(n_cand):
+        j, frac = int(best_seg[c]), float(best_s[c])
+        if frac == 0.0:
+            alpha, table = float(a[j]), t[c, j]
+        elif frac == 1.0:
+            alpha, table = float(a[j + 1]), t[c, j + 1]
+        else:
+            alpha = float(a[j] + frac * (a[j + 1] - a[j]))
+            table = (1.0 - frac) * t[c, j] + frac * t[c, j + 1]
+        bound = "lower" if alpha == a[0] else ("upper" if alpha == a[-1] else None)
+        fits.append(DensityFit(alpha, np.asarray(table), float(np.sqrt(max(float(best_sq[c]), 0.0))), j, bound))
+    return fits
+
+
+def _segment_minima(flat: FloatArray, point_sq: FloatArray, gy: FloatArray, w: FloatArray, cos: FloatArray, spec: Metric,
+                    shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
+    """Minimise ``phi(s) = sum W (g((1 - s) T_j + s T_{j+1}) - g(y))^2`` over ``s`` in [0, 1] on every segment.
+
+    ``flat`` (candidates, points, n) holds each candidate's tables, flattened from ``shape`` (n_wi, n_wo), and
+    ``point_sq`` (candidates, points) their ``phi`` at the sweep points; ``cos`` is each bin's incidence cosine.
+
+    1. A lattice of :data:`SEARCH_LATTICE` points on each segment (its ends are the sweep points).
+    2. Per segment, the parabola through the best lattice point and its neighbours predicts the minimum; only the
+       segments whose prediction (or lattice minimum) is below the candidate's best lattice value are refined
+       (the others cannot win unless ``phi`` dips between lattice points by more than the parabola says).
+    3. Safeguarded Newton steps on ``phi'`` from the parabola's vertex (the metric's analytic first and second
+       derivatives), bracketed by the lattice neighbours, with a bisection wherever Newton would leave the bracket
+       or ``phi'' <= 0``, until every step is below :data:`XATOL`.
+
+    Returns ``(s, phi(s))``, each (candidates, points - 1); a segment not refined keeps its best lattice point.
+    """
+    n_cand, n_pts, n = flat.shape
+    n_seg = n_pts - 1
+    lo = flat[:, :-1].reshape(-1, n)  # one row per (candidate, segment)
+    d = (flat[:, 1:] - flat[:, :-1]).reshape(-1, n)
+    lattice = np.linspace(0.0, 1.0, SEARCH_LATTICE)
+    inner = lattice[1:-1]
+    trial = lo[:, None, :] + inner[None, :, None] * d[:, None, :]
+    cos_i = cos.reshape(shape)[:, 0]
+    inner_sq = (spec.transform(trial.reshape(*trial.shape[:2], *shape), cos_i).reshape(trial.shape) - gy) ** 2 @ w
+    grid_sq = np.concatenate([point_sq[:, :-1].reshape(-1, 1), inner_sq, point_sq[:, 1:].reshape(-1, 1)], axis=1)
+    rows = len(lo)
+    r_all = np.arange(rows)
+    i0 = np.argmin(grid_sq, axis=1)
+    step = 1.0 / (SEARCH_LATTICE - 1)
+    # the parabola through the best lattice point and its neighbours (the middle three where it is an end)
+    j = np.clip(i0, 1, SEARCH_LATTICE - 2)
+    f0, f1, f2 = grid_sq[r_all, j - 1], grid_sq[r_all, j], grid_sq[r_all, j + 1]
+    curv = f0 - 2.0 * f1 + f2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        offset = np.where(curv > 0.0, 0.5 * (f0 - f2) / curv, 0.0)
+        predicted = np.where(curv > 0.0, f1 - 0.125 * (f0 - f2) ** 2 / curv, -np.inf)
+    lattice_min = grid_sq[r_all, i0]
+    best_lattice = np.repeat(lattice_min.reshape(n_cand, n_seg).min(axis=1), n_seg)
+    refine = np.flatnonzero(np.minimum(predicted, lattice_min) <= best_lattice)
+    s_out = lattice[i0].copy()
+    sq_out = lattice_min.copy()
+    left_all = np.maximum(lattice[i0] - step, 0.0)
+    right_all = np.minimum(lattice[i0] + step, 1.0)
+    s = np.clip(lattice[j] + np.clip(offset, -1.0, 1.0) * step, left_all, right_all)[refine]
+    left, right = left_all[refine], right_all[refine]
+    lo, d = lo[refine], d[refine]
+    active = np.arange(len(refine))  # rows still moving by more than XATOL; a converged row is left where it is
+    for _ in range(NEWTON_STEPS):
+        if len(active) == 0:
+            break
+        x = s[active]
+        dd = d[active]
+        g, d1, d2 = spec.derivatives(lo[active] + x[:, None] * dd, cos)
+        r = g - gy
+        grad = (r * d1 * dd) @ w
+        hess = ((d1 * d1 + r * d2) * dd * dd) @ w
+        # the minimum lies left of x where phi' > 0, right of it where phi' < 0
+        right[active] = np.where(grad > 0.0, x, right[active])
+        left[active] = np.where(grad < 0.0, x, left[active])
+        lo_b, hi_b = left[active], right[active]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = x - grad / hess
+        ok = (hess > 0.0) & (newton >= lo_b) & (newton <= hi_b)
+        new = np.where(grad == 0.0, x, np.where(ok, newton, 0.5 * (lo_b + hi_b)))
+        s[active] = new
+        active = active[np.abs(new - x) > XATOL]
+    g, _, _ = spec.derivatives(lo + s[:, None] * d, cos)
+    sq = (g - gy) ** 2 @ w
+    # at a segment's end, the sweep point's own value (lo + 1 (hi - lo) need not round to hi)
+    sq = np.where(s == 0.0, grid_sq[refine, 0], np.where(s == 1.0, grid_sq[refine, -1], sq))
+    # a lattice point is kept where it beats the refined point (a bracket's end may beat a stalled interior point)
+    better = sq < sq_out[refine]
+    s_out[refine] = np.where(better, s, s_out[refine])
+    sq_out[refine] = np.where(better, sq, sq_out[refine])
+    return s_out.reshape(n_cand, n_seg), sq_out.reshape(n_cand, n_seg)
 
 
 def solve_density_albedo(alphas: ArrayLike, albedos: ArrayLike, tables: ArrayLike, target: ArrayLike, wi_dir: ArrayLike,

@@ -54,16 +54,16 @@ from __future__ import annotations
 import math
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from gamut.errors import GamutError, InvalidParameterError
-from gamut.match.density import solve_density, solve_density_albedo
+from gamut.match.density import solve_densities, solve_density, solve_density_albedo
 from gamut.match.index import APPROXIMATE_INDEXES, ExactIndex, NeighbourIndex
-from gamut.match.limits import GamutReach, explain_limits, gamut_reach
+from gamut.match.limits import GamutReach, gamut_reach, outside_reason, reach_reasons
 from gamut.match.metrics import distances, feature_map, get_metric
 from gamut.match.targets import Target, target_mask, target_table
 from gamut.ndf.base import FloatArray
@@ -427,22 +427,22 @@ class Matcher:
             found.extend(self._family_candidates(i, y, mask, k))
         found.sort(key=lambda c: (c.error, c.family, c.position))
         best = found[:k]
+        reasons: dict[str, list[str]] = {}  # per printer: what holds whatever the match (limits.reach_reasons)
+        sizes: dict[int, float] = {}  # per family: |F(target)|
         out: list[Match] = []
         for rank, c in enumerate(best, start=1):
             fam = self.gamut.families[c.family]
-            limits = self._limits(fam.printer, evaluate, c.error, c.family)
+            if fam.printer not in reasons:
+                reach = self.reach(fam.printer)
+                evals = [evaluate(self.gamut.family(f.family)) for f in reach.families]
+                reasons[fam.printer] = reach_reasons([e[0] for e in evals], reach, grid, [e[1] for e in evals])
+            if c.family not in sizes:
+                y, mask = evaluate(fam)
+                sizes[c.family] = float(np.linalg.norm(feature_map(y, fam.wi_dir, grid, self.metric, mask)))
+            limits = list(reasons[fam.printer]) or outside_reason(c.error, sizes[c.family], self.metric)
             out.append(Match(rank, fam.printer, fam.family, fam.profile, c.params, c.error, self.metric, c.table,
                              fam.wi_dir, c.neighbours, limits))
         return out
-
-    def _limits(self, printer: str, evaluate: Callable[[FamilyTables], tuple[FloatArray, FloatArray | None]], error: float,
-                family: int) -> list[str]:
-        reach = self.reach(printer)
-        evals = [evaluate(self.gamut.family(f.family)) for f in reach.families]
-        y, mask = evaluate(self.gamut.families[family])
-        size = float(np.linalg.norm(feature_map(y, self.gamut.families[family].wi_dir, self.gamut.grid, self.metric, mask)))
-        return explain_limits([e[0] for e in evals], reach, self.gamut.grid, error=error, target_size=size, metric=self.metric,
-                              masks=[e[1] for e in evals])
 
     def _nearest(self, i: int, y: FloatArray, mask: FloatArray | None, count: int) -> np.ndarray:
         """Ids (flat positions) of the ``count`` complete tables of family ``i`` nearest ``y``, nearest first."""
@@ -473,7 +473,32 @@ class Matcher:
             if len(groups) >= k or count >= n_total:
                 break
             count *= 2
-        return [self._solve(fam, i, pos, cont, y, mask) for pos in groups.values()]
+        positions = list(groups.values())
+        if not cont:  # every candidate a table of its own: one distance computation for all
+            tables = np.stack([np.asarray(fam.tables[pos], float) for pos in positions])
+            errors = distances(tables, y, fam.wi_dir, self.gamut.grid, self.metric, mask)
+            return [_Candidate(i, pos, fam.params(pos), float(e), t, {})
+                    for pos, e, t in zip(positions, errors, tables, strict=True)]
+        if len(cont) != 1:
+            return [self._solve(fam, i, pos, cont, y, mask) for pos in positions]
+        # one continuous axis: the groups whose whole alpha slice is computed are solved together
+        a_ax = cont[0]
+        complete = fam.complete
+        slices = [tuple(slice(None) if a == a_ax else p for a, p in enumerate(pos)) for pos in positions]
+        whole = [bool(complete[sl].all()) for sl in slices]
+        out: dict[int, _Candidate] = {}
+        batch = [j for j, ok in enumerate(whole) if ok]
+        values = fam.axes[a_ax][1]
+        if batch and len(values) >= 2:
+            fits = solve_densities(values, np.stack([np.asarray(fam.tables[slices[j]]) for j in batch]), y, fam.wi_dir,
+                                   self.gamut.grid, self.metric, mask)
+            name = fam.axis_names[a_ax]
+            for j, fit in zip(batch, fits, strict=True):
+                near = int(np.argmin(np.abs(values - fit.alpha)))
+                grid_pos = tuple(near if a == a_ax else p for a, p in enumerate(positions[j]))
+                out[j] = _Candidate(i, grid_pos, {**fam.params(positions[j]), name: fit.alpha}, fit.error, fit.table,
+                                    {name: _bracket(values, fit.alpha)})
+        return [out[j] if j in out else self._solve(fam, i, pos, cont, y, mask) for j, pos in enumerate(positions)]
 
     def _solve(self, fam: FamilyTables, i: int, pos: tuple[int, ...], cont: list[int], y: FloatArray,
                mask: FloatArray | None) -> _Candidate:

@@ -301,6 +301,17 @@ def explain_limits(targets: Sequence[ArrayLike], reach: GamutReach, grid: Hemisp
     list of str
         Empty when the target lies within the printer's reach and the error is small.
     """
+    reasons = reach_reasons(targets, reach, grid, masks)
+    return reasons or outside_reason(error, target_size, metric)
+
+
+def reach_reasons(targets: Sequence[ArrayLike], reach: GamutReach, grid: HemisphereGrid,
+                  masks: Sequence[ArrayLike | None] | None = None) -> list[str]:
+    """Return the reasons of :func:`explain_limits` that hold whatever the match: the target beyond the printer's reach.
+
+    They depend on the target and the printer only, so a query computes them once for all its matches.
+    ``targets``, ``reach``, ``grid`` and ``masks`` are those of :func:`explain_limits`.
+    """
     if len(targets) != len(reach.families) or (masks is not None and len(masks) != len(targets)):
         raise InvalidParameterError("targets", f"need one table (and mask) per family of the reach ({len(reach.families)}), "
                                                f"got {len(targets)}")
@@ -314,7 +325,12 @@ def explain_limits(targets: Sequence[ArrayLike], reach: GamutReach, grid: Hemisp
     for key in ("specular", "diffuse", "dark", "bright", "anisotropy"):
         if per_family and all(key in v for v in per_family):
             reasons.append(min((v[key] for v in per_family), key=lambda x: x[0])[1])
-    if not reasons and target_size > 0.0 and error > OUTSIDE_RELATIVE_ERROR * target_size:
-        reasons.append(f"outside the gamut by error {error:.3g} ({metric} metric; {100.0 * error / target_size:.0f} % of the "
-                       f"target's own size {target_size:.3g})")
     return reasons
+
+
+def outside_reason(error: float, target_size: float, metric: str = "log") -> list[str]:
+    """Return the last reason of :func:`explain_limits`: the match further than ``OUTSIDE_RELATIVE_ERROR`` of the target size."""
+    if target_size > 0.0 and error > OUTSIDE_RELATIVE_ERROR * target_size:
+        return [f"outside the gamut by error {error:.3g} ({metric} metric; {100.0 * error / target_size:.0f} % of the "
+                f"target's own size {target_size:.3g})"]
+    return []

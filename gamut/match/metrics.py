@@ -68,6 +68,9 @@ class Metric:
     name : str
     transform : callable
         ``transform(tables (..., n_wi, n_wo) [1/sr], cos_i (n_wi,)) -> g(tables)``.
+    derivatives : callable
+        ``derivatives(tables, cos_i) -> (g, dg/df, d2g/df2)``, the map and its first two derivatives in ``f``
+        (for the Newton steps of :mod:`gamut.match.density`); ``cos_i`` broadcasts against ``tables``.
     unit : str
         Unit of the distance.
     description : str
@@ -75,6 +78,7 @@ class Metric:
 
     name: str
     transform: Callable[[FloatArray, FloatArray], FloatArray]
+    derivatives: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
     unit: str
     description: str
 
@@ -87,9 +91,28 @@ def _cuberoot(tables: FloatArray, cos_i: FloatArray) -> FloatArray:
     return np.asarray(np.cbrt(tables))
 
 
+def _log_derivatives(f: FloatArray, cos: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    u = 1.0 + f * cos
+    d1 = cos / u
+    return np.log(u), d1, -d1 * d1
+
+
+#: |f| below which the cube root's derivatives are taken at this value [1/sr] (they diverge at 0)
+CUBEROOT_FLOOR = 1e-9
+
+
+def _cuberoot_derivatives(f: FloatArray, cos: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    g = np.cbrt(f)
+    c = np.cbrt(np.maximum(np.abs(f), CUBEROOT_FLOOR))
+    d1 = 1.0 / (3.0 * c * c)
+    return g, d1, -2.0 * np.sign(f) * d1 / (3.0 * c * c * c)
+
+
 METRICS: dict[str, Metric] = {
-    "log": Metric("log", _log, "1", "RMS of ln(1 + f cos theta_i) differences, solid-angle weighted [Low2012]"),
-    "cuberoot": Metric("cuberoot", _cuberoot, "sr^-1/3", "RMS of f^(1/3) differences, solid-angle weighted"),
+    "log": Metric("log", _log, _log_derivatives, "1",
+                  "RMS of ln(1 + f cos theta_i) differences, solid-angle weighted [Low2012]"),
+    "cuberoot": Metric("cuberoot", _cuberoot, _cuberoot_derivatives, "sr^-1/3",
+                       "RMS of f^(1/3) differences, solid-angle weighted"),
 }
 
 
@@ -120,6 +143,8 @@ def metric_weights(wi_dir: ArrayLike, grid: HemisphereGrid, mask: ArrayLike | No
         Which bins count (or how much, >= 0); default all.
     """
     _, shape = _shape(wi_dir, grid)
+    if mask is None:  # every bin the same solid angle, every incidence the same weight
+        return np.full(shape, 1.0 / (shape[0] * shape[1]))
     w = np.broadcast_to(np.full(grid.size, grid.solid_angle), shape).astype(float)
     if mask is not None:
         m = np.asarray(mask, float)

@@ -107,7 +107,7 @@ def _check_energy(kd: float, ks_albedo: float, what: str) -> None:
 
 def _half(wi: FloatArray, wo: FloatArray) -> FloatArray:
     h = wi + wo
-    return np.asarray(h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300))
+    return np.asarray(h / np.maximum(np.sqrt(np.einsum("...k,...k->...", h, h)), 1e-300)[..., None])
 
 
 def _above(wi: FloatArray, wo: FloatArray) -> BoolArray:
@@ -334,11 +334,11 @@ class MicrofacetTarget:
 
     def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return the lobe ``ks D G / (4 cos theta_i cos theta_o)`` [1/sr] for local unit vectors (..., 3)."""
-        wi, wo = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+        wi, wo = np.asarray(wi, float), np.asarray(wo, float)  # broadcasting: one incidence is masked once
         ok = _above(wi, wo)
-        ci = np.where(ok, wi[..., 2], 1.0)
-        co = np.where(ok, wo[..., 2], 1.0)
-        spec = self.ndf(_half(wi, wo)) * self.g1(wi) * self.g1(wo) / (4.0 * ci * co)
+        ci = np.where(wi[..., 2] > 0.0, wi[..., 2], 1.0)
+        co = np.where(wo[..., 2] > 0.0, wo[..., 2], 1.0)
+        spec = self.ndf(_half(wi, wo)) * (self.g1(wi) / (4.0 * ci)) * (self.g1(wo) / co)
         return np.asarray(np.where(ok, self.ks * spec, 0.0))
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
@@ -564,32 +564,50 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
         return out
     if sub is not None and not (isinstance(sub, int) and 1 <= sub <= 32):
         raise InvalidParameterError("sub", f"must be an integer in [1, 32], got {sub!r}")
-    return np.stack([target.kd / np.pi + _specular_row(target, v, grid, quadrature_order(target, grid, float(v[2]))
-                                                       if sub is None else sub) for v in w])
+    orders = [quadrature_order(target, grid, float(v[2])) if sub is None else sub for v in w]
+    rows = np.empty((len(w), grid.size))
+    for k in sorted(set(orders)):  # incidences with the same starting order are integrated together
+        chosen = np.flatnonzero(np.asarray(orders) == k)
+        rows[chosen] = _specular_rows(target, w[chosen], grid, k)
+    return np.asarray(target.kd / np.pi + rows)
 
 
-def _specular_row(target: AnalyticTarget, wi: FloatArray, grid: HemisphereGrid, sub: int) -> FloatArray:
-    """Bin averages of ``target.specular(wi, .)`` (n_wo,) [1/sr], Richardson-extrapolated and refined where needed."""
+def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, sub: int) -> FloatArray:
+    """Bin averages of ``target.specular(wi, .)`` for each of ``wis`` (m, 3), (m, n_wo) [1/sr] (:func:`target_table`).
 
-    def average(bins: NDArray[np.int64] | None, k: int) -> FloatArray:
+    The first two orders cover every bin of several incidences at once (what depends on ``wo`` alone, e.g. a
+    microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); the refinement is per incidence.
+    """
+
+    def average(wi: FloatArray, bins: NDArray[np.int64] | None, k: int) -> FloatArray:
         d = grid.subcell_directions(k) if bins is None else grid.subcell_directions_of(bins, k)
-        f = target.specular(np.broadcast_to(wi, d.shape), d)
+        f = target.specular(wi, d)  # wi (..., 1, 1, 3) or (3,) broadcasts against the exit directions
         w = grid.projected_solid_angle if bins is None else grid.projected_solid_angle[bins]
         return np.asarray(np.sum(f * d[..., 2], axis=-1) * (grid.solid_angle / (k * k)) / w)
 
-    coarse, fine = average(None, sub), average(None, 2 * sub)
-    out = (4.0 * fine - coarse) / 3.0
-    bins = np.arange(grid.size)
-    k = 2 * sub
-    while True:
-        flagged = np.abs(fine - coarse) * grid.projected_solid_angle[bins] > POWER_TOLERANCE
-        if not flagged.any() or 2 * k > MAX_ORDER:
-            break
-        bins, coarse = bins[flagged], fine[flagged]
-        k *= 2
-        batch = max(1, REFINE_POINTS // (k * k))
-        fine = np.concatenate([average(bins[i:i + batch], k) for i in range(0, len(bins), batch)])
-        out[bins] = (4.0 * fine - coarse) / 3.0
+    def whole_grid(k: int) -> FloatArray:
+        step = max(1, REFINE_POINTS // (grid.size * k * k))
+        return np.concatenate([average(wis[i:i + step, None, None, :], None, k) for i in range(0, len(wis), step)])
+
+    coarse_all, fine_all = whole_grid(sub), whole_grid(2 * sub)
+    out = (4.0 * fine_all - coarse_all) / 3.0
+    psa = grid.projected_solid_angle
+    for row, wi in enumerate(wis):
+        # the first error estimate is the plain rule's (two orders only); after that, successive Richardson values
+        coarse, fine = coarse_all[row], fine_all[row]
+        bins = np.arange(grid.size)
+        flagged = np.abs(fine - coarse) * psa > POWER_TOLERANCE
+        previous = out[row]
+        k = 2 * sub
+        while flagged.any() and 2 * k <= MAX_ORDER:
+            bins, coarse, previous = bins[flagged], fine[flagged], previous[flagged]
+            k *= 2
+            batch = max(1, REFINE_POINTS // (k * k))
+            fine = np.concatenate([average(wi, bins[i:i + batch], k) for i in range(0, len(bins), batch)])
+            extrapolated = (4.0 * fine - coarse) / 3.0
+            out[row, bins] = extrapolated
+            flagged = np.abs(extrapolated - previous) * psa[bins] > POWER_TOLERANCE
+            previous = extrapolated
     return np.asarray(np.maximum(out, 0.0))
 
 

@@ -35,6 +35,8 @@ from gamut.errors import InvalidParameterError
 from gamut.ndf.base import FloatArray
 
 QUARTER_PI = np.pi / 4.0
+#: most directions of one sub-cell order kept for the whole grid (a 64 x 64 grid up to 16 x 16 sub-cells a bin)
+CACHED_SUBCELLS = 1 << 20
 
 
 def disk_to_square(px: FloatArray, py: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -127,14 +129,21 @@ class HemisphereGrid:
         """
         key = f"sub{k}"
         if key not in self._cache:
-            self._cache[key] = self.subcell_directions_of(np.arange(self.size), k)
+            self._cache[key] = self._subcells(np.arange(self.size), k)
         return self._cache[key]
 
     def subcell_directions_of(self, bins: np.ndarray, k: int) -> FloatArray:
         """Directions at the centres of ``k x k`` equal-area sub-cells of the listed bins only, (len(bins), k^2, 3).
 
         Sub-cell ``r k + c`` is row ``r``, column ``c`` of the bin's square cell (what :meth:`subcell_directions` holds).
+        Taken from :meth:`subcell_directions`' cache where the whole grid at ``k`` has at most
+        :data:`CACHED_SUBCELLS` directions (24 MiB).
         """
+        if self.size * k * k <= CACHED_SUBCELLS:
+            return np.asarray(self.subcell_directions(k)[np.asarray(bins, np.int64)])
+        return self._subcells(bins, k)
+
+    def _subcells(self, bins: np.ndarray, k: int) -> FloatArray:
         row, col = np.divmod(np.asarray(bins, np.int64), self.n)
         t = (np.arange(k) + 0.5) / k
         a = -1.0 + (col[:, None, None] + t[None, None, :]) * (2.0 / self.n)

@@ -49,9 +49,17 @@ def _half(wi: FloatArray, wo: FloatArray) -> FloatArray:
     return np.asarray(h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300))
 
 
+def _cos_half(wi: FloatArray, wo: FloatArray) -> FloatArray:
+    """``n.h`` of the half vector of unit vectors (..., 3), in [0, 1], without forming ``h``."""
+    hx = wi[..., 0] + wo[..., 0]
+    hy = wi[..., 1] + wo[..., 1]
+    hz = wi[..., 2] + wo[..., 2]
+    return np.asarray(np.clip(hz / np.sqrt(np.maximum(hx * hx + hy * hy + hz * hz, 1e-300)), 0.0, 1.0))
+
+
 def blinn_phong_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float, m: float) -> FloatArray:
     """Lambert + energy-normalised Blinn-Phong [1/sr] for local unit vectors (..., 3)."""
-    ch = np.clip(_half(wi, wo)[..., 2], 0.0, 1.0)
+    ch = _cos_half(wi, wo)
     f = kd / np.pi + ks * (m + 8.0) / (8.0 * np.pi) * ch**m
     return np.where((wi[..., 2] > 0) & (wo[..., 2] > 0), f, 0.0)
 

@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gamut.errors import InvalidParameterError
-from gamut.match.density import interpolate_tables, solve_density, solve_density_albedo
+from gamut.match.density import interpolate_tables, solve_densities, solve_density, solve_density_albedo
+from gamut.match.metrics import distance, distances
 from gamut.match.targets import BlinnPhongTarget, target_table
 from gamut.simulate import HemisphereGrid, incidence_directions
 
@@ -65,6 +66,44 @@ def test_alpha_stays_within_the_sweep(scale_base, scale_micro):
 def test_targets_beyond_the_sweep_stop_at_the_bounds():
     assert solve_density(ALPHAS, SWEEP, 3.0 * SWEEP[-1], WI, GRID).at_bound == "upper"
     assert solve_density(ALPHAS, SWEEP, 0.2 * SWEEP[0], WI, GRID).at_bound == "lower"
+
+
+def brute_force(tables, target, metric, per_segment=4000):
+    """The least distance over a dense lattice of every segment (and its alpha), by the metric's own distances."""
+    s = np.linspace(0.0, 1.0, per_segment + 1)
+    best = (np.inf, None)
+    for j in range(len(ALPHAS) - 1):
+        trial = (1 - s)[:, None, None] * tables[j] + s[:, None, None] * tables[j + 1]
+        d = distances(trial, target, WI, GRID, metric)
+        i = int(np.argmin(d))
+        if d[i] < best[0]:
+            best = (float(d[i]), float(ALPHAS[j] + s[i] * (ALPHAS[j + 1] - ALPHAS[j])))
+    return best
+
+
+@given(st.floats(0.0, 2.0), st.floats(0.0, 2.0), st.floats(5.0, 200.0), st.sampled_from(["log", "cuberoot"]))
+@settings(max_examples=25, deadline=None)
+def test_no_alpha_is_closer_than_the_solved_one(scale_base, scale_micro, m, metric):
+    """Against a 4000-point search of every segment: the solved distance is never worse, and it is the table's own."""
+    target = scale_base * F_BASE + target_table(BlinnPhongTarget(0.0, 0.9 * scale_micro / 2.0, m), WI, GRID)
+    fit = solve_density(ALPHAS, SWEEP, target, WI, GRID, metric)
+    brute, _ = brute_force(SWEEP, target, metric)
+    assert fit.error <= brute + 1e-12
+    assert fit.error == pytest.approx(distance(fit.table, target, WI, GRID, metric), rel=1e-9, abs=1e-15)
+    np.testing.assert_allclose(fit.table, interpolate_tables(ALPHAS, SWEEP, fit.alpha), rtol=1e-9, atol=1e-15)
+
+
+def test_candidates_solved_together_are_solved_as_alone():
+    """solve_densities over several candidates gives each the fit solve_density gives it alone."""
+    sweeps = np.stack([SWEEP, 0.5 * SWEEP + 0.5 * F_BASE, np.stack([eq1(a) for a in ALPHAS])])
+    target = eq1(0.37)
+    for metric in ("log", "cuberoot"):
+        together = solve_densities(ALPHAS, sweeps, target, WI, GRID, metric)
+        for sweep, fit in zip(sweeps, together, strict=True):
+            alone = solve_density(ALPHAS, sweep, target, WI, GRID, metric)
+            assert (fit.alpha, fit.segment, fit.at_bound) == (alone.alpha, alone.segment, alone.at_bound)
+            assert fit.error == pytest.approx(alone.error, rel=1e-12, abs=1e-15)
+    assert together[2].alpha == pytest.approx(0.37, abs=1e-7)
 
 
 def test_density_and_base_albedo_are_recovered_together():
