@@ -75,6 +75,7 @@ from api.svbrdf import JobStore, SVJobOut, SVRegionOut, form_parts, make_job, pa
 from api.sweeps import SweepRequest, SweepStarted, start_sweep
 from gamut import __version__
 from gamut.match.gamut import Gamut, Match
+from gamut.simulate.bins import HemisphereGrid
 
 logger = logging.getLogger(__name__)
 
@@ -229,17 +230,28 @@ def _printers(gamut: Gamut) -> PrintersResponse:
 
 
 def _match_out(match: Match, gamut: Gamut, recipe_id: str) -> MatchOut:
+    """Return the answer's model of one match, built without validation (``model_construct``).
+
+    Every value is made here from the matcher's typed result; validating thousands of floats cost more than the match.
+    """
     grid = gamut.grid
-    predicted = Predicted(wi=np.asarray(match.wi_dir, float).tolist(), wo=np.asarray(grid.centres, float).tolist(),
-                          wo_solid_angle=[float(grid.solid_angle)] * grid.size, brdf=np.asarray(match.table, float).tolist())
-    return MatchOut(rank=match.rank, printer=match.printer, family=match.family, profile=match.profile, params=dict(match.params),
-                    error=float(match.error), metric=match.metric, recipe_id=recipe_id, predicted=predicted,
-                    limits=list(match.limits))
+    predicted = Predicted.model_construct(wi=np.asarray(match.wi_dir, float).tolist(), wo=_centres(grid),
+                                          wo_solid_angle=[float(grid.solid_angle)] * grid.size,
+                                          brdf=np.asarray(match.table, float).tolist())
+    params = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v)) for k, v in match.params.items()}
+    return MatchOut.model_construct(rank=int(match.rank), printer=str(match.printer), family=str(match.family),
+                                    profile=str(match.profile), params=params, error=float(match.error),
+                                    metric=str(match.metric), recipe_id=recipe_id, predicted=predicted,
+                                    limits=[str(x) for x in match.limits])
+
+
+def _centres(grid: HemisphereGrid) -> list[list[float]]:
+    return list(np.asarray(grid.centres, float).tolist())
 
 
 def create_app(settings: Settings | None = None, *, store: str | object | None = _DEFAULT_STORE,
                recipes_dir: str | Path | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
-               rate: RateLimit | None = DEFAULT_RATE) -> FastAPI:
+               rate: RateLimit | None = DEFAULT_RATE, preload: bool = False) -> FastAPI:
     """Build the gamut HTTP service.
 
     Parameters
@@ -254,20 +266,25 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         Request body limit [bytes] (:class:`api.guards.BodyLimitMiddleware`).
     rate : RateLimit or None
         Token bucket per client address (:class:`api.guards.RateLimitMiddleware`); ``None`` turns it off.
+    preload : bool
+        Read the gamut and build the log matcher at startup (before the first request is served), not lazily.
 
     Returns
     -------
     fastapi.FastAPI
-        The app. No database and no store is touched until a request needs them.
+        The app. No database is touched until a request needs it, and no store unless ``preload``.
     """
     settings = settings or get_settings()
     lazy = _LazyCatalog(settings)
-    service = MatchService(settings.store if store is _DEFAULT_STORE else store if isinstance(store, str) else None)
-    recipes = RecipeStore(recipes_dir)
+    recipes = RecipeStore(recipes_dir if recipes_dir is not None else settings.recipes_dir)
+    service = MatchService(settings.store if store is _DEFAULT_STORE else store if isinstance(store, str) else None,
+                           uploads_dir=lambda: recipes.folder / "targets")
     jobs = JobStore(recipes)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        if preload:
+            await run_in_threadpool(service.preload)
         yield
         lazy.close()
         recipes.close()
@@ -341,17 +358,22 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         return service.gamut().summary()
 
     @app.post("/v1/match", response_model=MatchResponse, responses={**_ERRORS, 404: {"description": "unknown target_id"}})
-    def match(query: MatchRequest) -> MatchResponse:
+    def match(query: MatchRequest) -> Response:
         """Return the k printable settings nearest the target, best first, each with a recipe id."""
         target = to_target(query.target, service.uploaded)
-        gamut = service.gamut()
-        found = service.match(target, query.printer, query.k, query.metric)
-        spec = service.spec()
-        out = []
-        for m in found:
-            options = recipe_options(m.printer, m.family, m.params, spec)
-            out.append(_match_out(m, gamut, recipes.issue(m.printer, m.family, m.params, options)))
-        return MatchResponse(matches=out)
+        key = (target, query.printer, query.k, query.metric)
+        body = service.answers.get(key)
+        if body is None:
+            gamut = service.gamut()
+            found = service.match(target, query.printer, query.k, query.metric)
+            spec = service.spec()
+            out = []
+            for m in found:
+                options = recipe_options(m.printer, m.family, m.params, spec)
+                out.append(_match_out(m, gamut, recipes.issue(m.printer, m.family, m.params, options)))
+            body = MatchResponse.model_construct(matches=out).model_dump_json().encode()
+            service.answers.put(key, body)
+        return Response(body, media_type="application/json")
 
     @app.post("/v1/targets", response_model=UploadedTarget, status_code=201, openapi_extra=_UPLOAD_BODY,
               responses={422: {"description": "not a MERL or RGL file, or a malformed one"},
@@ -409,6 +431,17 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         return FileResponse(path, media_type=media_type, filename=name)
 
     return app
+
+
+def app_from_environment() -> FastAPI:
+    """Return the app as ``gamut serve --workers N`` starts it in each worker process.
+
+    Settings, rate limit and recipes folder come from the ``GAMUT_*`` environment (:mod:`api.settings`); the gamut is
+    read at startup.
+    """
+    settings = get_settings()
+    rate = RateLimit(per_second=settings.rate, burst=settings.rate_burst) if settings.rate > 0 else None
+    return create_app(settings, rate=rate, preload=True)
 
 
 app = create_app()

@@ -17,7 +17,10 @@ value of the nearest measured cell at smaller theta_d with the same theta_h
 and phi_d (the same half vector, a less grazing difference angle), and 0
 where no such cell exists; the fraction filled is answered as
 ``missing_fraction``. At most :data:`MAX_UPLOADS` targets are kept, the
-oldest dropped first.
+oldest dropped first; where the service has a folder (the app's recipes
+folder, ``targets/``) the files are also kept there, the last
+:data:`MAX_STORED_UPLOADS`, so that every worker process of ``gamut serve
+--workers N`` resolves every ``target_id``.
 """
 
 from __future__ import annotations
@@ -60,6 +63,10 @@ logger = logging.getLogger(__name__)
 
 #: uploaded targets kept in memory (a MERL file is 35 MB as float64)
 MAX_UPLOADS = 16
+#: uploaded files kept on disk, where the service has a folder (what every worker process can read back)
+MAX_STORED_UPLOADS = 256
+#: bytes of JSON answers kept by :class:`AnswerCache` (a 5-match answer on a 64 x 64 grid at 6 incidences is ~3 MB)
+ANSWER_CACHE_BYTES = 128 * 1024 * 1024
 #: the RGL tensor file's magic
 RGL_MAGIC = b"tensor_file\0"
 #: the MERL header, int32 (90, 90, 180) little-endian
@@ -180,6 +187,51 @@ def read_target_file(data: bytes, filename: str = "") -> tuple[str, str, float, 
     return fmt, name, missing, FunctionTarget(function)
 
 
+class AnswerCache:
+    """The last answers of ``POST /v1/match`` as JSON bytes, keyed by (target, printer, k, metric).
+
+    The least recently used are dropped first once they hold more than ``max_bytes``.
+
+    A match depends only on the request and the gamut, which a service reads once, so a repeated query is answered
+    from here. Keys hold the library target: analytic targets compare by value (the same parameters hit), uploaded
+    ones by identity (the same ``target_id`` hits), tabulated ones never repeat (each request builds its own).
+    """
+
+    def __init__(self, max_bytes: int = ANSWER_CACHE_BYTES) -> None:
+        self.max_bytes = max_bytes
+        self._lock = threading.Lock()
+        self._answers: OrderedDict[Any, bytes] = OrderedDict()
+        self._bytes = 0
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: Any) -> bytes | None:
+        """Return the answer stored for ``key`` (and mark it recently used), or ``None``."""
+        with self._lock:
+            body = self._answers.get(key)
+            if body is None:
+                self.misses += 1
+                return None
+            self._answers.move_to_end(key)
+            self.hits += 1
+            return body
+
+    def put(self, key: Any, body: bytes) -> None:
+        """Store ``body`` for ``key``; an answer larger than the whole cache is not kept."""
+        if len(body) > self.max_bytes:
+            return
+        with self._lock:
+            old = self._answers.pop(key, None)
+            self._bytes += len(body) - (len(old) if old is not None else 0)
+            self._answers[key] = body
+            while self._bytes > self.max_bytes:
+                _, dropped = self._answers.popitem(last=False)
+                self._bytes -= len(dropped)
+
+    def __len__(self) -> int:
+        return len(self._answers)
+
+
 class MatchService:
     """The gamut, its matchers and the uploaded targets of one app (module docstring).
 
@@ -189,13 +241,20 @@ class MatchService:
         The gamut store (path or URL); ``None``: no store, matching answers 503.
     """
 
-    def __init__(self, store: str | None) -> None:
+    def __init__(self, store: str | None, uploads_dir: Callable[[], Path] | None = None) -> None:
         self.store = store
+        self._uploads_dir = uploads_dir
         self._lock = threading.Lock()
         self._gamut: Gamut | None = None
         self._spec: dict[str, Any] | None = None
         self._matchers: dict[str, Matcher] = {}
         self._uploads: OrderedDict[str, Upload] = OrderedDict()
+        self.answers = AnswerCache()
+
+    def preload(self) -> None:
+        """Read the gamut and build the default (log) matcher now rather than at the first request; no-op without a store."""
+        if self.store is not None:
+            self.matcher("log")
 
     def gamut(self) -> Gamut:
         """Return the gamut, read at the first call (again after a failure); 503 when it cannot be read."""
@@ -230,24 +289,51 @@ class MatchService:
         return self.matcher(metric).match(target, printer=printer, k=k)
 
     def upload(self, data: bytes, filename: str = "") -> Upload:
-        """Read an uploaded file into a target and keep it; return it with its new id."""
+        """Read an uploaded file into a target and keep it (in memory, and on disk for the other workers); return it."""
         fmt, name, missing, target = read_target_file(data, filename)
         up = Upload(f"t_{uuid.uuid4().hex}", fmt, name, missing, target)
+        self._remember(up)
+        if self._uploads_dir is not None:
+            folder = self._uploads_dir()
+            folder.mkdir(parents=True, exist_ok=True)
+            part = folder / f"{up.target_id}.partial"
+            part.write_bytes(len(filename.encode()).to_bytes(4, "little") + filename.encode() + data)
+            part.replace(folder / f"{up.target_id}.upload")  # whole or absent for a reader in another process
+            _prune(folder, MAX_STORED_UPLOADS)
+        logger.info("target %s: %s file %r, %.3g missing", up.target_id, fmt, name, missing)
+        return up
+
+    def _remember(self, up: Upload) -> None:
         with self._lock:
             self._uploads[up.target_id] = up
             while len(self._uploads) > MAX_UPLOADS:
                 self._uploads.popitem(last=False)
-        logger.info("target %s: %s file %r, %.3g missing", up.target_id, fmt, name, missing)
-        return up
 
     def uploaded(self, target_id: str) -> Target:
-        """Return the uploaded target ``target_id``; 404 naming it when unknown (or dropped)."""
+        """Return the uploaded target ``target_id`` (read back from disk if another worker took it); 404 when unknown."""
         with self._lock:
             up = self._uploads.get(target_id)
+        if up is None and self._uploads_dir is not None and target_id.startswith("t_") and target_id[2:].isalnum():
+            path = self._uploads_dir() / f"{target_id}.upload"
+            if path.is_file():
+                raw = path.read_bytes()
+                size = int.from_bytes(raw[:4], "little")
+                filename = raw[4:4 + size].decode()
+                fmt, name, missing, target = read_target_file(raw[4 + size:], filename)
+                up = Upload(target_id, fmt, name, missing, target)
+                self._remember(up)
         if up is None:
+            kept = MAX_STORED_UPLOADS if self._uploads_dir is not None else MAX_UPLOADS
             raise ApiError(404, f"no uploaded target {target_id!r}: upload the file with POST /v1/targets (the service "
-                                f"keeps the last {MAX_UPLOADS})", field="target.target_id")
+                                f"keeps the last {kept})", field="target.target_id")
         return up.target
+
+
+def _prune(folder: Path, keep: int) -> None:
+    """Delete all but the ``keep`` newest uploads in ``folder`` (another worker may be deleting them too)."""
+    files = sorted(folder.glob("*.upload"), key=lambda p: p.stat().st_mtime if p.exists() else 0.0)
+    for old in files[:-keep]:
+        old.unlink(missing_ok=True)
 
 
 def upload_content(content_type: str, body: bytes) -> tuple[str, bytes]:

@@ -7,6 +7,11 @@ variable               default                 meaning
 ``GAMUT_STORE``        ``gamut.zarr``          the gamut's Zarr store (path or ``s3://`` URL)
 ``GAMUT_ENVIRONMENT``  ``embedded``            ``embedded`` (one machine) or ``deployed``
 ``GAMUT_API_KEY``      ``change-me``           the API's secret; must be set when deployed
+``GAMUT_RECIPES_DIR``  (a temporary folder)    issued recipes, their files, print jobs and
+                                               uploaded targets; shared by all workers
+``GAMUT_RATE``         ``20``                  requests per second per client address and
+                                               worker process (token bucket); 0: no limit
+``GAMUT_RATE_BURST``   ``200``                 the bucket's size [requests]
 =====================  ======================  ==============================================
 
 The defaults run the embedded mode with nothing to configure. A deployed
@@ -18,7 +23,7 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import Literal
 
-from pydantic import SecretStr, model_validator
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 #: The API key's placeholder: fine on one machine, refused when deployed.
@@ -38,6 +43,12 @@ class Settings(BaseSettings):
         Embedded (one machine, the defaults) or deployed (a real cluster).
     api_key : pydantic.SecretStr
         The API's secret; hidden in ``repr``.
+    recipes_dir : str or None
+        The folder of recipes, jobs and uploads; ``None``: a temporary one per process.
+    rate : float [1/s]
+        Sustained requests per second per client address (and worker process), >= 0; 0 turns the limit off.
+    rate_burst : int
+        Requests a client may make at once, >= 1.
 
     Raises
     ------
@@ -52,6 +63,9 @@ class Settings(BaseSettings):
     store: str = "gamut.zarr"
     environment: Literal["embedded", "deployed"] = "embedded"
     api_key: SecretStr = SecretStr(PLACEHOLDER_API_KEY)
+    recipes_dir: str | None = None
+    rate: float = Field(default=20.0, ge=0.0, allow_inf_nan=False)
+    rate_burst: int = Field(default=200, ge=1)
 
     @model_validator(mode="after")
     def _refuse_placeholder_secret(self) -> Settings:

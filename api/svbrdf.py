@@ -169,6 +169,9 @@ class JobStore:
         """Return the path and media type of the job's file ``name``; 404 for an unknown job or file."""
         with self._lock:
             paths = self._jobs.get(job_id)
+        folder = self._recipes.folder / "jobs" / job_id
+        if paths is None and job_id.startswith("j_") and job_id[2:].isalnum() and folder.is_dir():
+            paths = {p.name: p for p in sorted(folder.iterdir()) if p.is_file()}  # written by another worker
         if paths is None:
             raise ApiError(404, f"no job {job_id!r}: job ids come with the answers of POST /v1/svbrdf")
         if name not in paths:

@@ -1,29 +1,33 @@
 """HTTP match throughput and latency: POST /v1/match over loopback, against GET /v1/health as the baseline.
 
-    python benchmarks/http_load.py [--seconds 30] [--health-seconds 10] [--connections 8] [--k 5]
+    python benchmarks/http_load.py [--seconds 30] [--fresh-seconds 15] [--health-seconds 5] [--connections 8]
+                                   [--k 5] [--workers 1 2]
 
-The service runs as ``gamut serve`` runs it (:func:`api.app.create_app`
-served by uvicorn, one worker, log level warning, no access log) in a
-subprocess of this script, over the synthetic gamut store of
-:mod:`tests.api.gamut_fixture` (polyjet_isotropic 3 x 5 and dlp_noise
-2 x 2 x 2 tables on a 16 x 16 grid at 3 incidences) written in a temporary
-folder; the rate limit is off. This process is the load generator: a pool of
-``--connections`` threads, each with its own keep-alive httpx connection,
-sending requests back to back (closed loop) for the given time, after a
-warm-up that reads the store and builds the matcher.
+The service is the real ``gamut serve`` (a subprocess: ``gamut serve --store S
+--db sqlite:///... --recipes-dir D --workers W --rate 0 --no-access-log``: no
+rate limit, since all the load comes from one address, and no access log),
+over the synthetic gamut store of :mod:`tests.api.gamut_fixture`
+(polyjet_isotropic 3 x 5 and dlp_noise 2 x 2 x 2 tables on a 16 x 16 grid at 3
+incidences) written in a temporary folder. It is run once per ``--workers``
+value, in the same run, so the figures compare on the same machine and load.
+This process is the load generator: a pool of ``--connections`` threads, each
+with its own keep-alive httpx connection, sending requests back to back
+(closed loop) for the given time, after a warm-up (20 requests per worker).
 
-The mix of match targets, all inside the gamut (``k`` = 5, metric log):
-half are drawn from 8 fixed targets (4 polyjet entries between sweep points,
-4 dlp entries) and repeated throughout, half are fresh: a polyjet entry at a
-random ``m`` in [10, 100] and ``alpha`` in [0.1, 0.9], or a dlp entry at
-random ``A`` in [1, 3], ``B`` in [10, 50] and ``ground``. Every request
-builds a new target object on the server, so a repeated target is evaluated
-again (the matcher's cache is per target object): the repeated half measures
-the same work as the fresh half, with a fixed set of bodies.
+Two mixes of match targets, all inside the gamut (``k`` = 5, metric log):
 
-Prints, for the health baseline and for the matches, the requests per
-second, p50 and p99 latency and the non-200 answers, and the goals next to
-the figures (>= 300 requests/s with p99 <= 50 ms) with "met" / "NOT met".
+* ``mixed``: half drawn from 8 fixed targets (4 polyjet entries between sweep
+  points, 4 dlp entries) and repeated throughout, half fresh (below). A
+  repeated target is answered from the service's answer cache
+  (:class:`api.matching.AnswerCache`): what popular queries cost.
+* ``fresh``: every target new: a polyjet entry at a random ``m`` in [10, 100]
+  and ``alpha`` in [0.1, 0.9], or a dlp entry at random ``A`` in [1, 3],
+  ``B`` in [10, 50] and ``ground``: every request evaluates its target and
+  solves its densities (the cost of the matcher itself).
+
+Prints, per worker count, the requests per second, p50 and p99 latency and the
+non-200 answers of the health baseline and both mixes, with the issue's goals
+(>= 300 requests/s with p99 <= 50 ms) marked "met" / "NOT met" for each mix.
 """
 
 from __future__ import annotations
@@ -48,16 +52,12 @@ GOAL_P99_MS = 50.0
 FIXED = 8
 
 
-def serve(store: str, port: int, recipes: str) -> None:
-    """Run the service over ``store`` on ``127.0.0.1:port`` (the subprocess's side)."""
-    import uvicorn
-
-    from api.app import create_app
-    from api.settings import Settings
-
-    settings = Settings(db_url=f"sqlite:///{Path(recipes) / 'catalog.db'}")
-    app = create_app(settings, store=store, recipes_dir=Path(recipes) / "recipes", rate=None)
-    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+def start_server(store: str, port: int, folder: Path, workers: int) -> subprocess.Popen[bytes]:
+    """Start ``gamut serve`` over ``store`` on ``127.0.0.1:port`` with ``workers`` processes."""
+    cmd = [sys.executable, "-m", "gamut.cli.main", "serve", "--store", store, "--db", f"sqlite:///{folder / 'catalog.db'}",
+           "--recipes-dir", str(folder / "recipes"), "--port", str(port), "--workers", str(workers), "--rate", "0",
+           "--no-access-log"]
+    return subprocess.Popen(cmd, stderr=subprocess.DEVNULL)  # noqa: S603
 
 
 def free_port() -> int:
@@ -140,47 +140,51 @@ def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--seconds", type=float, default=30.0, help="duration of the match load [s]")
-    parser.add_argument("--health-seconds", type=float, default=10.0, help="duration of the health baseline [s]")
+    parser.add_argument("--seconds", type=float, default=30.0, help="duration of the mixed match load [s]")
+    parser.add_argument("--fresh-seconds", type=float, default=15.0, help="duration of the fresh-target match load [s]")
+    parser.add_argument("--health-seconds", type=float, default=5.0, help="duration of the health baseline [s]")
     parser.add_argument("--connections", type=int, default=8, help="concurrent keep-alive connections")
     parser.add_argument("--k", type=int, default=5, help="matches per request")
-    parser.add_argument("--serve", nargs=3, metavar=("STORE", "PORT", "FOLDER"), help=argparse.SUPPRESS)
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="gamut serve --workers values to measure")
     args = parser.parse_args()
-    if args.serve:
-        serve(args.serve[0], int(args.serve[1]), args.serve[2])
-        return
 
     from tests.api.gamut_fixture import write_store
 
     fixed = fixed_targets()
 
-    def match(client: httpx.Client, rng: np.random.Generator) -> httpx.Response:
+    def mixed(client: httpx.Client, rng: np.random.Generator) -> httpx.Response:
         target = fixed[int(rng.integers(len(fixed)))] if rng.random() < 0.5 else random_target(rng)
         return client.post("/v1/match", json={"target": target, "k": args.k})
+
+    def fresh(client: httpx.Client, rng: np.random.Generator) -> httpx.Response:
+        return client.post("/v1/match", json={"target": random_target(rng), "k": args.k})
 
     def health(client: httpx.Client, _rng: np.random.Generator) -> httpx.Response:
         return client.get("/v1/health")
 
+    print(f"client: {args.connections} threads, one keep-alive connection each, closed loop; k = {args.k}, metric log; "
+          f"mixed: 50 % of {FIXED} fixed in-gamut targets (4 polyjet, 4 dlp), 50 % fresh; fresh: every target new", flush=True)
     with tempfile.TemporaryDirectory(prefix="gamut-bench-http-") as tmp:
         store = write_store(str(Path(tmp) / "store"))
-        port = free_port()
-        base_url = f"http://127.0.0.1:{port}"
-        server = subprocess.Popen([sys.executable, __file__, "--serve", store, str(port), tmp])  # noqa: S603
-        try:
-            wait_ready(base_url, server)
-            with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: store read, matcher built
-                rng = np.random.default_rng(0)
-                for _ in range(20):
-                    match(client, rng).raise_for_status()
-            print(f"server: uvicorn, 1 worker, on {base_url}; client: {args.connections} threads, one keep-alive "
-                  f"connection each, closed loop")
-            print(f"match mix: k = {args.k}, metric log; 50 % drawn from {FIXED} fixed in-gamut targets (4 polyjet, 4 dlp), "
-                  f"50 % fresh random in-gamut targets (polyjet or dlp entries)", flush=True)
-            report("GET /v1/health", *drive(base_url, args.health_seconds, args.connections, health), goals=False)
-            report("POST /v1/match", *drive(base_url, args.seconds, args.connections, match), goals=True)
-        finally:
-            server.terminate()
-            server.wait(10)
+        for workers in args.workers:
+            port = free_port()
+            base_url = f"http://127.0.0.1:{port}"
+            folder = Path(tmp) / f"serve-{workers}"
+            folder.mkdir()
+            server = start_server(store, port, folder, workers)
+            try:
+                wait_ready(base_url, server)
+                with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: each worker's first requests
+                    rng = np.random.default_rng(0)
+                    for _ in range(20 * workers):
+                        mixed(client, rng).raise_for_status()
+                print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}", flush=True)
+                report("GET /v1/health", *drive(base_url, args.health_seconds, args.connections, health), goals=False)
+                report("match, mixed", *drive(base_url, args.seconds, args.connections, mixed), goals=True)
+                report("match, fresh", *drive(base_url, args.fresh_seconds, args.connections, fresh), goals=True)
+            finally:
+                server.terminate()
+                server.wait(30)
 
 
 if __name__ == "__main__":

@@ -58,6 +58,8 @@ XATOL = 1e-9
 SEARCH_LATTICE = 5
 #: relative difference of squared distances below which a sweep point and a segment's interior tie
 TIE = 1e-12
+#: squared distance below which a sweep point and a segment's interior tie whatever their ratio (rounding of ~0)
+TIE_ABSOLUTE = 1e-24
 #: most Newton steps per segment (each at least halves the bracket where Newton fails)
 NEWTON_STEPS = 60
 #: per-cell starting lattice of the two-axis search
@@ -209,7 +211,7 @@ def solve_densities(alphas: ArrayLike, tables: ArrayLike, target: ArrayLike, wi_
         s, sq = _segment_minima(flat, point_sq, gy, w, cos, spec, y.shape)  # (n_cand, n_pts - 1) each
         j_seg = np.argmin(sq, axis=1)
         seg_sq = sq[np.arange(n_cand), j_seg]
-        better = seg_sq < best_sq * (1.0 - TIE)  # a sweep point wins a tie (within rounding)
+        better = seg_sq < best_sq * (1.0 - TIE) - TIE_ABSOLUTE  # a sweep point wins a tie (within rounding)
         best_sq = np.where(better, seg_sq, best_sq)
         best_seg = np.where(better, j_seg, best_seg)
         best_s = np.where(better, s[np.arange(n_cand), j_seg], 0.0)

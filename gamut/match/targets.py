@@ -62,7 +62,7 @@ from typing import Literal, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
-from scipy.special import erf
+from scipy.special import erfcx
 
 from gamut.errors import InvalidParameterError
 from gamut.ndf.base import FloatArray
@@ -272,9 +272,10 @@ def smith_lambda(w: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_v:
     s2 = ((w[..., 0] * alpha_u) ** 2 + (w[..., 1] * alpha_v) ** 2) / (wz * wz)
     if model == "ggx":
         return np.asarray(0.5 * (np.sqrt(1.0 + s2) - 1.0))
-    # below s = 0.05 (c > 20) Lambda < 1e-175: clamp so that c^2 cannot overflow
-    c = 1.0 / np.maximum(np.sqrt(s2), 0.05)
-    return np.asarray(0.5 * (erf(c) - 1.0) + np.exp(-c * c) / (2.0 * c * np.sqrt(np.pi)))
+    # below s = 0.05 (c > 20) Lambda < 1e-175: clamp so that c^2 cannot overflow; erf(c) - 1 = -exp(-c^2) erfcx(c)
+    # keeps the difference of the two terms accurate where both are tiny
+    c = 1.0 / np.sqrt(np.maximum(s2, 0.0025))
+    return np.asarray(0.5 * np.exp(-c * c) * (1.0 / (c * np.sqrt(np.pi)) - erfcx(c)))
 
 
 @dataclass(frozen=True)
@@ -334,11 +335,21 @@ class MicrofacetTarget:
 
     def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return the lobe ``ks D G / (4 cos theta_i cos theta_o)`` [1/sr] for local unit vectors (..., 3)."""
-        wi, wo = np.asarray(wi, float), np.asarray(wo, float)  # broadcasting: one incidence is masked once
+        wi, wo = np.asarray(wi, float), np.asarray(wo, float)  # broadcasting: one incidence is evaluated once
         ok = _above(wi, wo)
         ci = np.where(wi[..., 2] > 0.0, wi[..., 2], 1.0)
         co = np.where(wo[..., 2] > 0.0, wo[..., 2], 1.0)
-        spec = self.ndf(_half(wi, wo)) * (self.g1(wi) / (4.0 * ci)) * (self.g1(wo) / co)
+        # D of the unnormalised half vector h = wi + wo: |h| cancels from the ratios D depends on (microfacet_ndf)
+        hx, hy, hz = wi[..., 0] + wo[..., 0], wi[..., 1] + wo[..., 1], wi[..., 2] + wo[..., 2]
+        hz_safe = np.where(hz > 0.0, hz, 1.0)
+        slope2 = (hx * hx) / self.alpha_u**2 + (hy * hy) / self.alpha_v**2
+        h2 = hx * hx + hy * hy + hz * hz
+        if self.model == "ggx":
+            d = h2 * h2 / (np.pi * self.alpha_u * self.alpha_v * (slope2 + hz_safe * hz_safe) ** 2)
+        else:
+            hz2 = hz_safe * hz_safe
+            d = np.exp(-slope2 / hz2) * (h2 * h2) / (np.pi * self.alpha_u * self.alpha_v * hz2 * hz2)
+        spec = np.where(hz > 0.0, d, 0.0) * (self.g1(wi) / (4.0 * ci)) * (self.g1(wo) / co)
         return np.asarray(np.where(ok, self.ks * spec, 0.0))
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:

@@ -127,9 +127,16 @@ class HemisphereGrid:
 
         Each sub-cell covers ``solid_angle / k^2``; ``k = 1`` gives the bin centres.
         """
+        return np.moveaxis(self._components(k), 0, -1)
+
+    def _components(self, k: int) -> FloatArray:
+        """Return the cached directions of :meth:`subcell_directions` as (3, n^2, k^2), each component contiguous.
+
+        Component-wise arithmetic of BRDF evaluations is faster on them than on interleaved (x, y, z) triples.
+        """
         key = f"sub{k}"
         if key not in self._cache:
-            self._cache[key] = self._subcells(np.arange(self.size), k)
+            self._cache[key] = np.ascontiguousarray(np.moveaxis(self._subcells(np.arange(self.size), k), -1, 0))
         return self._cache[key]
 
     def subcell_directions_of(self, bins: np.ndarray, k: int) -> FloatArray:
@@ -140,7 +147,7 @@ class HemisphereGrid:
         :data:`CACHED_SUBCELLS` directions (24 MiB).
         """
         if self.size * k * k <= CACHED_SUBCELLS:
-            return np.asarray(self.subcell_directions(k)[np.asarray(bins, np.int64)])
+            return np.moveaxis(self._components(k)[:, np.asarray(bins, np.int64)], 0, -1)
         return self._subcells(bins, k)
 
     def _subcells(self, bins: np.ndarray, k: int) -> FloatArray:
