@@ -187,6 +187,31 @@ def read_target_file(data: bytes, filename: str = "") -> tuple[str, str, float, 
     return fmt, name, missing, FunctionTarget(function)
 
 
+class FifoLock:
+    """A lock granted in the order it was asked for.
+
+    ``threading.Lock`` wakes an arbitrary waiter, which lets one request wait behind many that came later: a long
+    latency tail.
+    """
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._next = 0  # the next ticket handed out
+        self._serving = 0  # the ticket that holds the lock
+
+    def __enter__(self) -> None:
+        with self._cond:
+            ticket = self._next
+            self._next += 1
+            while ticket != self._serving:
+                self._cond.wait()
+
+    def __exit__(self, *_: object) -> None:
+        with self._cond:
+            self._serving += 1
+            self._cond.notify_all()
+
+
 class AnswerCache:
     """The last answers of ``POST /v1/match`` as JSON bytes, keyed by (target, printer, k, metric).
 
@@ -245,6 +270,7 @@ class MatchService:
         self.store = store
         self._uploads_dir = uploads_dir
         self._lock = threading.Lock()
+        self._turn = FifoLock()  # one match at a time, in arrival order (MatchService.match)
         self._gamut: Gamut | None = None
         self._spec: dict[str, Any] | None = None
         self._matchers: dict[str, Matcher] = {}
@@ -285,8 +311,15 @@ class MatchService:
             return self._matchers[metric]
 
     def match(self, target: Target, printer: str, k: int, metric: str) -> list[Match]:
-        """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`)."""
-        return self.matcher(metric).match(target, printer=printer, k=k)
+        """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`), one query at a time per process.
+
+        Matching is CPU-bound Python and numpy on small arrays, which holds the GIL: queries run side by side in the
+        request threads only contend for it (and starve the event loop that reads and writes the sockets), so they
+        take turns here; a process's throughput is one core's, and ``gamut serve --workers N`` adds processes.
+        """
+        matcher = self.matcher(metric)
+        with self._turn:
+            return matcher.match(target, printer=printer, k=k)
 
     def upload(self, data: bytes, filename: str = "") -> Upload:
         """Read an uploaded file into a target and keep it (in memory, and on disk for the other workers); return it."""

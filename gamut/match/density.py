@@ -19,8 +19,12 @@ evaluated exactly, and the best over segments and sweep points wins (the
 lower alpha on exact ties).
 
 Search. All segments (of one candidate, or of many at once:
-:func:`solve_densities`) are solved together with array operations: a
-lattice of 5 points per segment brackets the best one, then safeguarded
+:func:`solve_densities`) are solved together with array operations. A
+segment is skipped when a lower bound on its distance (the metric's map is
+monotone in ``f``, so each bin's term is at least its distance to the
+interval between the segment's end values) shows it cannot beat its
+candidate's best sweep point. On the others, a lattice of 5 points per
+segment brackets the best one, then safeguarded
 Newton steps on the derivative of the squared distance, with the metric's
 analytic first and second derivatives, shrink the bracket (a bisection
 where a Newton step would leave it), to ``1e-9`` in ``t``. A segment whose
@@ -200,15 +204,15 @@ def solve_densities(alphas: ArrayLike, tables: ArrayLike, target: ArrayLike, wi_
         raise InvalidParameterError("tables", "BRDF values must be > -1 / cos theta_i [1/sr] (a BRDF is >= 0 up to its noise)")
     gy = spec.transform(y, cos.reshape(y.shape)[:, 0]).reshape(n)
     flat = t.reshape(n_cand, n_pts, n)
-    point_sq = np.einsum("n,cpn->cp", w, (spec.transform(flat.reshape(-1, *y.shape), cos.reshape(y.shape)[:, 0])
-                                           .reshape(n_cand, n_pts, n) - gy) ** 2)
+    g_pts = spec.transform(flat.reshape(-1, *y.shape), cos.reshape(y.shape)[:, 0]).reshape(n_cand, n_pts, n)
+    point_sq = np.einsum("n,cpn->cp", w, (g_pts - gy) ** 2)
     # the sweep points themselves: exact, the lower alpha on ties
     j_pt = np.argmin(point_sq, axis=1)
     best_sq = point_sq[np.arange(n_cand), j_pt]
     best_s = np.zeros(n_cand)
     best_seg = j_pt.copy()
     if n_pts >= 2:
-        s, sq = _segment_minima(flat, point_sq, gy, w, cos, spec, y.shape)  # (n_cand, n_pts - 1) each
+        s, sq = _segment_minima(flat, g_pts, point_sq, gy, w, cos, spec, y.shape)  # (n_cand, n_pts - 1) each
         j_seg = np.argmin(sq, axis=1)
         seg_sq = sq[np.arange(n_cand), j_seg]
         better = seg_sq < best_sq * (1.0 - TIE) - TIE_ABSOLUTE  # a sweep point wins a tie (within rounding)
@@ -230,35 +234,50 @@ def solve_densities(alphas: ArrayLike, tables: ArrayLike, target: ArrayLike, wi_
     return fits
 
 
-def _segment_minima(flat: FloatArray, point_sq: FloatArray, gy: FloatArray, w: FloatArray, cos: FloatArray, spec: Metric,
-                    shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
+def _segment_minima(flat: FloatArray, g_pts: FloatArray, point_sq: FloatArray, gy: FloatArray, w: FloatArray,
+                    cos: FloatArray, spec: Metric, shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
     """Minimise ``phi(s) = sum W (g((1 - s) T_j + s T_{j+1}) - g(y))^2`` over ``s`` in [0, 1] on every segment.
 
-    ``flat`` (candidates, points, n) holds each candidate's tables, flattened from ``shape`` (n_wi, n_wo), and
-    ``point_sq`` (candidates, points) their ``phi`` at the sweep points; ``cos`` is each bin's incidence cosine.
+    ``flat`` (candidates, points, n) holds each candidate's tables, flattened from ``shape`` (n_wi, n_wo), ``g_pts``
+    their metric map and ``point_sq`` (candidates, points) their ``phi`` at the sweep points; ``cos`` is each bin's
+    incidence cosine.
 
-    1. A lattice of :data:`SEARCH_LATTICE` points on each segment (its ends are the sweep points).
-    2. Per segment, the parabola through the best lattice point and its neighbours predicts the minimum; only the
-       segments whose prediction (or lattice minimum) is below the candidate's best lattice value are refined
-       (the others cannot win unless ``phi`` dips between lattice points by more than the parabola says).
-    3. Safeguarded Newton steps on ``phi'`` from the parabola's vertex (the metric's analytic first and second
-       derivatives), bracketed by the lattice neighbours, with a bisection wherever Newton would leave the bracket
-       or ``phi'' <= 0``, until every step is below :data:`XATOL`.
+    1. A lower bound prunes segments: ``g`` is monotone in ``f`` and ``f`` linear in ``s``, so each bin's term is
+       at least its squared distance from ``g(y)`` to the interval between its two end values, and ``phi`` at least
+       their weighted sum. A segment whose bound is not below its candidate's best sweep point cannot hold a
+       better density and is left at its better end.
+    2. A lattice of :data:`SEARCH_LATTICE` points on each remaining segment (its ends are the sweep points).
+    3. Safeguarded Newton steps on ``phi'`` from the vertex of the parabola through the best lattice point and
+       its neighbours (the metric's analytic first and second derivatives), bracketed by the lattice neighbours,
+       with a bisection wherever Newton would leave the bracket or ``phi'' <= 0``, until every step is below
+       :data:`XATOL`.
 
-    Returns ``(s, phi(s))``, each (candidates, points - 1); a segment not refined keeps its best lattice point.
+    Returns ``(s, phi(s))``, each (candidates, points - 1).
     """
     n_cand, n_pts, n = flat.shape
     n_seg = n_pts - 1
-    lo = flat[:, :-1].reshape(-1, n)  # one row per (candidate, segment)
-    d = (flat[:, 1:] - flat[:, :-1]).reshape(-1, n)
+    g_lo, g_hi = g_pts[:, :-1], g_pts[:, 1:]
+    gap = np.maximum(np.maximum(np.minimum(g_lo, g_hi) - gy, gy - np.maximum(g_lo, g_hi)), 0.0)
+    bound = (gap * gap) @ w  # (n_cand, n_seg)
+    best_point = point_sq.min(axis=1)
+    keep = bound < best_point[:, None] * (1.0 - TIE) - TIE_ABSOLUTE
+    # a pruned segment: its better end (the lower one on ties)
+    right_better = point_sq[:, 1:] < point_sq[:, :-1]
+    s_out = np.where(right_better, 1.0, 0.0).ravel()
+    sq_out = np.where(right_better, point_sq[:, 1:], point_sq[:, :-1]).ravel()
+    rows = np.flatnonzero(keep.ravel())
+    if len(rows) == 0:
+        return s_out.reshape(n_cand, n_seg), sq_out.reshape(n_cand, n_seg)
+    lo = flat[:, :-1].reshape(-1, n)[rows]  # one row per (candidate, segment) kept
+    d = (flat[:, 1:] - flat[:, :-1]).reshape(-1, n)[rows]
     lattice = np.linspace(0.0, 1.0, SEARCH_LATTICE)
     inner = lattice[1:-1]
     trial = lo[:, None, :] + inner[None, :, None] * d[:, None, :]
     cos_i = cos.reshape(shape)[:, 0]
     inner_sq = (spec.transform(trial.reshape(*trial.shape[:2], *shape), cos_i).reshape(trial.shape) - gy) ** 2 @ w
-    grid_sq = np.concatenate([point_sq[:, :-1].reshape(-1, 1), inner_sq, point_sq[:, 1:].reshape(-1, 1)], axis=1)
-    rows = len(lo)
-    r_all = np.arange(rows)
+    grid_sq = np.concatenate([point_sq[:, :-1].reshape(-1, 1)[rows], inner_sq, point_sq[:, 1:].reshape(-1, 1)[rows]],
+                             axis=1)
+    r_all = np.arange(len(rows))
     i0 = np.argmin(grid_sq, axis=1)
     step = 1.0 / (SEARCH_LATTICE - 1)
     # the parabola through the best lattice point and its neighbours (the middle three where it is an end)
@@ -267,18 +286,11 @@ def _segment_minima(flat: FloatArray, point_sq: FloatArray, gy: FloatArray, w: F
     curv = f0 - 2.0 * f1 + f2
     with np.errstate(divide="ignore", invalid="ignore"):
         offset = np.where(curv > 0.0, 0.5 * (f0 - f2) / curv, 0.0)
-        predicted = np.where(curv > 0.0, f1 - 0.125 * (f0 - f2) ** 2 / curv, -np.inf)
     lattice_min = grid_sq[r_all, i0]
-    best_lattice = np.repeat(lattice_min.reshape(n_cand, n_seg).min(axis=1), n_seg)
-    refine = np.flatnonzero(np.minimum(predicted, lattice_min) <= best_lattice)
-    s_out = lattice[i0].copy()
-    sq_out = lattice_min.copy()
-    left_all = np.maximum(lattice[i0] - step, 0.0)
-    right_all = np.minimum(lattice[i0] + step, 1.0)
-    s = np.clip(lattice[j] + np.clip(offset, -1.0, 1.0) * step, left_all, right_all)[refine]
-    left, right = left_all[refine], right_all[refine]
-    lo, d = lo[refine], d[refine]
-    active = np.arange(len(refine))  # rows still moving by more than XATOL; a converged row is left where it is
+    left = np.maximum(lattice[i0] - step, 0.0)
+    right = np.minimum(lattice[i0] + step, 1.0)
+    s = np.clip(lattice[j] + np.clip(offset, -1.0, 1.0) * step, left, right)
+    active = np.arange(len(rows))  # rows still moving by more than XATOL; a converged row is left where it is
     for _ in range(NEWTON_STEPS):
         if len(active) == 0:
             break
@@ -301,11 +313,11 @@ def _segment_minima(flat: FloatArray, point_sq: FloatArray, gy: FloatArray, w: F
     g, _, _ = spec.derivatives(lo + s[:, None] * d, cos)
     sq = (g - gy) ** 2 @ w
     # at a segment's end, the sweep point's own value (lo + 1 (hi - lo) need not round to hi)
-    sq = np.where(s == 0.0, grid_sq[refine, 0], np.where(s == 1.0, grid_sq[refine, -1], sq))
+    sq = np.where(s == 0.0, grid_sq[:, 0], np.where(s == 1.0, grid_sq[:, -1], sq))
     # a lattice point is kept where it beats the refined point (a bracket's end may beat a stalled interior point)
-    better = sq < sq_out[refine]
-    s_out[refine] = np.where(better, s, s_out[refine])
-    sq_out[refine] = np.where(better, sq, sq_out[refine])
+    better = sq < lattice_min
+    s_out[rows] = np.where(better, s, lattice[i0])
+    sq_out[rows] = np.where(better, sq, lattice_min)
     return s_out.reshape(n_cand, n_seg), sq_out.reshape(n_cand, n_seg)
 
 
