@@ -23,22 +23,26 @@ generated once; the smaller sizes are its prefixes. Queries are held-out
 entries (fresh mixtures and noise from another random stream, not indexed),
 mapped the same way.
 
-Indexes, all :class:`gamut.match.index.ExactIndex` (the only index the
-project has; DESIGN section 8 asks for features such as the PCA of the
-log-mapped tables in an exact index, an approximate one for large gamuts,
-candidates re-ranked by the exact metric):
+Indexes (DESIGN section 8: the PCA of the log-mapped tables in an exact
+index, an approximate one for large gamuts, candidates re-ranked by the exact
+metric). :class:`gamut.match.gamut.Matcher` searches a family's full features
+up to 4,096 tables (``PCA_ABOVE``), the exact index on their PCA-64 above
+that, and HNSW on the PCA-64 above 50,000 (``APPROXIMATE_ABOVE``):
 
 * ``exact PCA-D``: the exact top 10 of the D-dimensional features, the
-  reference of recall@10;
+  reference of recall@10 (what the Matcher searches at 1e4 and 1e5 with D = 64);
 * ``PCA-p prefilter + re-rank``: the approximate baseline while no HNSW
   library is installed (hnswlib, faiss, pynndescent and annoy are checked):
   the exact top ``--candidates`` x k on the first p PCA coordinates (the
   PCA-p projection, since the components are ordered), re-ranked exactly on
   the D features (float64 distances of the float32 features);
+* ``HNSW on PCA-D``: :class:`gamut.match.hnsw.HNSWIndex` (what the Matcher
+  searches at 1e6);
 * ``exact full-F`` (N <= ``--full-max``): the exact index over the whole
-  log-mapped features (what :class:`gamut.match.gamut.Matcher` indexes
-  today); its top 10 are the true top 10 of the log metric, the reference of
-  the "vs metric" recall column.
+  log-mapped features (what the Matcher searches up to 4,096 tables); its top
+  10 are the true top 10 of the log metric, the reference of the "vs metric"
+  recall column (the Matcher takes max(8 k, 64) candidates from the PCA index
+  and re-ranks them by the exact metric).
 """
 
 from __future__ import annotations
@@ -251,7 +255,7 @@ def main() -> None:
           f"p99 {1e3 * np.percentile(lat, 99):.3f} ms (not in the latencies below)")
     approx_label = (f"PCA-{args.prefilter_dims} prefilter + exact re-rank"
                     + ("" if have else " (no HNSW library installed)"))
-    full_label = f"exact full-{n_feat} (what Matcher indexes today)"
+    full_label = f"exact full-{n_feat} (Matcher up to 4,096 tables)"
     hnsw_label = f"HNSW on PCA-{args.dims} (hnswlib, M=16) + exact re-rank"
     width = max(len(approx_label), len(full_label), len(hnsw_label))
     print()

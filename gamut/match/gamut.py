@@ -17,7 +17,10 @@ Algorithm of :meth:`Matcher.match`
    :func:`gamut.match.metrics.feature_map`.
 2. Per family, the ``K' = max(4 k, 16)`` nearest complete tables are taken
    from an :class:`~gamut.match.index.ExactIndex` over the features of all
-   its complete tables (a target with a partial mask, e.g. a tabulated one,
+   its complete tables; above :data:`PCA_ABOVE` (4,096) tables, over their
+   64 leading principal components (:func:`~gamut.match.index.fit_pca`,
+   DESIGN section 8), with ``K' = max(8 k, 64)`` since the candidates are
+   then nearest in the projection only (a target with a partial mask, e.g. a tabulated one,
    is compared with every complete table by
    :func:`~gamut.match.metrics.distances` instead, since the index's features
    carry no mask). ``K'`` doubles until the candidates form ``k`` distinct
@@ -62,7 +65,7 @@ import numpy as np
 
 from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.density import solve_densities, solve_density, solve_density_albedo
-from gamut.match.index import APPROXIMATE_INDEXES, ExactIndex, NeighbourIndex
+from gamut.match.index import APPROXIMATE_INDEXES, PCA, ExactIndex, NeighbourIndex, fit_pca
 from gamut.match.limits import GamutReach, gamut_reach, outside_reason, reach_reasons
 from gamut.match.metrics import distances, feature_map, get_metric
 from gamut.match.targets import Target, target_mask, target_table
@@ -308,6 +311,13 @@ def _bracket(values: FloatArray, x: float) -> tuple[float, float]:
     return (float(lo.max()) if len(lo) else float(values[0]), float(hi.min()) if len(hi) else float(values[-1]))
 
 
+PCA_ABOVE = 4096
+"""Complete tables in a family above which the matcher indexes the PCA of their features, not the features."""
+PCA_COMPONENTS = 64
+"""Principal components the matcher indexes for a large family (99.7 % of the variance of the benchmark's gamut)."""
+PCA_SAMPLE = 20_000
+"""Most tables a family's PCA is fitted on."""
+
 APPROXIMATE_ABOVE = 50_000
 """Tables in a family above which ``Matcher(index="auto")`` searches it with HNSW (where installed)."""
 
@@ -337,6 +347,7 @@ class Matcher:
             known = ", ".join(APPROXIMATE_INDEXES) or "(no approximate index installed)"
             raise InvalidParameterError("index", f"choose auto, exact or one of {known}, got {index!r}")
         self._index: list[NeighbourIndex | None] = []
+        self._pca: list[PCA | None] = []
         self._reach: dict[str, GamutReach] = {}
         self._lock = threading.Lock()  # the target cache is shared by concurrent queries (the API's thread pool)
         self._targets: OrderedDict[tuple[Target, bytes], tuple[FloatArray, FloatArray | None]] = OrderedDict()
@@ -345,20 +356,35 @@ class Matcher:
             self._ids.append(ids)
             if len(ids) == 0:
                 self._index.append(None)
+                self._pca.append(None)
                 continue
             kind = index if index != "auto" else ("hnsw" if len(ids) > APPROXIMATE_ABOVE and "hnsw" in APPROXIMATE_INDEXES
                                                   else "exact")
-            features = self._features(fam, ids)
+            pca = self._fit_pca(fam, ids) if len(ids) > PCA_ABOVE else None
+            self._pca.append(pca)
+            features = self._features(fam, ids, pca)
             self._index.append(ExactIndex(features, ids) if kind == "exact" else APPROXIMATE_INDEXES[kind](features, ids))
 
     def _complete_tables(self, fam: FamilyTables, ids: np.ndarray) -> np.ndarray:
         return np.asarray(fam.tables.reshape(-1, *fam.tables.shape[-2:])[ids])
 
-    def _features(self, fam: FamilyTables, ids: np.ndarray) -> FloatArray:
+    def _features(self, fam: FamilyTables, ids: np.ndarray, pca: PCA | None = None) -> FloatArray:
         flat = fam.tables.reshape(-1, *fam.tables.shape[-2:])
-        parts = [feature_map(flat[ids[s:s + CHUNK]], fam.wi_dir, self.gamut.grid, self.metric)
-                 for s in range(0, len(ids), CHUNK)]
+        parts = []
+        for s in range(0, len(ids), CHUNK):
+            f = feature_map(flat[ids[s:s + CHUNK]], fam.wi_dir, self.gamut.grid, self.metric)
+            parts.append(f if pca is None else pca.transform(f))
         return np.asarray(np.concatenate(parts))
+
+    def _fit_pca(self, fam: FamilyTables, ids: np.ndarray) -> PCA:
+        """Fit the leading :data:`PCA_COMPONENTS` principal components of the family's features.
+
+        On a seeded sample of at most :data:`PCA_SAMPLE` tables (fewer where the features are long: 256 MB of them).
+        """
+        dim = fam.tables.shape[-2] * fam.tables.shape[-1]
+        size = int(min(len(ids), PCA_SAMPLE, max(2 * PCA_COMPONENTS, (1 << 25) // dim)))
+        sample = np.sort(np.random.default_rng(0).choice(ids, size=size, replace=False))
+        return fit_pca(self._features(fam, sample), int(min(PCA_COMPONENTS, size, dim)))
 
     def reach(self, printer: str) -> GamutReach:
         """Return the per-incidence ranges of ``printer``'s families (:func:`gamut.match.limits.gamut_reach`), cached."""
@@ -451,7 +477,9 @@ class Matcher:
             index = self._index[i]
             if index is None:  # pragma: no cover - eligible families have an index
                 return np.empty(0, np.int64)
-            found, _ = index.search(feature_map(y, fam.wi_dir, self.gamut.grid, self.metric), count)
+            f = feature_map(y, fam.wi_dir, self.gamut.grid, self.metric)
+            pca = self._pca[i]
+            found, _ = index.search(f if pca is None else pca.transform(f[None])[0], count)
             return np.asarray(found)
         d = np.concatenate([distances(self._complete_tables(fam, ids[s:s + CHUNK]), y, fam.wi_dir, self.gamut.grid,
                                       self.metric, mask) for s in range(0, len(ids), CHUNK)])
@@ -462,7 +490,7 @@ class Matcher:
         fam = self.gamut.families[i]
         cont = [fam.axis_names.index(n) for n in fam.continuous_axes]
         n_total = len(self._ids[i])
-        count = max(4 * k, 16)
+        count = max(4 * k, 16) if self._pca[i] is None else max(8 * k, 64)
         while True:
             ids = self._nearest(i, y, mask, min(count, n_total))
             groups: dict[tuple[int, ...], tuple[int, ...]] = {}
