@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
+import orjson
 from fastapi import Depends, FastAPI, HTTPException, Request, Response
 from fastapi import Path as PathParam
 from fastapi.responses import FileResponse
@@ -249,6 +250,18 @@ def _centres(grid: HemisphereGrid) -> list[list[float]]:
     return list(np.asarray(grid.centres, float).tolist())
 
 
+def _match_json(match: Match, gamut: Gamut, recipe_id: str) -> dict[str, Any]:
+    """Return one match of ``POST /v1/match`` as :class:`MatchOut` lays it out, its arrays as numpy (for orjson)."""
+    grid = gamut.grid
+    params = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v)) for k, v in match.params.items()}
+    predicted = {"wi": np.ascontiguousarray(match.wi_dir, float), "wo": np.ascontiguousarray(grid.centres, float),
+                 "wo_solid_angle": np.full(grid.size, float(grid.solid_angle)),
+                 "brdf": np.ascontiguousarray(match.table, float)}
+    return {"rank": int(match.rank), "printer": str(match.printer), "family": str(match.family),
+            "profile": str(match.profile), "params": params, "error": float(match.error), "metric": str(match.metric),
+            "recipe_id": recipe_id, "predicted": predicted, "limits": [str(x) for x in match.limits]}
+
+
 def create_app(settings: Settings | None = None, *, store: str | object | None = _DEFAULT_STORE,
                recipes_dir: str | Path | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
                rate: RateLimit | None = DEFAULT_RATE, preload: bool = False) -> FastAPI:
@@ -370,8 +383,9 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
             out = []
             for m in found:
                 options = recipe_options(m.printer, m.family, m.params, spec)
-                out.append(_match_out(m, gamut, recipes.issue(m.printer, m.family, m.params, options)))
-            body = MatchResponse.model_construct(matches=out).model_dump_json().encode()
+                out.append(_match_json(m, gamut, recipes.issue(m.printer, m.family, m.params, options)))
+            # orjson writes the float64 arrays directly (non-finite values as null, as pydantic would)
+            body = orjson.dumps({"matches": out}, option=orjson.OPT_SERIALIZE_NUMPY)
             service.answers.put(key, body)
         return Response(body, media_type="application/json")
 
