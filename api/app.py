@@ -60,11 +60,14 @@ from api.guards import DEFAULT_MAX_BODY_BYTES, DEFAULT_RATE, ApiKeyMiddleware, B
 from api.matching import MatchService, to_target, upload_content
 from api.recipes import RecipeStore, recipe_options
 from api.schemas import (
+    AshikhminShirleySpec,
+    BlinnPhongSpec,
     FamilyInfo,
     HealthV1,
     MatchOut,
     MatchRequest,
     MatchResponse,
+    MicrofacetSpec,
     Predicted,
     PrinterInfo,
     PrintersResponse,
@@ -371,9 +374,17 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         return service.gamut().summary()
 
     @app.post("/v1/match", response_model=MatchResponse, responses={**_ERRORS, 404: {"description": "unknown target_id"}})
-    def match(query: MatchRequest) -> Response:
+    async def match(query: MatchRequest) -> Response:
         """Return the k printable settings nearest the target, best first, each with a recipe id."""
-        target = to_target(query.target, service.uploaded)
+        if isinstance(query.target, AshikhminShirleySpec | BlinnPhongSpec | MicrofacetSpec):  # cheap to build, and a
+            target = to_target(query.target, service.uploaded)  # repeated query is answered here, without the threads
+            body = service.answers.get((target, query.printer, query.k, query.metric))
+            if body is not None:
+                return Response(body, media_type="application/json")
+        return await run_in_threadpool(answer, query)
+
+    def answer(query: MatchRequest) -> Response:
+        target = to_target(query.target, service.uploaded)  # an uploaded one may be read back from disk
         key = (target, query.printer, query.k, query.metric)
         body = service.answers.get(key)
         if body is None:

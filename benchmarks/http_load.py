@@ -1,7 +1,7 @@
 """HTTP match throughput and latency: POST /v1/match over loopback, against GET /v1/health as the baseline.
 
     python benchmarks/http_load.py [--seconds 30] [--fresh-seconds 15] [--health-seconds 5] [--connections 8]
-                                   [--k 5] [--workers 1 2]
+                                   [--k 5] [--workers 1 2] [--rate 300] [--rate-seconds 15]
 
 The service is the real ``gamut serve`` (a subprocess: ``gamut serve --store S
 --db sqlite:///... --recipes-dir D --workers W --rate 0 --no-access-log``: no
@@ -25,9 +25,17 @@ Two mixes of match targets, all inside the gamut (``k`` = 5, metric log):
   ``B`` in [10, 50] and ``ground``: every request evaluates its target and
   solves its densities (the cost of the matcher itself).
 
+Two ways of loading it: closed loop (each connection sends its next request as
+soon as the last is answered: the service's capacity, with the latency of a
+saturated queue), and open loop at ``--rate`` (300) requests per second,
+evenly spaced, from up to 2 x ``--connections`` threads, each request's
+latency counted from when it was due (so time spent waiting for a free thread
+is charged to the service): the latency at the goal's throughput.
+
 Prints, per worker count, the requests per second, p50 and p99 latency and the
-non-200 answers of the health baseline and both mixes, with the issue's goals
-(>= 300 requests/s with p99 <= 50 ms) marked "met" / "NOT met" for each mix.
+non-200 answers of the health baseline and of both mixes under both loads, with
+the issue's goals (>= 300 requests/s with p99 <= 50 ms) marked "met" / "NOT
+met" for each.
 """
 
 from __future__ import annotations
@@ -126,6 +134,49 @@ def drive(base_url: str, seconds: float, connections: int, request: Callable[[ht
     return np.concatenate([np.asarray(x) for x in latencies]), sum(failures), wall
 
 
+def drive_at(base_url: str, seconds: float, rate: float, connections: int,
+             request: Callable[[httpx.Client, np.random.Generator], httpx.Response]) -> tuple[np.ndarray, int, float]:
+    """Send requests at ``rate`` per second (open loop, evenly spaced) from up to ``connections`` threads for ``seconds``.
+
+    Request ``i`` is due at ``t0 + i / rate``; its latency runs from that time, not from when a free thread sent it,
+    so a service that falls behind is charged for the wait (no coordinated omission). Returns as :func:`drive`.
+    """
+    latencies: list[list[float]] = [[] for _ in range(connections)]
+    failures = [0] * connections
+    total = int(seconds * rate)
+    counter = iter(range(total))
+    lock = threading.Lock()
+    start = threading.Barrier(connections + 1)
+    t0_box: list[float] = []
+
+    def worker(i: int) -> None:
+        rng = np.random.default_rng(2000 + i)
+        with httpx.Client(base_url=base_url, timeout=30.0, limits=httpx.Limits(max_connections=1)) as client:
+            start.wait()
+            while True:
+                with lock:
+                    n = next(counter, None)
+                if n is None:
+                    return
+                due = t0_box[0] + n / rate
+                pause = due - time.perf_counter()
+                if pause > 0:
+                    time.sleep(pause)
+                response = request(client, rng)
+                latencies[i].append(time.perf_counter() - due)
+                failures[i] += response.status_code != 200
+
+    threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(connections)]
+    for t in threads:
+        t.start()
+    t0_box.append(time.perf_counter() + 0.05)
+    start.wait()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0_box[0]
+    return np.concatenate([np.asarray(x) for x in latencies]), sum(failures), wall
+
+
 def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: bool) -> None:
     rps = len(latencies) / wall
     p50, p99 = 1e3 * np.percentile(latencies, 50), 1e3 * np.percentile(latencies, 99)
@@ -146,6 +197,8 @@ def main() -> None:
     parser.add_argument("--connections", type=int, default=8, help="concurrent keep-alive connections")
     parser.add_argument("--k", type=int, default=5, help="matches per request")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="gamut serve --workers values to measure")
+    parser.add_argument("--rate", type=float, default=300.0, help="offered load of the open-loop phases [requests/s]")
+    parser.add_argument("--rate-seconds", type=float, default=15.0, help="duration of each open-loop phase [s]")
     args = parser.parse_args()
 
     from tests.api.gamut_fixture import write_store
@@ -182,6 +235,9 @@ def main() -> None:
                 report("GET /v1/health", *drive(base_url, args.health_seconds, args.connections, health), goals=False)
                 report("match, mixed", *drive(base_url, args.seconds, args.connections, mixed), goals=True)
                 report("match, fresh", *drive(base_url, args.fresh_seconds, args.connections, fresh), goals=True)
+                for name, mix in (("mixed", mixed), ("fresh", fresh)):
+                    report(f"{name} at {args.rate:g}/s", *drive_at(base_url, args.rate_seconds, args.rate, 2 * args.connections,
+                                                                   mix), goals=True)
             finally:
                 server.terminate()
                 server.wait(30)
