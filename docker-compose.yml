@@ -81,9 +81,14 @@ services:
     <<: *gamut-image
     # migrate the catalog first (idempotent): the deployed API does not migrate on its own, and its health check
     # needs the tables
-    command: ["sh", "-c", "python -m api.catalog && exec uvicorn api.app:app --host 0.0.0.0 --port 8000"]
+    # GAMUT_API_WORKERS processes (api.app.app_from_environment: settings from GAMUT_*, the gamut read at startup),
+    # sharing the recipes volume, where uploads and print jobs live too
+    command: ["sh", "-c", "python -m api.catalog && exec uvicorn api.app:app_from_environment --factory --host 0.0.0.0 --port 8000 --workers ${GAMUT_API_WORKERS:-2}"]
+    volumes:
+      - recipes:/var/lib/gamut/recipes
     environment:
       <<: *store-env
+      GAMUT_RECIPES_DIR: /var/lib/gamut/recipes
       GAMUT_DB_URL: *db-url
       GAMUT_ENVIRONMENT: deployed
       GAMUT_API_KEY: ${GAMUT_API_KEY:?set GAMUT_API_KEY to the API's secret key (the API refuses the placeholder)}
@@ -173,3 +178,4 @@ services:
 volumes:
   postgres-data:
   minio-data:
+  recipes:

@@ -26,7 +26,10 @@ RUN apt-get update \
  && test -e "$DRJIT_LIBLLVM_PATH"
 
 RUN groupadd --gid 10001 gamut \
- && useradd --create-home --uid 10001 --gid 10001 --shell /usr/sbin/nologin gamut
+ && useradd --create-home --uid 10001 --gid 10001 --shell /usr/sbin/nologin gamut \
+ && install -d -o 10001 -g 10001 /var/lib/gamut/recipes
+# /var/lib/gamut/recipes: the API workers' shared recipes folder (a named volume in
+# docker-compose.yml takes this ownership when it is first created)
 
 WORKDIR /opt/gamut
 

@@ -156,12 +156,13 @@ def test_healthchecks_probe_the_ports_the_services_serve(services: dict) -> None
     assert health_port(services["scheduler"]) == dashboard_port(services["scheduler"]["command"])
     assert health_port(services["worker"]) == dashboard_port(services["worker"]["command"])
     command = services["api"]["command"]
-    # migrate the catalog, then serve: sh -c "python -m api.catalog && exec uvicorn api.app:app ..."
+    # migrate the catalog, then serve: sh -c "python -m api.catalog && exec uvicorn api.app:app_from_environment ..."
     assert command[:2] == ["sh", "-c"]
     migrate, _, serve = command[2].partition("&&")
     assert migrate.split() == ["python", "-m", "api.catalog"]
     api = serve.split()
-    assert api[:3] == ["exec", "uvicorn", "api.app:app"]
+    assert api[:4] == ["exec", "uvicorn", "api.app:app_from_environment", "--factory"]
+    assert int(option(api, "--workers")) >= 1
     assert health_port(services["api"]) == int(option(api, "--port"))
 
 
