@@ -79,7 +79,7 @@ from api.svbrdf import JobStore, SVJobOut, SVRegionOut, form_parts, make_job, pa
 from api.sweeps import SweepRequest, SweepStarted, start_sweep
 from gamut import __version__
 from gamut.match.gamut import Gamut, Match
-from gamut.simulate.bins import HemisphereGrid
+from gamut.match.targets import Target
 
 logger = logging.getLogger(__name__)
 
@@ -234,23 +234,13 @@ def _printers(gamut: Gamut) -> PrintersResponse:
 
 
 def _match_out(match: Match, gamut: Gamut, recipe_id: str) -> MatchOut:
-    """Return the answer's model of one match, built without validation (``model_construct``).
+    """Return :func:`_match_json` as the answer's model, built with ``model_construct``.
 
-    Every value is made here from the matcher's typed result; validating thousands of floats cost more than the match.
+    The values are typed already; validating thousands of floats cost more than the match.
     """
-    grid = gamut.grid
-    predicted = Predicted.model_construct(wi=np.asarray(match.wi_dir, float).tolist(), wo=_centres(grid),
-                                          wo_solid_angle=[float(grid.solid_angle)] * grid.size,
-                                          brdf=np.asarray(match.table, float).tolist())
-    params = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v)) for k, v in match.params.items()}
-    return MatchOut.model_construct(rank=int(match.rank), printer=str(match.printer), family=str(match.family),
-                                    profile=str(match.profile), params=params, error=float(match.error),
-                                    metric=str(match.metric), recipe_id=recipe_id, predicted=predicted,
-                                    limits=[str(x) for x in match.limits])
-
-
-def _centres(grid: HemisphereGrid) -> list[list[float]]:
-    return list(np.asarray(grid.centres, float).tolist())
+    d = _match_json(match, gamut, recipe_id)
+    predicted = Predicted.model_construct(**{k: v.tolist() for k, v in d.pop("predicted").items()})
+    return MatchOut.model_construct(**d, predicted=predicted)
 
 
 def _match_json(match: Match, gamut: Gamut, recipe_id: str) -> dict[str, Any]:
@@ -381,12 +371,16 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
             body = service.answers.get((target, query.printer, query.k, query.metric))
             if body is not None:
                 return Response(body, media_type="application/json")
-        return await run_in_threadpool(answer, query)
+            return await run_in_threadpool(answer, query, target)
+        return await run_in_threadpool(answer, query, None)
 
-    def answer(query: MatchRequest) -> Response:
-        target = to_target(query.target, service.uploaded)  # an uploaded one may be read back from disk
+    def answer(query: MatchRequest, target: Target | None) -> Response:
+        """Match ``query`` (its ``target`` when the cache was already asked for it) and keep the answer."""
+        body = None
+        if target is None:
+            target = to_target(query.target, service.uploaded)  # an uploaded one may be read back from disk
+            body = service.answers.get((target, query.printer, query.k, query.metric))
         key = (target, query.printer, query.k, query.metric)
-        body = service.answers.get(key)
         if body is None:
             gamut = service.gamut()
             found = service.match(target, query.printer, query.k, query.metric)

@@ -145,16 +145,14 @@ def metric_weights(wi_dir: ArrayLike, grid: HemisphereGrid, mask: ArrayLike | No
     _, shape = _shape(wi_dir, grid)
     if mask is None:  # every bin the same solid angle, every incidence the same weight
         return np.full(shape, 1.0 / (shape[0] * shape[1]))
-    w = np.broadcast_to(np.full(grid.size, grid.solid_angle), shape).astype(float)
-    if mask is not None:
-        m = np.asarray(mask, float)
-        try:
-            m = np.broadcast_to(m, shape)
-        except ValueError:
-            raise InvalidParameterError("mask", f"must broadcast to (n_wi, n_wo) = {shape}, got {m.shape}") from None
-        if not np.all(np.isfinite(m)) or np.any(m < 0.0):
-            raise InvalidParameterError("mask", "must be finite and >= 0")
-        w = w * m
+    m = np.asarray(mask, float)
+    try:
+        m = np.broadcast_to(m, shape)
+    except ValueError:
+        raise InvalidParameterError("mask", f"must broadcast to (n_wi, n_wo) = {shape}, got {m.shape}") from None
+    if not np.all(np.isfinite(m)) or np.any(m < 0.0):
+        raise InvalidParameterError("mask", "must be finite and >= 0")
+    w = grid.solid_angle * m
     total = float(w.sum())
     if total <= 0.0:
         raise InvalidParameterError("mask", "selects no bin; a target needs at least one known bin")

@@ -105,11 +105,6 @@ def _check_energy(kd: float, ks_albedo: float, what: str) -> None:
                                           "lower kd or ks")
 
 
-def _half(wi: FloatArray, wo: FloatArray) -> FloatArray:
-    h = wi + wo
-    return np.asarray(h / np.maximum(np.sqrt(np.einsum("...k,...k->...", h, h)), 1e-300)[..., None])
-
-
 def _above(wi: FloatArray, wo: FloatArray) -> BoolArray:
     return np.asarray((wi[..., 2] > 0.0) & (wo[..., 2] > 0.0))
 
@@ -231,24 +226,27 @@ def microfacet_ndf(h: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_
     GGX ([Walter2007]_ Eq. 33, anisotropic form of [Heitz2014]_):
     ``D = 1 / (pi a_u a_v (h_x^2 / a_u^2 + h_y^2 / a_v^2 + h_z^2)^2)``.
     Beckmann ([Walter2007]_ Eq. 25): ``D = exp(-(h_x^2 / a_u^2 + h_y^2 / a_v^2) / h_z^2) / (pi a_u a_v h_z^4)``.
-    Both give ``D(n) = 1 / (pi a_u a_v)``; 0 for ``h_z <= 0``.
+    Both give ``D(n) = 1 / (pi a_u a_v)``; 0 for ``h_z <= 0``. For unit ``h``; a longer one is evaluated as
+    its direction, by multiplying each by ``|h|^4`` (the slopes ``h_x / h_z`` do not depend on the length).
 
     Parameters
     ----------
     h : (..., 3) float
-        Unit micro-normals in the local frame.
+        Micro-normals in the local frame, of any length (``wi + wo`` will do).
     model : {"ggx", "beckmann"}
     alpha_u, alpha_v : float [dimensionless]
         Roughness along u (+x) and v (+y).
     """
     hz = np.asarray(h[..., 2])
     pos = hz > 0.0
-    hz_safe = np.where(pos, hz, 1.0)
-    sx, sy = h[..., 0] / alpha_u, h[..., 1] / alpha_v
+    hz2 = np.where(pos, hz * hz, 1.0)
+    # written for any length of h (|h| cancels from the slopes): a caller may pass wi + wo unnormalised
+    h2 = h[..., 0] ** 2 + h[..., 1] ** 2 + hz * hz
+    slope2 = h[..., 0] ** 2 / alpha_u**2 + h[..., 1] ** 2 / alpha_v**2
     if model == "ggx":
-        d = 1.0 / (np.pi * alpha_u * alpha_v * (sx * sx + sy * sy + hz_safe * hz_safe) ** 2)
+        d = h2 * h2 / (np.pi * alpha_u * alpha_v * (slope2 + hz2) ** 2)
     else:
-        d = np.exp(-(sx * sx + sy * sy) / (hz_safe * hz_safe)) / (np.pi * alpha_u * alpha_v * hz_safe**4)
+        d = np.exp(-slope2 / hz2) * (h2 * h2) / (np.pi * alpha_u * alpha_v * hz2 * hz2)
     return np.asarray(np.where(pos, d, 0.0))
 
 
@@ -326,7 +324,7 @@ class MicrofacetTarget:
         return cls(model, kd, ks, alpha, alpha)
 
     def ndf(self, h: FloatArray) -> FloatArray:
-        """``D(h)`` [1/sr] (:func:`microfacet_ndf`)."""
+        """``D(h)`` [1/sr] for micro-normals of any length (:func:`microfacet_ndf`)."""
         return microfacet_ndf(h, self.model, self.alpha_u, self.alpha_v)
 
     def g1(self, w: FloatArray) -> FloatArray:
@@ -339,17 +337,7 @@ class MicrofacetTarget:
         ok = _above(wi, wo)
         ci = np.where(wi[..., 2] > 0.0, wi[..., 2], 1.0)
         co = np.where(wo[..., 2] > 0.0, wo[..., 2], 1.0)
-        # D of the unnormalised half vector h = wi + wo: |h| cancels from the ratios D depends on (microfacet_ndf)
-        hx, hy, hz = wi[..., 0] + wo[..., 0], wi[..., 1] + wo[..., 1], wi[..., 2] + wo[..., 2]
-        hz_safe = np.where(hz > 0.0, hz, 1.0)
-        slope2 = (hx * hx) / self.alpha_u**2 + (hy * hy) / self.alpha_v**2
-        h2 = hx * hx + hy * hy + hz * hz
-        if self.model == "ggx":
-            d = h2 * h2 / (np.pi * self.alpha_u * self.alpha_v * (slope2 + hz_safe * hz_safe) ** 2)
-        else:
-            hz2 = hz_safe * hz_safe
-            d = np.exp(-slope2 / hz2) * (h2 * h2) / (np.pi * self.alpha_u * self.alpha_v * hz2 * hz2)
-        spec = np.where(hz > 0.0, d, 0.0) * (self.g1(wi) / (4.0 * ci)) * (self.g1(wo) / co)
+        spec = self.ndf(wi + wo) * (self.g1(wi) / (4.0 * ci)) * (self.g1(wo) / co)  # D of the unnormalised half vector
         return np.asarray(np.where(ok, self.ks * spec, 0.0))
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:

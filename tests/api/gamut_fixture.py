@@ -8,6 +8,7 @@ on a 16 x 16 grid at 0, 30 and 60 degrees of incidence, written by :mod:`workers
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -31,6 +32,13 @@ SPEC = {
     },
 }
 ALPHA_SPACING = 0.2
+
+
+def free_port() -> int:
+    """A TCP port free on loopback now (for a ``gamut serve`` subprocess)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
 
 
 def write_store(location: str) -> str:

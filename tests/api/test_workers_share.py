@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -25,7 +24,7 @@ from api.settings import Settings
 from gamut.client import Client, RetryPolicy
 from gamut.io.merl import write_merl
 from gamut.io.png import encode_png
-from tests.api.gamut_fixture import dlp_entry, polyjet_entry, write_store
+from tests.api.gamut_fixture import dlp_entry, free_port, polyjet_entry, write_store
 from tests.api.test_app import serve
 
 KD = 0.3
@@ -93,14 +92,9 @@ def test_the_answer_cache_holds_at_most_its_bytes_least_recently_used_first() ->
     assert cache.get("c") is None and cache.get("a") == b"12345678" and len(cache) == 1
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 def test_gamut_serve_with_two_workers_answers_on_every_connection(store: str, tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     scratch = tmp_path / "tmp"  # where the shared recipes folder is made (no --recipes-dir), and removed at exit
     scratch.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("GAMUT_")} | {"PYTHONWARNINGS": "ignore",

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ import pytest
 from api.app import create_app
 from api.settings import Settings
 from gamut.client import AsyncClient, Client, NotFoundError, RetryPolicy, ValidationError
-from tests.api.gamut_fixture import ALPHA_SPACING, polyjet_entry, write_store
+from tests.api.gamut_fixture import ALPHA_SPACING, free_port, polyjet_entry, write_store
 
 
 @pytest.fixture(scope="module")
@@ -43,14 +42,9 @@ def test_async_client_in_process_finds_a_gamut_entry(store: str, tmp_path: Path)
     asyncio.run(run())
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 def test_sync_client_against_a_live_gamut_serve(store: str, tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("GAMUT_")} | {"PYTHONWARNINGS": "ignore"}
     proc = subprocess.Popen([sys.executable, "-m", "gamut.cli.main", "serve", "--store", store, "--db",
                              f"sqlite:///{tmp_path / 'c.db'}", "--port", str(port), "--recipes-dir", str(tmp_path / "r")],
