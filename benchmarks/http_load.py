@@ -41,6 +41,8 @@ met" for each.
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import socket
 import subprocess
 import sys
@@ -55,6 +57,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: the synthetic store of tests/api
 
+from benchmarks import loadgen  # noqa: E402
+
 GOAL_RPS = 300.0
 GOAL_P99_MS = 50.0
 FIXED = 8
@@ -65,7 +69,7 @@ def start_server(store: str, port: int, folder: Path, workers: int) -> subproces
     cmd = [sys.executable, "-m", "gamut.cli.main", "serve", "--store", store, "--db", f"sqlite:///{folder / 'catalog.db'}",
            "--recipes-dir", str(folder / "recipes"), "--port", str(port), "--workers", str(workers), "--rate", "0",
            "--no-access-log"]
-    return subprocess.Popen(cmd, stderr=subprocess.DEVNULL)  # noqa: S603
+    return subprocess.Popen(cmd)  # noqa: S603
 
 
 def free_port() -> int:
@@ -177,11 +181,11 @@ def drive_at(base_url: str, seconds: float, rate: float, connections: int,
     return np.concatenate([np.asarray(x) for x in latencies]), sum(failures), wall
 
 
-def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: bool) -> None:
+def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: bool, server_cpu: float = 0.0) -> None:
     rps = len(latencies) / wall
     p50, p99 = 1e3 * np.percentile(latencies, 50), 1e3 * np.percentile(latencies, 99)
     line = (f"{name:<16} {len(latencies):>7} requests in {wall:5.1f} s: {rps:8.1f} requests/s, p50 {p50:6.2f} ms, "
-            f"p99 {p99:6.2f} ms, non-200 {failures}")
+            f"p99 {p99:6.2f} ms, non-200 {failures}, server CPU {1e3 * server_cpu / max(len(latencies), 1):5.2f} ms/request")
     if goals:
         rps_ok, p99_ok = rps >= GOAL_RPS, p99 <= GOAL_P99_MS
         line += (f"\n{'':<16} goals: >= {GOAL_RPS:g} requests/s {'met' if rps_ok else 'NOT met'}, "
@@ -189,34 +193,46 @@ def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: 
     print(line, flush=True)
 
 
+def tree_cpu(pid: int) -> float:
+    """CPU seconds (user + system) of process ``pid`` and its children so far (Linux ``/proc``; 0 elsewhere)."""
+    total = 0.0
+    try:
+        pids = [pid, *(int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split())]
+        for p in pids:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        return 0.0
+    return total
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seconds", type=float, default=30.0, help="duration of the mixed match load [s]")
     parser.add_argument("--fresh-seconds", type=float, default=15.0, help="duration of the fresh-target match load [s]")
     parser.add_argument("--health-seconds", type=float, default=5.0, help="duration of the health baseline [s]")
-    parser.add_argument("--connections", type=int, default=8, help="concurrent keep-alive connections")
+    parser.add_argument("--connections", type=int, default=8, help="concurrent keep-alive connections (closed loop)")
     parser.add_argument("--k", type=int, default=5, help="matches per request")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="gamut serve --workers values to measure")
     parser.add_argument("--rate", type=float, default=300.0, help="offered load of the open-loop phases [requests/s]")
     parser.add_argument("--rate-seconds", type=float, default=15.0, help="duration of each open-loop phase [s]")
+    parser.add_argument("--client", choices=("lean", "httpx"), default="lean",
+                        help="load generator: lean (benchmarks/loadgen.py, prepared bytes) or httpx (threads)")
     args = parser.parse_args()
 
     from tests.api.gamut_fixture import write_store
 
     fixed = fixed_targets()
 
-    def mixed(client: httpx.Client, rng: np.random.Generator) -> httpx.Response:
-        target = fixed[int(rng.integers(len(fixed)))] if rng.random() < 0.5 else random_target(rng)
-        return client.post("/v1/match", json={"target": target, "k": args.k})
+    def mixed_target(rng: np.random.Generator) -> dict:
+        return fixed[int(rng.integers(len(fixed)))] if rng.random() < 0.5 else random_target(rng)
 
-    def fresh(client: httpx.Client, rng: np.random.Generator) -> httpx.Response:
-        return client.post("/v1/match", json={"target": random_target(rng), "k": args.k})
+    def body(target: dict) -> bytes:
+        return json.dumps({"target": target, "k": args.k}).encode()
 
-    def health(client: httpx.Client, _rng: np.random.Generator) -> httpx.Response:
-        return client.get("/v1/health")
-
-    print(f"client: {args.connections} threads, one keep-alive connection each, closed loop; k = {args.k}, metric log; "
-          f"mixed: 50 % of {FIXED} fixed in-gamut targets (4 polyjet, 4 dlp), 50 % fresh; fresh: every target new", flush=True)
+    print(f"client: {args.client}; closed loop: {args.connections} keep-alive connections; open loop: {args.rate:g} "
+          f"requests/s; k = {args.k}, metric log; mixed: 50 % of {FIXED} fixed in-gamut targets (4 polyjet, 4 dlp), "
+          "50 % fresh; fresh: every target new", flush=True)
     with tempfile.TemporaryDirectory(prefix="gamut-bench-http-") as tmp:
         store = write_store(str(Path(tmp) / "store"))
         for workers in args.workers:
@@ -230,14 +246,48 @@ def main() -> None:
                 with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: each worker's first requests
                     rng = np.random.default_rng(0)
                     for _ in range(20 * workers):
-                        mixed(client, rng).raise_for_status()
+                        client.post("/v1/match", content=body(mixed_target(rng)),
+                                    headers={"content-type": "application/json"}).raise_for_status()
                 print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}", flush=True)
-                report("GET /v1/health", *drive(base_url, args.health_seconds, args.connections, health), goals=False)
-                report("match, mixed", *drive(base_url, args.seconds, args.connections, mixed), goals=True)
-                report("match, fresh", *drive(base_url, args.fresh_seconds, args.connections, fresh), goals=True)
-                for name, mix in (("mixed", mixed), ("fresh", fresh)):
-                    report(f"{name} at {args.rate:g}/s", *drive_at(base_url, args.rate_seconds, args.rate, 2 * args.connections,
-                                                                   mix), goals=True)
+                seed = [1000 * workers]  # fresh targets never repeat across phases
+
+                def targets(kind: str, n: int) -> list[dict]:
+                    seed[0] += 1
+                    rng = np.random.default_rng(seed[0])
+                    return [mixed_target(rng) if kind == "mixed" else random_target(rng) for _ in range(n)]
+
+                def phase(name: str, kind: str, seconds: float, rate: float | None, goals: bool) -> None:
+                    n = int(max(seconds * (rate or GOAL_RPS * 4), 64))  # enough that fresh targets do not come round
+                    cpu0 = tree_cpu(server.pid)
+                    if args.client == "lean":
+                        if kind == "health":
+                            reqs = [loadgen.get("127.0.0.1", port, "/v1/health")]
+                        else:
+                            reqs = [loadgen.post_json("127.0.0.1", port, "/v1/match", body(t)) for t in targets(kind, n)]
+                        per = max(1, len(reqs) // args.connections)
+                        result = (loadgen.closed_loop("127.0.0.1", port, seconds, args.connections,
+                                                      lambda i: reqs[i * per:(i + 1) * per] or reqs)
+                                  if rate is None else loadgen.open_loop("127.0.0.1", port, seconds, rate, reqs,
+                                                                         4 * args.connections))
+                    else:
+                        pool = targets(kind, n) if kind != "health" else []
+                        it = iter(range(10**9))
+
+                        def request(client: httpx.Client, _rng: np.random.Generator) -> httpx.Response:
+                            if kind == "health":
+                                return client.get("/v1/health")
+                            return client.post("/v1/match", content=body(pool[next(it) % len(pool)]),
+                                               headers={"content-type": "application/json"})
+
+                        result = (drive(base_url, seconds, args.connections, request) if rate is None
+                                  else drive_at(base_url, seconds, rate, 2 * args.connections, request))
+                    report(name, *result, goals=goals, server_cpu=tree_cpu(server.pid) - cpu0)
+
+                phase("GET /v1/health", "health", args.health_seconds, None, goals=False)
+                phase("match, mixed", "mixed", args.seconds, None, goals=True)
+                phase("match, fresh", "fresh", args.fresh_seconds, None, goals=True)
+                for kind in ("mixed", "fresh"):
+                    phase(f"{kind} at {args.rate:g}/s", kind, args.rate_seconds, args.rate, goals=True)
             finally:
                 server.terminate()
                 server.wait(30)

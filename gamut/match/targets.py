@@ -81,7 +81,7 @@ ALPHA_RANGE = (0.002, 1.0)
 SUB_RANGE = (2, 8)
 #: sub-cells per lobe width (1 sigma) at the starting order
 SAMPLES_PER_WIDTH = 1.0
-#: a bin is refined while its two last quadratures differ by more than this fraction of the incident power
+#: a bin is refined while its error estimate (:func:`target_table`, Notes) exceeds this fraction of the incident power
 POWER_TOLERANCE = 1e-6
 #: the finest quadrature order, sub-cells per bin side
 MAX_ORDER = 256
@@ -539,9 +539,10 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     sub-cells per side and one Richardson step, ``(4 T_2sub - T_sub) / 3``
     (the rule's error is ``c h^2``; the concentric map's kinks along the
     square's diagonals make it large for a lobe at the pole), clipped at 0.
-    Bins whose last two plain estimates differ by more than
-    ``POWER_TOLERANCE`` (1e-6) of the incident power are refined, doubling
-    the order, up to ``MAX_ORDER`` (256). A Beckmann lobe of ``alpha = 0.01``
+    Bins whose extrapolated value is further than ``POWER_TOLERANCE``
+    (1e-6) of the incident power from the finer plain one (``|T_2sub -
+    T_sub| / 3``) are refined, doubling the order, until successive
+    Richardson values agree to that tolerance, up to ``MAX_ORDER`` (256). A Beckmann lobe of ``alpha = 0.01``
     at normal incidence then integrates to its albedo within 1e-4, where the
     plain rule at 6 x 6 sub-cells is 1 % off.
     """
@@ -592,11 +593,13 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     out = (4.0 * fine_all - coarse_all) / 3.0
     psa = grid.projected_solid_angle
     for row, wi in enumerate(wis):
-        # the first error estimate is the plain rule's (two orders only); after that, successive Richardson values
+        # the first error estimate (two orders only) is the extrapolated value's distance from the finer plain one,
+        # |R - T_2k| = |T_2k - T_k| / 3: the extrapolation is at least as good as the finer rule it improves on;
+        # after that, successive Richardson values
         coarse, fine = coarse_all[row], fine_all[row]
         bins = np.arange(grid.size)
-        flagged = np.abs(fine - coarse) * psa > POWER_TOLERANCE
         previous = out[row]
+        flagged = np.abs(previous - fine) * psa > POWER_TOLERANCE
         k = 2 * sub
         while flagged.any() and 2 * k <= MAX_ORDER:
             bins, coarse, previous = bins[flagged], fine[flagged], previous[flagged]
