@@ -181,13 +181,17 @@ def drive_at(base_url: str, seconds: float, rate: float, connections: int,
     return np.concatenate([np.asarray(x) for x in latencies]), sum(failures), wall
 
 
-def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: bool, server_cpu: float = 0.0) -> None:
+def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: bool, server_cpu: float = 0.0,
+           offered: float | None = None) -> None:
+    """Print a phase's figures; under an offered (open-loop) load the throughput goal is met where the service kept
+    up with it (answered at 99 % of the rate or more) and the rate offered is at least the goal's."""
     rps = len(latencies) / wall
     p50, p99 = 1e3 * np.percentile(latencies, 50), 1e3 * np.percentile(latencies, 99)
     line = (f"{name:<16} {len(latencies):>7} requests in {wall:5.1f} s: {rps:8.1f} requests/s, p50 {p50:6.2f} ms, "
             f"p99 {p99:6.2f} ms, non-200 {failures}, server CPU {1e3 * server_cpu / max(len(latencies), 1):5.2f} ms/request")
     if goals:
-        rps_ok, p99_ok = rps >= GOAL_RPS, p99 <= GOAL_P99_MS
+        rps_ok = rps >= GOAL_RPS if offered is None else (rps >= 0.99 * offered and offered >= GOAL_RPS)
+        p99_ok = p99 <= GOAL_P99_MS
         line += (f"\n{'':<16} goals: >= {GOAL_RPS:g} requests/s {'met' if rps_ok else 'NOT met'}, "
                  f"p99 <= {GOAL_P99_MS:g} ms {'met' if p99_ok else 'NOT met'}")
     print(line, flush=True)
@@ -281,7 +285,7 @@ def main() -> None:
 
                         result = (drive(base_url, seconds, args.connections, request) if rate is None
                                   else drive_at(base_url, seconds, rate, 2 * args.connections, request))
-                    report(name, *result, goals=goals, server_cpu=tree_cpu(server.pid) - cpu0)
+                    report(name, *result, goals=goals, server_cpu=tree_cpu(server.pid) - cpu0, offered=rate)
 
                 phase("GET /v1/health", "health", args.health_seconds, None, goals=False)
                 phase("match, mixed", "mixed", args.seconds, None, goals=True)

@@ -494,8 +494,9 @@ class Matcher:
         while True:
             ids = self._nearest(i, y, mask, min(count, n_total))
             groups: dict[tuple[int, ...], tuple[int, ...]] = {}
-            for flat in ids:
-                pos = tuple(int(p) for p in np.unravel_index(int(flat), fam.shape))
+            coords = np.stack(np.unravel_index(ids, fam.shape), axis=1).tolist() if len(ids) else []
+            for pos_list in coords:
+                pos = tuple(pos_list)
                 key = tuple(-1 if a in cont else p for a, p in enumerate(pos))
                 groups.setdefault(key, pos)
             if len(groups) >= k or count >= n_total:

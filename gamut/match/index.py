@@ -17,7 +17,8 @@ nearest neighbours in two passes,
    (distance, id), so ties go to the smaller id.
 
 The result is therefore the brute-force top k in float64, whatever float32
-did. With a PCA projection the index searches the projected distances (a
+did. A single query on a small index (at most :data:`SMALL` feature
+values) skips the first pass: the same float64 distances and order. With a PCA projection the index searches the projected distances (a
 lower bound of the full ones, since the projection is orthogonal); the
 caller re-ranks its candidates with the exact metric
 (:func:`gamut.match.metrics.distances`), as DESIGN section 8 asks.
@@ -53,6 +54,8 @@ IntArray = NDArray[np.int64]
 U32 = 2.0**-24
 #: working memory of one batch of float32 estimates [bytes]
 BATCH_BYTES = 1 << 27
+#: feature values (N x D) up to which a single query computes every distance exactly, without the float32 prefilter
+SMALL = 1 << 16
 #: largest min(N, D) for which fit_pca uses a full SVD
 EXACT_PCA_SIZE = 2048
 
@@ -164,6 +167,12 @@ class ExactIndex:
         if not (isinstance(k, int | np.integer) and k >= 1):
             raise InvalidParameterError("k", f"must be an integer >= 1, got {k!r}")
         kk = int(min(k, len(self)))
+        if len(q2) == 1 and len(self) * self.dim <= SMALL:  # a small index: every distance exactly, no prefilter
+            diff = self._f64 - q2[0]
+            exact = np.einsum("ij,ij->i", diff, diff)
+            order = np.lexsort((self._ids, exact))[:kk]
+            found, dist = self._ids[order], np.sqrt(exact[order])
+            return (found, dist) if single else (found[None], dist[None])
         out_ids = np.empty((len(q2), kk), np.int64)
         out_d = np.empty((len(q2), kk))
         batch = max(1, BATCH_BYTES // (8 * len(self)))

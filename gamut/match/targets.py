@@ -576,7 +576,8 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     """Bin averages of ``target.specular(wi, .)`` for each of ``wis`` (m, 3), (m, n_wo) [1/sr] (:func:`target_table`).
 
     The first two orders cover every bin of several incidences at once (what depends on ``wo`` alone, e.g. a
-    microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); the refinement is per incidence.
+    microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); each refinement takes the flagged bins of
+    all incidences at once.
     """
 
     def average(wi: FloatArray, bins: NDArray[np.int64] | None, k: int) -> FloatArray:
@@ -592,24 +593,21 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     coarse_all, fine_all = whole_grid(sub), whole_grid(2 * sub)
     out = (4.0 * fine_all - coarse_all) / 3.0
     psa = grid.projected_solid_angle
-    for row, wi in enumerate(wis):
-        # the first error estimate (two orders only) is the extrapolated value's distance from the finer plain one,
-        # |R - T_2k| = |T_2k - T_k| / 3: the extrapolation is at least as good as the finer rule it improves on;
-        # after that, successive Richardson values
-        coarse, fine = coarse_all[row], fine_all[row]
-        bins = np.arange(grid.size)
-        previous = out[row]
-        flagged = np.abs(previous - fine) * psa > POWER_TOLERANCE
-        k = 2 * sub
-        while flagged.any() and 2 * k <= MAX_ORDER:
-            bins, coarse, previous = bins[flagged], fine[flagged], previous[flagged]
-            k *= 2
-            batch = max(1, REFINE_POINTS // (k * k))
-            fine = np.concatenate([average(wi, bins[i:i + batch], k) for i in range(0, len(bins), batch)])
-            extrapolated = (4.0 * fine - coarse) / 3.0
-            out[row, bins] = extrapolated
-            flagged = np.abs(extrapolated - previous) * psa[bins] > POWER_TOLERANCE
-            previous = extrapolated
+    # the first error estimate (two orders only) is the extrapolated value's distance from the finer plain one,
+    # |R - T_2k| = |T_2k - T_k| / 3: the extrapolation is at least as good as the finer rule it improves on;
+    # after that, successive Richardson values. The flagged bins of every incidence are refined together.
+    rows, bins = np.nonzero(np.abs(out - fine_all) * psa > POWER_TOLERANCE)
+    coarse, previous = fine_all[rows, bins], out[rows, bins]
+    k = 2 * sub
+    while len(bins) and 2 * k <= MAX_ORDER:
+        k *= 2
+        batch = max(1, REFINE_POINTS // (k * k))
+        fine = np.concatenate([average(wis[rows[i:i + batch], None, :], bins[i:i + batch], k)
+                               for i in range(0, len(bins), batch)])
+        extrapolated = (4.0 * fine - coarse) / 3.0
+        out[rows, bins] = extrapolated
+        flagged = np.abs(extrapolated - previous) * psa[bins] > POWER_TOLERANCE
+        rows, bins, coarse, previous = rows[flagged], bins[flagged], fine[flagged], extrapolated[flagged]
     return np.asarray(np.maximum(out, 0.0))
 
 

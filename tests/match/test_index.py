@@ -51,7 +51,36 @@ def test_k_larger_than_n_returns_everything():
     np.testing.assert_allclose(d, [1.0, 1.0, 1.0])
 
 
-def test_float32_cancellation_is_reranked_exactly():
+@pytest.fixture(params=["prefilter", "small"])
+def search_path(request, monkeypatch):
+    """Both ways a single query is searched: the float32 prefilter (SMALL = 0) and the small index's direct pass."""
+    if request.param == "prefilter":
+        monkeypatch.setattr(index_module, "SMALL", 0)
+    return request.param
+
+
+@given(st.integers(1, 60), st.integers(1, 8), st.integers(1, 70), st.integers(0, 2**32 - 1))
+@settings(max_examples=40, deadline=None)
+def test_a_single_query_equals_brute_force_on_both_paths(n, dim, k, seed):
+    rng = np.random.default_rng(seed)
+    features = rng.normal(size=(n, dim))
+    ids = rng.permutation(10 * n)[:n]
+    q = rng.normal(size=dim)
+    index = ExactIndex(features, ids)
+    small = index.search(q, k)
+    saved = index_module.SMALL
+    index_module.SMALL = 0
+    try:
+        prefiltered = index.search(q, k)
+    finally:
+        index_module.SMALL = saved
+    want_ids, want_d = brute_force(features, ids, q, k)
+    for got_ids, got_d in (small, prefiltered):
+        np.testing.assert_array_equal(got_ids, want_ids)
+        np.testing.assert_allclose(got_d, want_d, rtol=1e-12, atol=1e-12)
+
+
+def test_float32_cancellation_is_reranked_exactly(search_path):
     """Points 1e4 from the origin and 1e-3 apart: the float32 estimate |q|^2 - 2 q.f + |f|^2 cannot order them."""
     rng = np.random.default_rng(5)
     centre = np.full(16, 2500.0)
