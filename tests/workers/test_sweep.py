@@ -393,7 +393,9 @@ def test_ctrl_c_records_the_sweep_as_interrupted_and_resume_finishes_it(
         tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     spec = write_spec(tmp_path / "spec.yaml")
     store, db = str(tmp_path / "g.zarr"), f"sqlite:///{tmp_path / 'cat.db'}"
-    proc = start_cli("sweep", "run", str(spec), "--store", store, "--db", db, "--workers", "2")
+    # one worker: the units run one after another, so 7 of the 8 are still to come when the first is recorded (with
+    # two, the rest finished before the interrupt reached the driver, and the test had nothing to test)
+    proc = start_cli("sweep", "run", str(spec), "--store", store, "--db", db, "--workers", "1")
     try:
         _wait_for(lambda: _done(db) >= 1, 120, "a first unit")
         proc.send_signal(signal.SIGINT)  # the driver only, as a terminal's Ctrl-C would reach it first
