@@ -67,7 +67,7 @@ from gamut.io.png import write_png
 from gamut.io.stl import write_stl
 from gamut.recipes.dlp import DLPRecipe
 from gamut.recipes.polyjet import PolyJetRecipe
-from gamut.recipes.tile import _plate
+from gamut.recipes.tile import plate
 
 log = logging.getLogger(__name__)
 
@@ -177,7 +177,7 @@ class SVJob:
     def _write_polyjet(self, paths: dict[str, Path]) -> None:
         if self.centres_mm is None or self.dome_labels is None:
             raise InvalidParameterError("printer", "this job has no dome placement")
-        verts, tris = _plate(self.size_mm[0], self.size_mm[1], self.plate_mm)
+        verts, tris = plate(self.size_mm[0], self.size_mm[1], self.plate_mm)
         all_v, all_t, count = [verts], [tris], len(verts)
         for (x, y), label in zip(self.centres_mm, self.dome_labels, strict=True):
             recipe = cast(PolyJetRecipe, self.recipes[int(label)])

@@ -148,8 +148,8 @@ def tile_layout(dome: Dome, alpha: float, *, tile_mm: float = 20.0, plate_mm: fl
     return TileLayout((nx, ny), (lx, ly), float(plate_mm), centres[order], out[order])
 
 
-def _plate(width: float, depth: float, thickness: float) -> tuple[FloatArray, np.ndarray]:
-    """Return the closed box [0, w] x [0, d] x [0, t], outward-wound (8 vertices, 12 triangles)."""
+def plate(width: float, depth: float, thickness: float) -> tuple[FloatArray, np.ndarray]:
+    """Return the closed box [0, w] x [0, d] x [0, t] [mm], outward-wound: 8 vertices (8, 3) and 12 triangles (12, 3)."""
     v = np.array([[x, y, z] for z in (0.0, thickness) for y in (0.0, depth) for x in (0.0, width)], dtype=np.float64)
     # vertex index = x + 2 y + 4 z (each 0 or 1)
     t = np.array([
@@ -246,7 +246,7 @@ def tile_mesh(dome: Dome, layout: TileLayout) -> TileMesh:
     planes = facet_planes(dome) if np.any(layout.clipped) else None
     verts, tris, shells = [], [], []
     count = 0
-    for k, (v, t) in enumerate([_plate(w, h, z)] + [
+    for k, (v, t) in enumerate([plate(w, h, z)] + [
         clipped_dome(dome, (-cx, w - cx, -cy, h - cy), planes=planes) if cut else whole
         for (cx, cy), cut in zip(layout.centres_mm, layout.clipped, strict=True)
     ]):
@@ -258,4 +258,4 @@ def tile_mesh(dome: Dome, layout: TileLayout) -> TileMesh:
     return TileMesh(np.concatenate(verts), np.concatenate(tris), np.concatenate(shells))
 
 
-__all__ = ["TileLayout", "TileMesh", "check_tile", "clipped_dome", "tile_layout", "tile_mesh"]
+__all__ = ["TileLayout", "TileMesh", "check_tile", "clipped_dome", "plate", "tile_layout", "tile_mesh"]
