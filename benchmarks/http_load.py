@@ -1,7 +1,7 @@
 """HTTP match throughput and latency: POST /v1/match over loopback, against GET /v1/health as the baseline.
 
     python benchmarks/http_load.py [--seconds 30] [--fresh-seconds 15] [--health-seconds 5] [--connections 8]
-                                   [--k 5] [--workers 1 2] [--rate 300] [--rate-seconds 15]
+                                   [--k 5] [--workers 1 2] [--rate 300] [--rate-seconds 15] [--client lean|httpx]
 
 The service is the real ``gamut serve`` (a subprocess: ``gamut serve --store S
 --db sqlite:///... --recipes-dir D --workers W --rate 0 --no-access-log``: no
@@ -10,9 +10,15 @@ over the synthetic gamut store of :mod:`tests.api.gamut_fixture`
 (polyjet_isotropic 3 x 5 and dlp_noise 2 x 2 x 2 tables on a 16 x 16 grid at 3
 incidences) written in a temporary folder. It is run once per ``--workers``
 value, in the same run, so the figures compare on the same machine and load.
-This process is the load generator: a pool of ``--connections`` threads, each
-with its own keep-alive httpx connection, sending requests back to back
-(closed loop) for the given time, after a warm-up (20 requests per worker).
+
+This process is the load generator, on the same cores as the service. By
+default it is :mod:`benchmarks.loadgen` (``--client lean``): asyncio
+streams over keep-alive connections writing request bytes made before the
+phase starts, a few tens of microseconds of CPU a request, as a compiled
+tool such as wrk would cost. ``--client httpx`` drives the same phases from
+threads with one httpx client each (what a Python caller pays: about 1.5 ms
+of CPU a match request, which on two cores is taken from the service).
+Each phase is preceded by a warm-up (20 requests per worker).
 
 Two mixes of match targets, all inside the gamut (``k`` = 5, metric log):
 
@@ -23,19 +29,23 @@ Two mixes of match targets, all inside the gamut (``k`` = 5, metric log):
 * ``fresh``: every target new: a polyjet entry at a random ``m`` in [10, 100]
   and ``alpha`` in [0.1, 0.9], or a dlp entry at random ``A`` in [1, 3],
   ``B`` in [10, 50] and ``ground``: every request evaluates its target and
-  solves its densities (the cost of the matcher itself).
+  solves its densities (the cost of the matcher itself). Fresh targets never
+  repeat within a run.
 
-Two ways of loading it: closed loop (each connection sends its next request as
-soon as the last is answered: the service's capacity, with the latency of a
-saturated queue), and open loop at ``--rate`` (300) requests per second,
-evenly spaced, from up to 2 x ``--connections`` threads, each request's
-latency counted from when it was due (so time spent waiting for a free thread
-is charged to the service): the latency at the goal's throughput.
+Two ways of loading it: closed loop (``--connections`` connections, each
+sending its next request as soon as the last is answered: the service's
+capacity, with the latency of a saturated queue), and open loop at
+``--rate`` (300) requests per second, evenly spaced, on up to 4 x
+``--connections`` connections, each request's latency counted from when it
+was due (so waiting for a free connection is charged to the service): the
+latency at the goal's throughput.
 
-Prints, per worker count, the requests per second, p50 and p99 latency and the
-non-200 answers of the health baseline and of both mixes under both loads, with
-the issue's goals (>= 300 requests/s with p99 <= 50 ms) marked "met" / "NOT
-met" for each.
+Prints, per worker count and phase, the requests per second, p50 and p99
+latency, the non-200 answers and the service's CPU time per request (all its
+processes, from ``/proc``), with the issue's goals (>= 300 requests/s with p99
+<= 50 ms) marked "met" / "NOT met". Under the open loop the throughput goal
+is met when the service kept up with the offered rate (99 % of it answered
+in the phase).
 """
 
 from __future__ import annotations
@@ -57,7 +67,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: the synthetic store of tests/api
 
-from benchmarks import loadgen  # noqa: E402
+from benchmarks import loadgen
 
 GOAL_RPS = 300.0
 GOAL_P99_MS = 50.0
@@ -210,6 +220,79 @@ def tree_cpu(pid: int) -> float:
     return total
 
 
+def targets_of(kind: str, n: int, seed: int) -> list[dict]:
+    """``n`` targets of a mix (``mixed`` or ``fresh``, module docstring), drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    fixed = fixed_targets()
+    if kind == "fresh":
+        return [random_target(rng) for _ in range(n)]
+    return [fixed[int(rng.integers(len(fixed)))] if rng.random() < 0.5 else random_target(rng) for _ in range(n)]
+
+
+def match_body(target: dict, k: int) -> bytes:
+    """The JSON body of a ``POST /v1/match`` for ``target``."""
+    return json.dumps({"target": target, "k": k}).encode()
+
+
+def run_phase(args: argparse.Namespace, port: int, server: subprocess.Popen[bytes], name: str, kind: str, seconds: float,
+              rate: float | None, seed: int) -> None:
+    """Drive one phase (closed loop where ``rate`` is None, else open loop at ``rate``) and print its figures."""
+    n = int(max(seconds * (rate or GOAL_RPS * 4), 64))  # enough that fresh targets do not come round
+    pool = targets_of(kind, n, seed) if kind != "health" else []
+    cpu0 = tree_cpu(server.pid)
+    if args.client == "lean":
+        if kind == "health":
+            reqs = [loadgen.get("127.0.0.1", port, "/v1/health")]
+        else:
+            reqs = [loadgen.post_json("127.0.0.1", port, "/v1/match", match_body(t, args.k)) for t in pool]
+        per = max(1, len(reqs) // args.connections)
+        if rate is None:
+            result = loadgen.closed_loop("127.0.0.1", port, seconds, args.connections,
+                                         lambda i: reqs[i * per:(i + 1) * per] or reqs)
+        else:
+            result = loadgen.open_loop("127.0.0.1", port, seconds, rate, reqs, 4 * args.connections)
+    else:
+        counter = iter(range(10**12))
+        lock = threading.Lock()
+
+        def request(client: httpx.Client, _rng: np.random.Generator) -> httpx.Response:
+            if kind == "health":
+                return client.get("/v1/health")
+            with lock:
+                i = next(counter)
+            return client.post("/v1/match", content=match_body(pool[i % len(pool)], args.k),
+                               headers={"content-type": "application/json"})
+
+        base_url = f"http://127.0.0.1:{port}"
+        result = (drive(base_url, seconds, args.connections, request) if rate is None
+                  else drive_at(base_url, seconds, rate, 2 * args.connections, request))
+    report(name, *result, goals=kind != "health", server_cpu=tree_cpu(server.pid) - cpu0, offered=rate)
+
+
+def measure(args: argparse.Namespace, store: str, folder: Path, workers: int) -> None:
+    """Start ``gamut serve --workers workers`` over ``store``, warm it up and run every phase against it."""
+    port = free_port()
+    base_url = f"http://127.0.0.1:{port}"
+    folder.mkdir()
+    server = start_server(store, port, folder, workers)
+    try:
+        wait_ready(base_url, server)
+        with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: each worker's first requests
+            for target in targets_of("mixed", 20 * workers, 0):
+                client.post("/v1/match", content=match_body(target, args.k),
+                            headers={"content-type": "application/json"}).raise_for_status()
+        print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}", flush=True)
+        seed = 1000 * workers  # fresh targets never repeat across phases
+        run_phase(args, port, server, "GET /v1/health", "health", args.health_seconds, None, seed)
+        run_phase(args, port, server, "match, mixed", "mixed", args.seconds, None, seed + 1)
+        run_phase(args, port, server, "match, fresh", "fresh", args.fresh_seconds, None, seed + 2)
+        run_phase(args, port, server, f"mixed at {args.rate:g}/s", "mixed", args.rate_seconds, args.rate, seed + 3)
+        run_phase(args, port, server, f"fresh at {args.rate:g}/s", "fresh", args.rate_seconds, args.rate, seed + 4)
+    finally:
+        server.terminate()
+        server.wait(30)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seconds", type=float, default=30.0, help="duration of the mixed match load [s]")
@@ -226,75 +309,13 @@ def main() -> None:
 
     from tests.api.gamut_fixture import write_store
 
-    fixed = fixed_targets()
-
-    def mixed_target(rng: np.random.Generator) -> dict:
-        return fixed[int(rng.integers(len(fixed)))] if rng.random() < 0.5 else random_target(rng)
-
-    def body(target: dict) -> bytes:
-        return json.dumps({"target": target, "k": args.k}).encode()
-
     print(f"client: {args.client}; closed loop: {args.connections} keep-alive connections; open loop: {args.rate:g} "
           f"requests/s; k = {args.k}, metric log; mixed: 50 % of {FIXED} fixed in-gamut targets (4 polyjet, 4 dlp), "
           "50 % fresh; fresh: every target new", flush=True)
     with tempfile.TemporaryDirectory(prefix="gamut-bench-http-") as tmp:
         store = write_store(str(Path(tmp) / "store"))
         for workers in args.workers:
-            port = free_port()
-            base_url = f"http://127.0.0.1:{port}"
-            folder = Path(tmp) / f"serve-{workers}"
-            folder.mkdir()
-            server = start_server(store, port, folder, workers)
-            try:
-                wait_ready(base_url, server)
-                with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: each worker's first requests
-                    rng = np.random.default_rng(0)
-                    for _ in range(20 * workers):
-                        client.post("/v1/match", content=body(mixed_target(rng)),
-                                    headers={"content-type": "application/json"}).raise_for_status()
-                print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}", flush=True)
-                seed = [1000 * workers]  # fresh targets never repeat across phases
-
-                def targets(kind: str, n: int) -> list[dict]:
-                    seed[0] += 1
-                    rng = np.random.default_rng(seed[0])
-                    return [mixed_target(rng) if kind == "mixed" else random_target(rng) for _ in range(n)]
-
-                def phase(name: str, kind: str, seconds: float, rate: float | None, goals: bool) -> None:
-                    n = int(max(seconds * (rate or GOAL_RPS * 4), 64))  # enough that fresh targets do not come round
-                    cpu0 = tree_cpu(server.pid)
-                    if args.client == "lean":
-                        if kind == "health":
-                            reqs = [loadgen.get("127.0.0.1", port, "/v1/health")]
-                        else:
-                            reqs = [loadgen.post_json("127.0.0.1", port, "/v1/match", body(t)) for t in targets(kind, n)]
-                        per = max(1, len(reqs) // args.connections)
-                        result = (loadgen.closed_loop("127.0.0.1", port, seconds, args.connections,
-                                                      lambda i: reqs[i * per:(i + 1) * per] or reqs)
-                                  if rate is None else loadgen.open_loop("127.0.0.1", port, seconds, rate, reqs,
-                                                                         4 * args.connections))
-                    else:
-                        pool = targets(kind, n) if kind != "health" else []
-                        it = iter(range(10**9))
-
-                        def request(client: httpx.Client, _rng: np.random.Generator) -> httpx.Response:
-                            if kind == "health":
-                                return client.get("/v1/health")
-                            return client.post("/v1/match", content=body(pool[next(it) % len(pool)]),
-                                               headers={"content-type": "application/json"})
-
-                        result = (drive(base_url, seconds, args.connections, request) if rate is None
-                                  else drive_at(base_url, seconds, rate, 2 * args.connections, request))
-                    report(name, *result, goals=goals, server_cpu=tree_cpu(server.pid) - cpu0, offered=rate)
-
-                phase("GET /v1/health", "health", args.health_seconds, None, goals=False)
-                phase("match, mixed", "mixed", args.seconds, None, goals=True)
-                phase("match, fresh", "fresh", args.fresh_seconds, None, goals=True)
-                for kind in ("mixed", "fresh"):
-                    phase(f"{kind} at {args.rate:g}/s", kind, args.rate_seconds, args.rate, goals=True)
-            finally:
-                server.terminate()
-                server.wait(30)
+            measure(args, store, Path(tmp) / f"serve-{workers}", workers)
 
 
 if __name__ == "__main__":
