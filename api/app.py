@@ -282,7 +282,7 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
     """
     settings = settings or get_settings()
     lazy = _LazyCatalog(settings)
-    recipes = RecipeStore(recipes_dir if recipes_dir is not None else settings.recipes_dir)
+    recipes = RecipeStore(recipes_dir if recipes_dir is not None else settings.recipes_dir, catalog=lazy.get)
     service = MatchService(settings.store if store is _DEFAULT_STORE else store if isinstance(store, str) else None,
                            uploads_dir=lambda: recipes.folder / "targets")
     jobs = JobStore(recipes)
@@ -292,8 +292,8 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         if preload:
             await run_in_threadpool(service.preload)
         yield
+        recipes.close()  # first: it writes its queue of issued recipes to the catalog
         lazy.close()
-        recipes.close()
 
     app = FastAPI(title="gamut", version=__version__, summary="The realisable BRDF gamut of 3D printers", lifespan=lifespan,
                   docs_url="/docs")

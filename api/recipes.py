@@ -12,10 +12,29 @@ prints what was simulated:
   very dome the sweep simulated.
 * DLP: ``lens`` and ``size_mm`` (its ``dlp`` section).
 
-Storage: the catalog has no recipes table yet, so issued recipes live in
-memory and on disk under ``folder``: ``<folder>/<id>/request.json`` at
-issue time (a restarted service still resolves the id), and the files in
-``<folder>/<id>/files/`` once asked for.
+Storage (DESIGN section 7: the catalog holds the recipes issued):
+
+* With a catalog (``catalog=``, what :func:`api.app.create_app` passes),
+  :meth:`RecipeStore.issue` only remembers the request in memory and queues
+  it; a background thread writes the queue to the catalog's ``recipes`` table
+  (:meth:`api.catalog.Catalog.add_recipes`) every :data:`FLUSH_INTERVAL_S`
+  or as soon as :data:`FLUSH_ROWS` rows wait, one transaction per batch of at
+  most :data:`FLUSH_ROWS`. Nothing is written to disk at issue time. A failed
+  write keeps its rows queued (a warning is logged) and is retried, backing
+  off to :data:`MAX_RETRY_S`; :meth:`RecipeStore.close` writes what is still
+  queued (into ``request.json`` files, see below, when the catalog refuses).
+* An id is resolved from memory, then the catalog, then the
+  ``<folder>/<id>/request.json`` of earlier versions (and of stores without a
+  catalog); then, since another worker process may have issued it less than
+  a flush ago, the catalog is asked again for up to :data:`RESOLVE_WAIT_S`
+  before the answer is 404. An unreachable catalog is a 503
+  (:class:`api.catalog.CatalogError`) unless the file holds the id.
+* Without a catalog (``RecipeStore(folder)``) the request is written to
+  ``<folder>/<id>/request.json`` at issue time, so a restarted store still
+  resolves the id.
+
+Either way the recipe's files are built at the first request for them and
+written to ``<folder>/<id>/files/``.
 """
 
 from __future__ import annotations
@@ -23,13 +42,18 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import re
 import shutil
 import tempfile
 import threading
-from collections.abc import Mapping
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from api.catalog import Catalog, CatalogError, IssuedRecipe
+from api.catalog.models import utc_now
 from api.errors import ApiError
 from gamut.recipes import DLP_FAMILIES, POLYJET_FAMILIES, Recipe, make_recipe
 from workers.layout import dome_seed
@@ -41,6 +65,21 @@ MEDIA_TYPES = {".stl": "model/stl", ".3mf": "model/3mf", ".png": "image/png", ".
                ".json": "application/json"}
 #: built recipes kept in memory (a dome is a few hundred kB)
 MAX_BUILT = 64
+#: issued requests kept in memory (about 1 kB each), the oldest forgotten first; with a catalog a forgotten id is
+#: read back from it, without one from its request.json
+MAX_REMEMBERED = 65536
+#: how often the queue of issued recipes is written to the catalog [s]
+FLUSH_INTERVAL_S = 0.05
+#: the most rows written in one transaction; a queue this long is written at once
+FLUSH_ROWS = 256
+#: the longest wait between retries of a failed write [s] (doubling from FLUSH_INTERVAL_S)
+MAX_RETRY_S = 2.0
+#: how long an id not in the catalog is looked for again (another worker's write may be in flight) [s]
+RESOLVE_WAIT_S = 1.0
+#: the pause between those looks [s]
+RESOLVE_POLL_S = 0.1
+#: what a recipe id looks like (the only ids looked for on disk: no path separators)
+RECIPE_ID = re.compile(r"r_[0-9A-Za-z]+")
 
 
 def recipe_options(printer: str, family: str, params: Mapping[str, Any], spec: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -89,23 +128,58 @@ def _build(request: Mapping[str, Any]) -> Recipe:
     return make_recipe(request["printer"], request["family"], request["params"], **options)
 
 
+def _canonical(request: Mapping[str, Any]) -> str:
+    """Return a request as the JSON text its id hashes (keys sorted, no spaces)."""
+    return json.dumps(request, sort_keys=True, separators=(",", ":"))
+
+
 class RecipeStore:
-    """Issued recipes: requests in memory and on disk, recipes built and files written when first asked for.
+    """Issued recipes: requests in memory and in the catalog (or on disk), recipes built and files written when asked for.
 
     Parameters
     ----------
     folder : path, optional
-        Where the recipes live (created at the first issue); default a temporary folder, made at the first issue and
-        removed by :meth:`close`.
+        Where the recipes' files (and, without a catalog, their requests) live; default a temporary folder, made at
+        the first use and removed by :meth:`close`.
+    catalog : callable returning Catalog, optional
+        The catalog that records issued recipes, called at the first write or look-up (and again after it raised, so
+        a lazily opened catalog is retried). ``None``: requests are written to ``<folder>/<id>/request.json`` at
+        issue time, as before the catalog had a recipes table.
+    flush_interval_s : float
+        Seconds between writes of the queue to the catalog (> 0); see :data:`FLUSH_INTERVAL_S`.
+    flush_rows : int
+        Most rows per transaction (>= 1); see :data:`FLUSH_ROWS`.
+    resolve_wait_s : float
+        How long an id missing from the catalog is looked for again before a 404 [s] (>= 0); see
+        :data:`RESOLVE_WAIT_S`.
+
+    Notes
+    -----
+    Thread-safe: the app issues and resolves from its request threads. The writer thread is a daemon started at the
+    first issue; call :meth:`close` at shutdown, or the queue of the last :data:`FLUSH_INTERVAL_S` is lost.
     """
 
-    def __init__(self, folder: str | Path | None = None) -> None:
+    def __init__(self, folder: str | Path | None = None, *, catalog: Callable[[], Catalog] | None = None,
+                 flush_interval_s: float = FLUSH_INTERVAL_S, flush_rows: int = FLUSH_ROWS,
+                 resolve_wait_s: float = RESOLVE_WAIT_S) -> None:
+        if not flush_interval_s > 0 or flush_rows < 1 or not resolve_wait_s >= 0:
+            raise ValueError(f"RecipeStore needs flush_interval_s > 0, flush_rows >= 1 and resolve_wait_s >= 0 "
+                             f"(got {flush_interval_s}, {flush_rows}, {resolve_wait_s})")
         self._given = Path(folder) if folder is not None else None
         self._temporary: Path | None = None
+        self._catalog = catalog
+        self._interval = flush_interval_s
+        self._rows = flush_rows
+        self._resolve_wait = resolve_wait_s
         self._lock = threading.Lock()
-        self._requests: dict[str, dict[str, Any]] = {}
+        self._requests: OrderedDict[str, dict[str, Any]] = OrderedDict()
         self._built: dict[str, Recipe] = {}
         self._files: dict[str, dict[str, Path]] = {}
+        self._pending: list[IssuedRecipe] = []
+        self._flush_lock = threading.Lock()  # one write of the queue at a time (the thread's, or flush()'s)
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._writer: threading.Thread | None = None
 
     @property
     def folder(self) -> Path:
@@ -116,8 +190,35 @@ class RecipeStore:
             self._temporary = Path(tempfile.mkdtemp(prefix="gamut-recipes-"))
         return self._temporary
 
+    @property
+    def pending(self) -> int:
+        """Return how many issued recipes wait to be written to the catalog."""
+        with self._lock:
+            return len(self._pending)
+
     def close(self) -> None:
-        """Remove the temporary folder, if one was made; a given folder is kept."""
+        """Stop the writer thread after writing the queue, then remove the temporary folder, if one was made.
+
+        A queue the catalog refuses even now is written as ``request.json`` files into a given folder (so the ids
+        still resolve after a restart), and is lost, with a warning, in a temporary one. A given folder is kept.
+        """
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            self._stop.set()
+            self._wake.set()
+            writer.join()
+            self._stop.clear()
+        if self._catalog is not None and not self.flush():
+            with self._lock:
+                left, self._pending = self._pending, []
+            if self._given is not None:
+                for row in left:
+                    self._write_request(row.recipe_id, _canonical(row.request))
+                logger.warning("recipes: the catalog refused %d issued recipes at shutdown; they are kept as request.json "
+                               "files in %s", len(left), self._given)
+            else:
+                logger.warning("recipes: the catalog refused %d issued recipes at shutdown; they are lost (no recipes "
+                               "folder was given)", len(left))
         with self._lock:
             if self._temporary is not None:
                 shutil.rmtree(self._temporary, ignore_errors=True)
@@ -127,35 +228,132 @@ class RecipeStore:
                 self._files.clear()
 
     def issue(self, printer: str, family: str, params: Mapping[str, Any], options: Mapping[str, Any]) -> str:
-        """Store what builds a recipe; return its id (the same for the same request). Nothing is built yet."""
+        """Remember what builds a recipe and queue it for the catalog; return its id (the same for the same request).
+
+        Nothing is built, and with a catalog nothing is written, before this returns.
+        """
         request = {"printer": printer, "family": family, "params": dict(params), "options": dict(options)}
-        text = json.dumps(request, sort_keys=True, separators=(",", ":"))
+        text = _canonical(request)
         recipe_id = "r_" + hashlib.blake2b(text.encode(), digest_size=12).hexdigest()
         with self._lock:
-            if recipe_id not in self._requests:
-                self._requests[recipe_id] = request
-                folder = self.folder / recipe_id
-                folder.mkdir(parents=True, exist_ok=True)
-                (folder / "request.json").write_text(text + "\n")
+            if recipe_id in self._requests:
+                return recipe_id
+            self._remember(recipe_id, request)
+            if self._catalog is None:
+                self._write_request(recipe_id, text)
+                return recipe_id
+            self._pending.append(IssuedRecipe(recipe_id=recipe_id, request=request, created_at=utc_now()))
+            if self._writer is None:
+                self._writer = threading.Thread(target=self._write_queue, name="gamut-recipes-writer", daemon=True)
+                self._writer.start()
+            if len(self._pending) >= self._rows:
+                self._wake.set()
         return recipe_id
 
+    def _remember(self, recipe_id: str, request: dict[str, Any]) -> None:
+        """Keep ``request`` in memory (under the lock), forgetting the oldest beyond :data:`MAX_REMEMBERED`.
+
+        A forgotten id that is still queued resolves once the queue is written (``_look_up`` waits for it).
+        """
+        self._requests[recipe_id] = request
+        while len(self._requests) > MAX_REMEMBERED:
+            self._requests.popitem(last=False)
+
+    def flush(self) -> bool:
+        """Write the queued recipes to the catalog now, in transactions of at most ``flush_rows``.
+
+        Returns
+        -------
+        bool
+            True when the queue is empty (True without a catalog); False when a write failed: its rows stay queued and
+            a warning naming the reason is logged.
+        """
+        if self._catalog is None:
+            return True
+        with self._flush_lock:
+            while True:
+                with self._lock:
+                    batch = self._pending[: self._rows]
+                if not batch:
+                    return True
+                try:
+                    self._catalog().add_recipes(batch)
+                except Exception as exc:  # whatever failed, the rows stay queued for the next try
+                    logger.warning("recipes: cannot write %d issued recipes to the catalog (kept, retried): %s",
+                                   len(batch), exc)
+                    return False
+                with self._lock:  # issue() only appends, so the batch is still the queue's head
+                    del self._pending[: len(batch)]
+
+    def _write_queue(self) -> None:
+        """Run the writer thread: flush every ``flush_interval_s`` (or when woken), backing off after a failure."""
+        delay = self._interval
+        while not self._stop.is_set():
+            self._wake.wait(delay)
+            self._wake.clear()
+            if self._stop.is_set():
+                return  # close() flushes what is left
+            delay = self._interval if self.flush() else min(2 * delay, MAX_RETRY_S)
+
+    def _write_request(self, recipe_id: str, text: str) -> None:
+        folder = self.folder / recipe_id
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "request.json").write_text(text + "\n")
+
     def _request(self, recipe_id: str) -> dict[str, Any]:
-        request = self._requests.get(recipe_id)
+        """Return the request of an issued recipe: memory, catalog, request.json, the catalog again (module docstring)."""
+        with self._lock:
+            request = self._requests.get(recipe_id)
+        if request is not None:
+            return request
+        if RECIPE_ID.fullmatch(recipe_id):
+            request = self._look_up(recipe_id)
         if request is None:
-            path = self.folder / recipe_id / "request.json"
-            if not (recipe_id.startswith("r_") and recipe_id[2:].isalnum() and path.is_file()):
-                raise ApiError(404, f"no recipe {recipe_id!r}: recipe ids come with the matches of POST /v1/match")
-            request = json.loads(path.read_text())
-            self._requests[recipe_id] = request
+            raise ApiError(404, f"no recipe {recipe_id!r}: recipe ids come with the matches of POST /v1/match")
+        with self._lock:
+            self._remember(recipe_id, request)
+        return request
+
+    def _look_up(self, recipe_id: str) -> dict[str, Any] | None:
+        if self._catalog is None:
+            return self._legacy(recipe_id)
+        try:
+            catalog = self._catalog()
+            request = catalog.recipe_request(recipe_id)
+        except CatalogError:
+            request = self._legacy(recipe_id)
+            if request is None:
+                raise  # a 503: the catalog may hold it
+            return request
+        if request is None:
+            request = self._legacy(recipe_id)
+        deadline = time.monotonic() + self._resolve_wait
+        while request is None and time.monotonic() < deadline:
+            time.sleep(min(RESOLVE_POLL_S, max(deadline - time.monotonic(), 0.0)))
+            request = catalog.recipe_request(recipe_id)
+        return request
+
+    def _legacy(self, recipe_id: str) -> dict[str, Any] | None:
+        """Return the request in ``<folder>/<id>/request.json`` (earlier versions, stores without a catalog), if any."""
+        if self._given is None and self._temporary is None:
+            return None  # no folder yet, so no file (and none is made to look)
+        path = self.folder / recipe_id / "request.json"
+        if not path.is_file():
+            return None
+        request: dict[str, Any] = json.loads(path.read_text())
         return request
 
     def recipe(self, recipe_id: str) -> Recipe:
-        """Return the recipe ``recipe_id``, built at the first call; 404 naming it when unknown."""
+        """Return the recipe ``recipe_id``, built at the first call; 404 naming it when unknown.
+
+        An id another worker issued moments ago may take up to ``resolve_wait_s`` to resolve; an unknown one takes
+        that long to be a 404.
+        """
         with self._lock:
             built = self._built.get(recipe_id)
-            if built is not None:
-                return built
-            request = self._request(recipe_id)
+        if built is not None:
+            return built
+        request = self._request(recipe_id)
         recipe = _build(request)  # outside the lock: a dome takes a moment
         with self._lock:
             self._built.setdefault(recipe_id, recipe)

@@ -1,4 +1,4 @@
-"""The gamut catalog (DESIGN section 7): printers, profiles, sweeps and shards in SQL.
+"""The gamut catalog (DESIGN section 7): printers, profiles, sweeps, shards and issued recipes in SQL.
 
 SQLite by default, PostgreSQL by URL; the schema is kept by Alembic migrations
 shipped in this package (:mod:`api.catalog.migrate`). The rest of gamut uses
@@ -8,6 +8,7 @@ only :class:`Catalog` and its records.
 from api.catalog.repository import (
     Catalog,
     CatalogError,
+    IssuedRecipe,
     NotFoundError,
     ProfileInfo,
     ShardPlan,
@@ -15,4 +16,4 @@ from api.catalog.repository import (
     SweepRecord,
 )
 
-__all__ = ["Catalog", "CatalogError", "NotFoundError", "ProfileInfo", "ShardPlan", "ShardRecord", "SweepRecord"]
+__all__ = ["Catalog", "CatalogError", "IssuedRecipe", "NotFoundError", "ProfileInfo", "ShardPlan", "ShardRecord", "SweepRecord"]

@@ -9,13 +9,18 @@ say)::
     python -m api.catalog postgresql+psycopg://user:pw@host:5432/gamut
     python -m api.catalog sqlite:///gamut.db --revision head
 
-Upgrading is idempotent: at ``head`` it does nothing.
+Upgrading is idempotent: at ``head`` it does nothing. Alembic keeps the
+running migration in module globals (``alembic.context``), so migrations of
+one process run one at a time (:data:`MIGRATION_LOCK`): two catalogs opened
+at once by two threads (an app's recipe writer and a request of another app
+in the same process) would otherwise corrupt each other's run.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import threading
 from pathlib import Path
 
 from alembic import command
@@ -32,6 +37,8 @@ from api.catalog.models import Base
 
 #: Where the Alembic environment and its revisions live.
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+#: Held by :func:`upgrade` and :func:`downgrade`: one migration at a time in a process.
+MIGRATION_LOCK = threading.RLock()
 
 
 def alembic_config(connection: Connection | None = None, *, engine: Engine | None = None) -> Config:
@@ -70,7 +77,7 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
     revision : str
         The target revision; ``head`` (the default) is the newest.
     """
-    with engine.begin() as connection:
+    with MIGRATION_LOCK, engine.begin() as connection:
         command.upgrade(alembic_config(connection), revision)
 
 
@@ -84,7 +91,7 @@ def downgrade(engine: Engine, revision: str) -> None:
     revision : str
         The target revision.
     """
-    with engine.begin() as connection:
+    with MIGRATION_LOCK, engine.begin() as connection:
         command.downgrade(alembic_config(connection), revision)
 
 

@@ -8,6 +8,7 @@ table                     rows
 ``sweeps``                a sweep: spec, status, seed, Zarr store, the driver running it
 ``sweep_profiles``        which profiles a sweep simulates
 ``shards``                one unit of work of a sweep: status, attempts, error, timings
+``recipes``               a recipe issued by a match: its id and the request that builds it
 ========================  ==========================================================
 
 The status columns carry CHECK constraints, so the database itself refuses a
@@ -199,3 +200,21 @@ class Shard(Base):
     seconds: Mapped[float | None] = mapped_column(Float)
 
     sweep: Mapped[Sweep] = relationship(back_populates="shards")
+
+
+class Recipe(Base):
+    """A recipe issued by a match (:mod:`api.recipes`): its id and the request that builds it.
+
+    ``request`` is ``{"printer", "family", "params", "options"}`` as
+    :func:`gamut.recipes.make_recipe` takes it; ``recipe_id`` is ``r_`` and
+    24 hex digits of its hash, so a row is written once and never changed.
+    ``printer`` and ``family`` repeat the request's, for queries.
+    """
+
+    __tablename__ = "recipes"
+
+    recipe_id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    printer: Mapped[str] = mapped_column(String(32))
+    family: Mapped[str] = mapped_column(String(64))
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utc_now)

@@ -2,7 +2,8 @@
 
 :class:`ProfileInfo` and :class:`ShardPlan` describe what a new sweep needs;
 :class:`SweepRecord` and :class:`ShardRecord` are what the catalog holds, with
-timestamps as aware UTC datetimes. None of them refers to SQLAlchemy.
+timestamps as aware UTC datetimes; :class:`IssuedRecipe` is a recipe issued by
+a match, going in. None of them refers to SQLAlchemy.
 """
 
 from __future__ import annotations
@@ -158,3 +159,23 @@ class SweepRecord:
     def fraction_done(self) -> float:
         """Return the fraction of the sweep's BRDF tables that are done, in [0, 1] (0 for a sweep without tables)."""
         return self.tables_done / self.tables if self.tables else 0.0
+
+
+@dataclass(frozen=True)
+class IssuedRecipe:
+    """A recipe issued by a match, as the catalog stores it (:meth:`api.catalog.Catalog.add_recipes`).
+
+    Parameters
+    ----------
+    recipe_id : str
+        ``r_`` and 24 hex digits (:meth:`api.recipes.RecipeStore.issue`), at most 64 characters.
+    request : dict
+        What builds it: ``{"printer", "family", "params", "options"}`` (JSON-serialisable), ``printer`` at most 32
+        and ``family`` at most 64 characters.
+    created_at : datetime
+        Aware time it was issued (stored in UTC).
+    """
+
+    recipe_id: str
+    request: dict[str, Any]
+    created_at: datetime

@@ -1,13 +1,15 @@
-"""The catalog repository: the one interface the rest of gamut uses to read and write sweeps.
+"""The catalog repository: the one interface the rest of gamut uses to read and write sweeps and issued recipes.
 
 :class:`Catalog` hides SQLAlchemy behind plain frozen dataclasses
-(:class:`ProfileInfo`, :class:`ShardPlan` going in; :class:`SweepRecord`,
-:class:`ShardRecord` coming out). Every method is one short transaction: it
+(:class:`ProfileInfo`, :class:`ShardPlan`, :class:`IssuedRecipe` going in;
+:class:`SweepRecord`, :class:`ShardRecord` coming out). Every method is one short transaction: it
 commits as a whole or not at all, so a caller killed mid-call (SIGKILL
 included) never leaves half a write; the database rolls the open transaction
 back.
 
-The sweep driver writes (one process); the API and the CLI read. Statuses are
+The sweep driver writes sweeps (one process); the API and the CLI read them.
+Every API worker process writes the recipes it issues; the same id from two
+workers is stored once (:meth:`Catalog.add_recipes`). Statuses are
 checked here (a :class:`CatalogError` naming the value) and again by the
 database's CHECK constraints.
 """
@@ -17,14 +19,16 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 from alembic.util import CommandError
 from sqlalchemy import Engine, func, insert, select, tuple_, update
+from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import InterfaceError, OperationalError, ProgrammingError, SQLAlchemyError
 from sqlalchemy.orm import Session
+from sqlalchemy.sql.dml import ReturningInsert
 
 from api.catalog import migrate as _migrate
 from api.catalog.engine import create_catalog_engine, database_error, driver_message, mask_url, parse_url
@@ -32,17 +36,20 @@ from api.catalog.errors import CatalogError, NotFoundError
 from api.catalog.models import (
     SHARD_STATUSES,
     SWEEP_FINAL_STATUSES,
+    Base,
     Printer,
     Profile,
+    Recipe,
     Shard,
     Sweep,
     utc_now,
 )
-from api.catalog.records import ProfileInfo, ShardPlan, ShardRecord, SweepRecord
+from api.catalog.records import IssuedRecipe, ProfileInfo, ShardPlan, ShardRecord, SweepRecord
 
 __all__ = [
     "Catalog",
     "CatalogError",
+    "IssuedRecipe",
     "NotFoundError",
     "ProfileInfo",
     "ShardPlan",
@@ -360,7 +367,65 @@ class Catalog:
             sweep.finished_at = utc_now()
             sweep.error = error
 
+    def add_recipes(self, rows: Iterable[IssuedRecipe]) -> int:
+        """Record issued recipes in one transaction; an id the catalog holds already is left as it is.
+
+        Safe against another process adding the same ids at the same time
+        (``INSERT ... ON CONFLICT DO NOTHING`` on SQLite and PostgreSQL): the
+        first write of an id wins, and since an id is the hash of its request,
+        every write of it holds the same request.
+
+        Parameters
+        ----------
+        rows : iterable of IssuedRecipe
+            The recipes; an id repeated among them is stored once (its first row).
+
+        Returns
+        -------
+        int
+            How many of them were new to the catalog.
+
+        Raises
+        ------
+        CatalogError
+            For an id, printer or family too long for its column (then nothing
+            is written), a database other than SQLite or PostgreSQL, or any
+            database error (nothing is written; the caller may retry the rows).
+        """
+        values: dict[str, dict[str, Any]] = {}
+        for row in rows:
+            printer, family = str(row.request["printer"]), str(row.request["family"])
+            _check_length("recipe id", row.recipe_id, 64)
+            _check_length(f"recipe {row.recipe_id} printer", printer, 32)
+            _check_length(f"recipe {row.recipe_id} family", family, 64)
+            values.setdefault(row.recipe_id, {"recipe_id": row.recipe_id, "printer": printer, "family": family,
+                                              "request": row.request, "created_at": row.created_at})
+        if not values:
+            return 0
+        with self._transaction(f"record {len(values)} issued recipes") as session:
+            statement = _insert_new_recipes(session.get_bind().dialect.name, self.url)
+            added = len(session.execute(statement, list(values.values())).all())
+        logger.debug("catalog %s: %d of %d issued recipes were new", self.url, added, len(values))
+        return added
+
     # -- reads ----------------------------------------------------------------------------------
+
+    def recipe_request(self, recipe_id: str) -> dict[str, Any] | None:
+        """Return the request that builds an issued recipe (:class:`IssuedRecipe`), ``None`` for an unknown id.
+
+        Parameters
+        ----------
+        recipe_id : str
+            The recipe's id.
+
+        Returns
+        -------
+        dict or None
+            ``{"printer", "family", "params", "options"}`` as issued.
+        """
+        with self._transaction(f"read recipe {recipe_id!r}") as session:
+            request: dict[str, Any] | None = session.scalar(select(Recipe.request).where(Recipe.recipe_id == recipe_id))
+            return request
 
     def get_sweep(self, sweep_id: int) -> SweepRecord:
         """Return a sweep with its progress.
@@ -472,6 +537,19 @@ class Catalog:
                 )
             )
         return records
+
+
+def _insert_new_recipes(backend: str, url: str) -> ReturningInsert[tuple[str]]:
+    """Return ``INSERT INTO recipes ... ON CONFLICT (recipe_id) DO NOTHING RETURNING recipe_id`` for the backend.
+
+    A Core statement on the table (not the ORM entity): a batch of 256 rows costs half the time.
+    """
+    table = Base.metadata.tables[Recipe.__tablename__]
+    if backend == "postgresql":
+        return postgresql.insert(table).on_conflict_do_nothing(index_elements=["recipe_id"]).returning(table.c.recipe_id)
+    if backend == "sqlite":
+        return sqlite.insert(table).on_conflict_do_nothing(index_elements=["recipe_id"]).returning(table.c.recipe_id)
+    raise CatalogError(f"cannot record recipes in a {backend} catalog ({url}); use SQLite or PostgreSQL")
 
 
 def _check_plan(name: str, spec_hash: str, seed: int, profiles: list[ProfileInfo], shards: list[ShardPlan]) -> None:

@@ -3,24 +3,26 @@
 from __future__ import annotations
 
 import io
+from datetime import UTC, datetime
 
 import pytest
 from alembic import command
 from sqlalchemy import inspect, text
 
-from api.catalog import Catalog
+from api.catalog import Catalog, IssuedRecipe
 from api.catalog.engine import create_catalog_engine
 from api.catalog.migrate import alembic_config, current_revision, downgrade, main, schema_differences, upgrade
 from tests.api.sample import SHARDS, new_sweep, row_counts
 
-CATALOG_TABLES = {"printers", "profiles", "sweeps", "sweep_profiles", "shards"}
+CATALOG_TABLES = {"printers", "profiles", "sweeps", "sweep_profiles", "shards", "recipes"}
+HEAD = "0002"
 
 
 def test_upgrade_on_empty_database_creates_the_models_schema(db_url, raw):
     assert current_revision(raw) is None
     assert set(inspect(raw).get_table_names()) == set()
     Catalog(db_url).dispose()
-    assert current_revision(raw) == "0001"
+    assert current_revision(raw) == HEAD
     assert set(inspect(raw).get_table_names()) == CATALOG_TABLES | {"alembic_version"}
     assert schema_differences(raw) == []
 
@@ -43,7 +45,7 @@ def test_upgrade_twice_is_a_no_op(catalog, db_url, raw):
     before = row_counts(raw)
     upgrade(raw)
     Catalog(db_url).dispose()
-    assert current_revision(raw) == "0001"
+    assert current_revision(raw) == HEAD
     assert schema_differences(raw) == []
     assert row_counts(raw) == before
     assert catalog.get_sweep(sweep_id).total_shards == len(SHARDS)
@@ -66,6 +68,40 @@ def test_downgrade_to_base_drops_the_catalog_and_upgrade_restores_it(catalog, ra
     assert row_counts(raw) == dict.fromkeys(row_counts(raw), 0)
 
 
+def test_0002_adds_the_recipes_table_keeping_the_rows_and_downgrading_drops_only_it(db_url, raw):
+    upgrade(raw, "0001")
+    assert current_revision(raw) == "0001" and "recipes" not in inspect(raw).get_table_names()
+    old = Catalog(db_url, migrate=False)  # the code at 0001 writes sweeps
+    try:
+        sweep_id = new_sweep(old)
+    finally:
+        old.dispose()
+    before = row_counts_at_0001(raw)
+    upgrade(raw)
+    assert current_revision(raw) == HEAD
+    assert schema_differences(raw) == []
+    assert row_counts(raw) == {**before, "recipes": 0}
+    catalog = Catalog(db_url)
+    try:
+        assert catalog.get_sweep(sweep_id).total_shards == len(SHARDS)
+        request = {"printer": "dlp", "family": "dlp_noise", "params": {"A": 3.0, "B": 50.0, "ground": True}, "options": {}}
+        assert catalog.add_recipes([IssuedRecipe("r_" + "a" * 24, request, datetime.now(UTC))]) == 1
+        downgrade(raw, "0001")
+        assert current_revision(raw) == "0001"
+        assert set(inspect(raw).get_table_names()) == CATALOG_TABLES - {"recipes"} | {"alembic_version"}
+        assert row_counts_at_0001(raw) == before
+        assert catalog.get_sweep(sweep_id).total_shards == len(SHARDS)
+    finally:
+        catalog.dispose()
+
+
+def row_counts_at_0001(engine) -> dict[str, int]:
+    """Rows in the tables of revision 0001."""
+    with engine.connect() as conn:
+        return {name: conn.execute(text(f"SELECT count(*) FROM {name}")).scalar_one()  # noqa: S608 - our table names
+                for name in sorted(CATALOG_TABLES - {"recipes"})}
+
+
 def test_offline_sql_script_names_constraints_once():
     config = alembic_config()
     config.set_main_option("sqlalchemy.url", "postgresql+psycopg://gamut@db.invalid/gamut")
@@ -75,6 +111,7 @@ def test_offline_sql_script_names_constraints_once():
     assert "CREATE TABLE shards" in sql
     assert "CONSTRAINT ck_shards_status CHECK (status IN ('pending', 'running', 'done', 'failed'))" in sql
     assert "ck_shards_ck_" not in sql
+    assert "CREATE TABLE recipes" in sql and "CONSTRAINT pk_recipes PRIMARY KEY (recipe_id)" in sql
 
 
 def test_sqlite_connections_enforce_foreign_keys(tmp_path):
@@ -102,10 +139,10 @@ def test_deleting_a_sweep_cascades_to_its_shards(catalog, raw):
 
 def test_command_line_migrates_and_reports_errors_with_the_password_masked(db_url, raw, capsys):
     main([db_url])
-    assert capsys.readouterr().out.strip().endswith("at revision 0001")
+    assert capsys.readouterr().out.strip().endswith(f"at revision {HEAD}")
     assert schema_differences(raw) == []
     main([db_url])  # again: nothing to do
-    assert capsys.readouterr().out.strip().endswith("at revision 0001")
+    assert capsys.readouterr().out.strip().endswith(f"at revision {HEAD}")
     with pytest.raises(SystemExit) as info:
         main(["postgresql://gamut:s3cret-pw@127.0.0.1:1/gamut"])
     assert info.value.code == 1

@@ -12,6 +12,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from api.catalog import Catalog
 from api.recipes import RecipeStore
 from tests.api.gamut_fixture import SPEC, assert_error, dlp_entry, gamut_client, polyjet_entry, write_store
 from workers.layout import dome_seed
@@ -87,8 +88,14 @@ def test_the_same_match_issues_the_same_recipe_and_it_survives_a_restart(served)
     a = best(client, polyjet_entry(100.0, 0.7))
     b = best(client, polyjet_entry(100.0, 0.7))
     assert a["recipe_id"] == b["recipe_id"]
-    fresh = RecipeStore(tmp / "recipes")  # a restarted service reads the request back from disk
-    assert fresh.recipe(a["recipe_id"]).to_dict()["params"] == a["params"]
+    assert not (tmp / "recipes" / a["recipe_id"] / "request.json").exists()  # the catalog holds it, not a file
+    catalog = Catalog(f"sqlite:///{tmp / 'catalog.db'}")  # the served app's
+    fresh = RecipeStore(tmp / "recipes", catalog=lambda: catalog)  # a restarted service reads it back from the catalog
+    try:
+        assert fresh.recipe(a["recipe_id"]).to_dict()["params"] == a["params"]
+    finally:
+        fresh.close()
+        catalog.dispose()
 
 
 def test_unknown_recipes_and_files_are_404_naming_them(served):
@@ -106,6 +113,6 @@ def test_an_internal_error_has_the_error_body_without_internals(served):
     client, tmp = served
     broken = tmp / "recipes" / "r_0123456789abcdef01234567"
     broken.mkdir(parents=True)
-    (broken / "request.json").write_text('{"printer": "polyjet", "family"')  # a torn write
+    (broken / "request.json").write_text('{"printer": "polyjet", "family"')  # a torn write by an earlier version
     err = assert_error(client.get(f"/v1/recipes/{broken.name}"), 500)
     assert err["code"] == "internal_error" and "JSONDecodeError" not in err["message"] and str(tmp) not in err["message"]

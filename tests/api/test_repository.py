@@ -21,7 +21,7 @@ from api.catalog.models import Printer, Profile, Sweep
 from tests.api.sample import PROFILES, SEED, SHARDS, new_sweep, row_counts
 
 ROOT = Path(__file__).resolve().parents[2]
-NO_ROWS = {"printers": 0, "profiles": 0, "sweeps": 0, "sweep_profiles": 0, "shards": 0}
+NO_ROWS = {"printers": 0, "profiles": 0, "sweeps": 0, "sweep_profiles": 0, "shards": 0, "recipes": 0}
 
 
 def _recent(t: datetime | None) -> bool:

@@ -1,7 +1,7 @@
-"""Several service processes share one recipes folder; repeated queries are answered from the answer cache.
+"""Several service processes share one catalog and recipes folder; repeated queries are answered from the answer cache.
 
 ``gamut serve --workers N`` runs N processes with nothing in common but the
-catalog, the store and the recipes folder. Two apps in one test process, each
+catalog (where issued recipes are recorded), the store and the recipes folder. Two apps in one test process, each
 with its own memory, over the same folder, stand for two workers
 deterministically (which worker the kernel hands a connection to is not up to
 the test); a live ``gamut serve --workers 2`` is started too.
@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from api.app import create_app
+from api.catalog import Catalog
 from api.matching import AnswerCache
 from api.settings import Settings
 from gamut.client import Client, RetryPolicy
@@ -53,6 +54,7 @@ def test_an_upload_and_a_job_made_by_one_worker_are_served_by_another(store: str
         assert on_a.json() == on_b.json()  # the same file read back: the same matches and recipe ids
         recipe_id = on_a.json()["matches"][0]["recipe_id"]
         assert b.get(f"/v1/recipes/{recipe_id}").status_code == 200
+        assert not list(shared.rglob("request.json"))  # issued recipes are in the catalog
         targets = {"1": dlp_entry(1.0, 10.0, False), "2": dlp_entry(3.0, 50.0, True)}
         job = a.post("/v1/svbrdf", files={"labels": ("labels.png", encode_png(labels), "image/png")},
                      data={"targets": json.dumps(targets), "printer": "dlp", "size_mm": "1,0.5"}, timeout=120)
@@ -62,6 +64,31 @@ def test_an_upload_and_a_job_made_by_one_worker_are_served_by_another(store: str
             assert r.status_code == 200 and r.content, name
         assert b.post("/v1/match", json={"target": {"target_id": "t_" + "0" * 32}}).status_code == 404
         assert b.get("/v1/jobs/j_nosuch/files/layer.png").status_code == 404
+
+
+def test_a_recipe_issued_by_one_worker_resolves_on_another_and_after_a_restart(store: str, db_url: str,
+                                                                              tmp_path: Path) -> None:
+    settings = Settings(db_url=db_url)  # one catalog (SQLite file or PostgreSQL schema); each app its own folder
+    app_a = create_app(settings, store=store, recipes_dir=tmp_path / "a", rate=None)
+    app_b = create_app(settings, store=store, recipes_dir=tmp_path / "b", rate=None)
+    with serve(app_a) as a, serve(app_b) as b:
+        matches = a.post("/v1/match", json={"target": polyjet_entry(30.0, 0.4), "k": 5})
+        assert matches.status_code == 200, matches.text
+        ids = [m["recipe_id"] for m in matches.json()["matches"]]
+        recipe = b.get(f"/v1/recipes/{ids[0]}")  # at once: b looks in the catalog until a's write is there
+        assert recipe.status_code == 200, recipe.text
+        assert recipe.json()["params"] == matches.json()["matches"][0]["params"]
+        unknown = b.get("/v1/recipes/r_" + "0" * 24)
+        assert unknown.status_code == 404 and "r_000000000000000000000000" in unknown.json()["error"]["message"]
+    assert not list(tmp_path.rglob("request.json"))
+    catalog = Catalog(db_url)
+    try:  # the shutdown wrote every issued id
+        assert [(catalog.recipe_request(i) or {}).get("family") for i in ids] == [m["family"] for m in matches.json()["matches"]]
+    finally:
+        catalog.dispose()
+    restarted = create_app(settings, store=store, recipes_dir=tmp_path / "c", rate=None)
+    with serve(restarted) as c:
+        assert [c.get(f"/v1/recipes/{i}").json()["params"] for i in ids] == [m["params"] for m in matches.json()["matches"]]
 
 
 def test_a_repeated_query_is_answered_from_the_cache_with_the_same_bytes(store: str, tmp_path: Path) -> None:
