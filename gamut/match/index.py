@@ -18,7 +18,8 @@ nearest neighbours in two passes,
 
 The result is therefore the brute-force top k in float64, whatever float32
 did. A single query on a small index (at most :data:`SMALL` feature
-values) skips the first pass: the same float64 distances and order. With a PCA projection the index searches the projected distances (a
+values) skips the first pass: the same float64 distances and order. With a
+PCA projection the index searches the projected distances (a
 lower bound of the full ones, since the projection is orthogonal); the
 caller re-ranks its candidates with the exact metric
 (:func:`gamut.match.metrics.distances`), as DESIGN section 8 asks.

@@ -57,7 +57,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from functools import lru_cache
+from typing import ClassVar, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -150,6 +151,9 @@ class BlinnPhongTarget:
         Exponent, in [1, 1e5].
     """
 
+    #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
+    mirror_symmetric: ClassVar[bool] = True
+
     kd: float
     ks: float
     m: float
@@ -193,6 +197,9 @@ class AshikhminShirleyTarget:
     nu, nv : float [dimensionless]
         Exponents along u (+x) and v (+y), in [1, 1e5].
     """
+
+    #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
+    mirror_symmetric: ClassVar[bool] = True
 
     kd: float
     ks: float
@@ -302,6 +309,9 @@ class MicrofacetTarget:
     albedo is at most ``ks`` (``int D G1(wo) max(0, wo.h) dh = cos theta_o``
     bounds it), which is why ``kd + ks <= 1`` conserves energy.
     """
+
+    #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
+    mirror_symmetric: ClassVar[bool] = True
 
     model: MicrofacetModel
     kd: float
@@ -542,9 +552,16 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     Bins whose extrapolated value is further than ``POWER_TOLERANCE``
     (1e-6) of the incident power from the finer plain one (``|T_2sub -
     T_sub| / 3``) are refined, doubling the order, until successive
-    Richardson values agree to that tolerance, up to ``MAX_ORDER`` (256). A Beckmann lobe of ``alpha = 0.01``
-    at normal incidence then integrates to its albedo within 1e-4, where the
-    plain rule at 6 x 6 sub-cells is 1 % off.
+    Richardson values agree to that tolerance, up to ``MAX_ORDER`` (256). A
+    Beckmann lobe of ``alpha = 0.01`` at normal incidence then integrates to
+    its albedo within 1e-4, where the plain rule at 6 x 6 sub-cells is 1 % off.
+
+    Every analytic target here is even in x and in y (``mirror_symmetric``),
+    and so is the grid (:func:`mirror_domain`): for an incidence with
+    ``wi_y = 0`` (the gamut's plane of incidence) the bins of one half are
+    integrated and copied to their mirror images, and at ``wi_x = wi_y = 0``
+    those of one quarter; the same table as integrating every bin, to
+    rounding, in half (a quarter) of the evaluations.
     """
     w = _check_directions(wi_dir)
     if isinstance(target, TabulatedTarget):
@@ -564,16 +581,46 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
         return out
     if sub is not None and not (isinstance(sub, int) and 1 <= sub <= 32):
         raise InvalidParameterError("sub", f"must be an integer in [1, 32], got {sub!r}")
-    orders = [quadrature_order(target, grid, float(v[2])) if sub is None else sub for v in w]
+    mirrored = bool(getattr(target, "mirror_symmetric", False))
+    keys = [(quadrature_order(target, grid, float(v[2])) if sub is None else sub,
+             mirrored and bool(v[0] == 0.0), mirrored and bool(v[1] == 0.0)) for v in w]
     rows = np.empty((len(w), grid.size))
-    for k in sorted(set(orders)):  # incidences with the same starting order are integrated together
-        chosen = np.flatnonzero(np.asarray(orders) == k)
-        rows[chosen] = _specular_rows(target, w[chosen], grid, k)
+    for key in sorted(set(keys)):  # incidences with the same starting order (and mirrors) are integrated together
+        chosen = np.array([i for i, kk in enumerate(keys) if kk == key])
+        k, mirror_x, mirror_y = key
+        if mirror_x or mirror_y:
+            fundamental, expand = mirror_domain(grid.n, mirror_x, mirror_y)
+            rows[chosen] = _specular_rows(target, w[chosen], grid, k, fundamental)[:, expand]
+        else:
+            rows[chosen] = _specular_rows(target, w[chosen], grid, k)
     return np.asarray(target.kd / np.pi + rows)
 
 
-def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, sub: int) -> FloatArray:
+@lru_cache(maxsize=64)
+def mirror_domain(n: int, mirror_x: bool, mirror_y: bool) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Return the bins of an ``n x n`` grid that mirrors in x (``a -> -a``) and / or y (``b -> -b``) leave distinct.
+
+    Returns ``(fundamental, expand)``: the bins ``row * n + col`` with ``col < ceil(n / 2)`` (mirror in x) and
+    ``row < ceil(n / 2)`` (mirror in y), and for every bin of the grid the position in ``fundamental`` of the bin it
+    is the mirror image of. The concentric map commutes with both mirrors, so bin ``(row, col)`` and
+    ``(n - 1 - row, col)`` hold mirror-image directions (their sub-cells too).
+    """
+    r, c = np.divmod(np.arange(n * n), n)
+    fr = np.minimum(r, n - 1 - r) if mirror_y else r
+    fc = np.minimum(c, n - 1 - c) if mirror_x else c
+    full = fr * n + fc  # every bin's representative
+    fundamental = np.unique(full)
+    expand = np.searchsorted(fundamental, full)
+    fundamental.setflags(write=False)
+    expand.setflags(write=False)
+    return fundamental, expand
+
+
+def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, sub: int,
+                   only: NDArray[np.int64] | None = None) -> FloatArray:
     """Bin averages of ``target.specular(wi, .)`` for each of ``wis`` (m, 3), (m, n_wo) [1/sr] (:func:`target_table`).
+
+    ``only``: the bins to integrate (default all), giving (m, len(only)).
 
     The first two orders cover every bin of several incidences at once (what depends on ``wo`` alone, e.g. a
     microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); each refinement takes the flagged bins of
@@ -586,28 +633,31 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
         w = grid.projected_solid_angle if bins is None else grid.projected_solid_angle[bins]
         return np.asarray(np.sum(f * d[..., 2], axis=-1) * (grid.solid_angle / (k * k)) / w)
 
+    bins_all = np.arange(grid.size) if only is None else np.asarray(only, np.int64)
+
     def whole_grid(k: int) -> FloatArray:
-        step = max(1, REFINE_POINTS // (grid.size * k * k))
-        return np.concatenate([average(wis[i:i + step, None, None, :], None, k) for i in range(0, len(wis), step)])
+        step = max(1, REFINE_POINTS // (len(bins_all) * k * k))
+        return np.concatenate([average(wis[i:i + step, None, None, :], only, k) for i in range(0, len(wis), step)])
 
     coarse_all, fine_all = whole_grid(sub), whole_grid(2 * sub)
     out = (4.0 * fine_all - coarse_all) / 3.0
-    psa = grid.projected_solid_angle
+    psa = grid.projected_solid_angle[bins_all]
     # the first error estimate (two orders only) is the extrapolated value's distance from the finer plain one,
     # |R - T_2k| = |T_2k - T_k| / 3: the extrapolation is at least as good as the finer rule it improves on;
     # after that, successive Richardson values. The flagged bins of every incidence are refined together.
-    rows, bins = np.nonzero(np.abs(out - fine_all) * psa > POWER_TOLERANCE)
-    coarse, previous = fine_all[rows, bins], out[rows, bins]
+    rows, cols = np.nonzero(np.abs(out - fine_all) * psa > POWER_TOLERANCE)  # cols: positions in bins_all
+    coarse, previous = fine_all[rows, cols], out[rows, cols]
     k = 2 * sub
-    while len(bins) and 2 * k <= MAX_ORDER:
+    while len(cols) and 2 * k <= MAX_ORDER:
         k *= 2
         batch = max(1, REFINE_POINTS // (k * k))
+        bins = bins_all[cols]
         fine = np.concatenate([average(wis[rows[i:i + batch], None, :], bins[i:i + batch], k)
                                for i in range(0, len(bins), batch)])
         extrapolated = (4.0 * fine - coarse) / 3.0
-        out[rows, bins] = extrapolated
-        flagged = np.abs(extrapolated - previous) * psa[bins] > POWER_TOLERANCE
-        rows, bins, coarse, previous = rows[flagged], bins[flagged], fine[flagged], extrapolated[flagged]
+        out[rows, cols] = extrapolated
+        flagged = np.abs(extrapolated - previous) * psa[cols] > POWER_TOLERANCE
+        rows, cols, coarse, previous = rows[flagged], cols[flagged], fine[flagged], extrapolated[flagged]
     return np.asarray(np.maximum(out, 0.0))
 
 

@@ -1,5 +1,6 @@
 """Targets on the gamut grid: Lambert limit, reciprocity, energy, NDF normalisation, published microfacet values."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -15,6 +16,7 @@ from gamut.match.targets import (
     MicrofacetTarget,
     TabulatedTarget,
     microfacet_ndf,
+    mirror_domain,
     smith_lambda,
     target_mask,
     target_table,
@@ -281,3 +283,46 @@ def test_invalid_parameters_name_the_field(make, field):
 def test_bad_incidences():
     with pytest.raises(InvalidParameterError, match="wi_dir"):
         target_table(BlinnPhongTarget(0.1, 0.1, 10.0), np.array([[0.0, 0.0, -1.0]]), SMALL)
+
+
+@given(st.floats(0.01, 1.5), st.floats(0, 2 * math.pi), st.floats(0.01, 1.5), st.floats(0, 2 * math.pi))
+@settings(max_examples=100, deadline=None)
+def test_analytic_targets_are_even_in_x_and_y(ti, pi_, to, po):
+    """What target_table's mirror shortcut relies on: f(M wi, M wo) = f(wi, wo) for M = diag(+-1, +-1, 1)."""
+    wi = np.array([math.sin(ti) * math.cos(pi_), math.sin(ti) * math.sin(pi_), math.cos(ti)])
+    wo = np.array([math.sin(to) * math.cos(po), math.sin(to) * math.sin(po), math.cos(to)])
+    for t in analytic_targets():
+        assert type(t).mirror_symmetric
+        f = t.brdf(wi[None], wo[None])[0]
+        for m in (np.array([-1.0, 1.0, 1.0]), np.array([1.0, -1.0, 1.0]), np.array([-1.0, -1.0, 1.0])):
+            assert t.brdf((m * wi)[None], (m * wo)[None])[0] == pytest.approx(f, rel=1e-12, abs=1e-300)
+
+
+@pytest.mark.parametrize("n", [5, 16])
+def test_mirror_domain_maps_every_bin_to_its_mirror_image(n):
+    grid = HemisphereGrid(n)
+    half = (n + 1) // 2
+    for mirror_x, mirror_y, size in ((True, False, n * half), (False, True, n * half), (True, True, half * half)):
+        fundamental, expand = mirror_domain(n, mirror_x, mirror_y)
+        assert len(fundamental) == size and len(expand) == n * n
+        image = grid.centres[fundamental[expand]]  # each bin's representative
+        sign = np.array([-1.0 if mirror_x else 1.0, -1.0 if mirror_y else 1.0, 1.0])
+        same = np.all(np.isclose(image, grid.centres, atol=1e-12), axis=1)
+        mirrored = np.all(np.isclose(image * np.where(np.isclose(image, grid.centres, atol=1e-12), 1.0, sign),
+                                     grid.centres, atol=1e-12), axis=1)
+        assert np.all(same | mirrored)
+        assert np.all(np.abs(image[:, :2]) == pytest.approx(np.abs(grid.centres[:, :2]), abs=1e-12))
+
+
+def test_mirrored_tables_equal_the_whole_grid_integration():
+    """Incidences in the xz-plane (mirror in y) and at the pole (x and y): the same table as integrating every bin."""
+
+    def unmirrored(t):
+        cls = type(type(t).__name__ + "Plain", (type(t),), {"mirror_symmetric": False})
+        return cls(**{f.name: getattr(t, f.name) for f in dataclasses.fields(t)})
+
+    wi = incidence_directions([0, 35, 70])
+    for t in analytic_targets():
+        plain = unmirrored(t)
+        assert not type(plain).mirror_symmetric
+        np.testing.assert_allclose(target_table(t, wi, SMALL), target_table(plain, wi, SMALL), rtol=1e-12, atol=1e-14)
