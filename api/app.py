@@ -371,11 +371,16 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
             body = service.answers.get((target, query.printer, query.k, query.metric))
             if body is not None:
                 return Response(body, media_type="application/json")
+            if service.ready(query.metric):  # an analytic match takes a few ms: on the loop, no thread hand-off
+                return answer(query, target, here=True)
             return await run_in_threadpool(answer, query, target)
         return await run_in_threadpool(answer, query, None)
 
-    def answer(query: MatchRequest, target: Target | None) -> Response:
-        """Match ``query`` (its ``target`` when the cache was already asked for it) and keep the answer."""
+    def answer(query: MatchRequest, target: Target | None, here: bool = False) -> Response:
+        """Match ``query`` (its ``target`` when the cache was already asked for it) and keep the answer.
+
+        ``here``: on the calling thread (the event loop) without waiting for a turn (:meth:`MatchService.match_here`).
+        """
         body = None
         if target is None:
             target = to_target(query.target, service.uploaded)  # an uploaded one may be read back from disk
@@ -383,7 +388,8 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         key = (target, query.printer, query.k, query.metric)
         if body is None:
             gamut = service.gamut()
-            found = service.match(target, query.printer, query.k, query.metric)
+            find = service.match_here if here else service.match
+            found = find(target, query.printer, query.k, query.metric)
             spec = service.spec()
             out = []
             for m in found:

@@ -310,12 +310,27 @@ class MatchService:
                 self._matchers[metric] = Matcher(gamut, metric)
             return self._matchers[metric]
 
+    def ready(self, metric: str) -> bool:
+        """Whether the gamut is read and the matcher for ``metric`` built (a match then starts at once)."""
+        with self._lock:
+            return metric in self._matchers
+
+    def match_here(self, target: Target, printer: str, k: int, metric: str) -> list[Match]:
+        """:meth:`match` on the calling thread without taking a turn: for the event loop, which must never wait.
+
+        For analytic targets on a :meth:`ready` matcher (a few milliseconds): run on the event loop they cost no
+        thread hand-off, and the loop is not kept waiting for the GIL while a request thread computes. A match in a
+        request thread may run alongside; the matcher is thread-safe.
+        """
+        return self.matcher(metric).match(target, printer=printer, k=k)
+
     def match(self, target: Target, printer: str, k: int, metric: str) -> list[Match]:
-        """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`), one query at a time per process.
+        """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`), one request thread at a time.
 
         Matching is CPU-bound Python and numpy on small arrays, which holds the GIL: queries run side by side in the
         request threads only contend for it (and starve the event loop that reads and writes the sockets), so they
-        take turns here; a process's throughput is one core's, and ``gamut serve --workers N`` adds processes.
+        take turns here, in arrival order; a process's throughput is one core's, and ``gamut serve --workers N`` adds
+        processes. The app answers analytic targets on the event loop instead (:meth:`match_here`).
         """
         matcher = self.matcher(metric)
         with self._turn:

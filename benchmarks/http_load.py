@@ -44,8 +44,9 @@ Prints, per worker count and phase, the requests per second, p50 and p99
 latency, the non-200 answers and the service's CPU time per request (all its
 processes, from ``/proc``), with the issue's goals (>= 300 requests/s with p99
 <= 50 ms) marked "met" / "NOT met". Under the open loop the throughput goal
-is met when the service kept up with the offered rate (99 % of it answered
-in the phase).
+is met when the service kept up with the offered rate: every request
+answered 200, the phase's requests per second at least 97 % of the rate
+(the last answers come after the last request was due).
 """
 
 from __future__ import annotations
@@ -193,14 +194,15 @@ def drive_at(base_url: str, seconds: float, rate: float, connections: int,
 
 def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: bool, server_cpu: float = 0.0,
            offered: float | None = None) -> None:
-    """Print a phase's figures; under an offered (open-loop) load the throughput goal is met where the service kept
-    up with it (answered at 99 % of the rate or more) and the rate offered is at least the goal's."""
+    """Print a phase's figures; under an offered (open-loop) load the throughput goal is met where the rate offered is
+    at least the goal's and the service kept up with it: every request answered 200, the last within 3 % of the
+    phase's length after it was due (``rps >= 0.97 offered``)."""
     rps = len(latencies) / wall
     p50, p99 = 1e3 * np.percentile(latencies, 50), 1e3 * np.percentile(latencies, 99)
     line = (f"{name:<16} {len(latencies):>7} requests in {wall:5.1f} s: {rps:8.1f} requests/s, p50 {p50:6.2f} ms, "
             f"p99 {p99:6.2f} ms, non-200 {failures}, server CPU {1e3 * server_cpu / max(len(latencies), 1):5.2f} ms/request")
     if goals:
-        rps_ok = rps >= GOAL_RPS if offered is None else (rps >= 0.99 * offered and offered >= GOAL_RPS)
+        rps_ok = rps >= GOAL_RPS if offered is None else (offered >= GOAL_RPS and failures == 0 and rps >= 0.97 * offered)
         p99_ok = p99 <= GOAL_P99_MS
         line += (f"\n{'':<16} goals: >= {GOAL_RPS:g} requests/s {'met' if rps_ok else 'NOT met'}, "
                  f"p99 <= {GOAL_P99_MS:g} ms {'met' if p99_ok else 'NOT met'}")
