@@ -42,6 +42,7 @@ import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from datetime import datetime
+from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -80,6 +81,7 @@ from api.sweeps import SweepRequest, SweepStarted, start_sweep
 from gamut import __version__
 from gamut.match.gamut import Gamut, Match
 from gamut.match.targets import Target
+from gamut.simulate.bins import HemisphereGrid
 
 logger = logging.getLogger(__name__)
 
@@ -243,12 +245,24 @@ def _match_out(match: Match, gamut: Gamut, recipe_id: str) -> MatchOut:
     return MatchOut.model_construct(**d, predicted=predicted)
 
 
-def _match_json(match: Match, gamut: Gamut, recipe_id: str) -> dict[str, Any]:
-    """Return one match of ``POST /v1/match`` as :class:`MatchOut` lays it out, its arrays as numpy (for orjson)."""
+@lru_cache(maxsize=8)
+def _grid_json(grid: HemisphereGrid) -> tuple[orjson.Fragment, orjson.Fragment]:
+    """Return the JSON of a grid's exit directions and solid angles, made once: the same in every match of a gamut."""
+    wo = orjson.dumps(np.ascontiguousarray(grid.centres, float), option=orjson.OPT_SERIALIZE_NUMPY)
+    omega = orjson.dumps(np.full(grid.size, float(grid.solid_angle)), option=orjson.OPT_SERIALIZE_NUMPY)
+    return orjson.Fragment(wo), orjson.Fragment(omega)
+
+
+def _match_json(match: Match, gamut: Gamut, recipe_id: str, *, fragments: bool = False) -> dict[str, Any]:
+    """Return one match of ``POST /v1/match`` as :class:`MatchOut` lays it out, its arrays as numpy (for orjson).
+
+    ``fragments``: ``wo`` and ``wo_solid_angle`` as the grid's JSON made once (:func:`_grid_json`; orjson only).
+    """
     grid = gamut.grid
     params = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v)) for k, v in match.params.items()}
-    predicted = {"wi": np.ascontiguousarray(match.wi_dir, float), "wo": np.ascontiguousarray(grid.centres, float),
-                 "wo_solid_angle": np.full(grid.size, float(grid.solid_angle)),
+    wo, omega = _grid_json(grid) if fragments else (np.ascontiguousarray(grid.centres, float),
+                                                     np.full(grid.size, float(grid.solid_angle)))
+    predicted = {"wi": np.ascontiguousarray(match.wi_dir, float), "wo": wo, "wo_solid_angle": omega,
                  "brdf": np.ascontiguousarray(match.table, float)}
     return {"rank": int(match.rank), "printer": str(match.printer), "family": str(match.family),
             "profile": str(match.profile), "params": params, "error": float(match.error), "metric": str(match.metric),
@@ -394,7 +408,7 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
             out = []
             for m in found:
                 options = recipe_options(m.printer, m.family, m.params, spec)
-                out.append(_match_json(m, gamut, recipes.issue(m.printer, m.family, m.params, options)))
+                out.append(_match_json(m, gamut, recipes.issue(m.printer, m.family, m.params, options), fragments=True))
             # orjson writes the float64 arrays directly (non-finite values as null, as pydantic would)
             body = orjson.dumps({"matches": out}, option=orjson.OPT_SERIALIZE_NUMPY)
             service.answers.put(key, body)
