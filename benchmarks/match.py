@@ -1,6 +1,11 @@
 """Match latency in process: top-10 search over 1e4, 1e5 and 1e6 synthetic gamut entries, exact vs. approximate.
 
-    python benchmarks/match.py [--sizes 1e4,1e5,1e6] [--dims 64] [--prefilter-dims 16] [--queries 200]
+    python benchmarks/match.py [--sizes 1e4,1e5,1e6] [--dims 64] [--prefilter-dims 16] [--queries 200] [--http]
+
+``--http`` then runs the HTTP half of the issue's benchmark,
+``benchmarks/http_load.py --seconds 30 --fresh-seconds 30 --rate-seconds 30``
+(the real ``gamut serve`` with 1 and 2 workers, loaded for 30 s a phase from
+this second process; see that script), and prints its figures too.
 
 Prints, for every size N, the index build time, its memory (the bytes of
 its arrays, and the growth of this process's RSS while it is built), the
@@ -54,7 +59,10 @@ import gc
 import importlib.util
 import math
 import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import psutil
@@ -206,6 +214,7 @@ def main() -> None:
     parser.add_argument("--noise", type=float, default=0.03, help="relative per-bin noise of an entry")
     parser.add_argument("--full-max", type=float, default=1e5, help="largest N also indexed on the full log features")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--http", action="store_true", help="then run benchmarks/http_load.py with 30 s phases")
     args = parser.parse_args()
     if not 1 <= args.prefilter_dims < args.dims:
         parser.error(f"--prefilter-dims must be in [1, --dims), got {args.prefilter_dims} with --dims {args.dims}")
@@ -303,6 +312,16 @@ def main() -> None:
                   f"{r['p50_ms']:.3f} ms, recall {r['recall']:.4f} -> {verdict(ok)}")
     else:
         print("  p50 at 1e6 with recall@10: not measured (add 1e6 to --sizes)")
+    if args.http:
+        http_load()
+
+
+def http_load() -> None:
+    """Run ``benchmarks/http_load.py`` with the issue's 30 s load per phase (its output goes to this one's)."""
+    print("\nHTTP (benchmarks/http_load.py, 30 s a phase):", flush=True)
+    script = Path(__file__).with_name("http_load.py")
+    cmd = [sys.executable, str(script), "--seconds", "30", "--fresh-seconds", "30", "--rate-seconds", "30"]
+    subprocess.run(cmd, check=True)  # noqa: S603 (this repository's own script)
 
 
 if __name__ == "__main__":
