@@ -66,6 +66,9 @@ TIE = 1e-12
 TIE_ABSOLUTE = 1e-24
 #: most Newton steps per segment (each at least halves the bracket where Newton fails)
 NEWTON_STEPS = 60
+#: the lattice's points on a segment, s in [0, 1]
+_SEARCH_POINTS = np.linspace(0.0, 1.0, SEARCH_LATTICE)
+_SEARCH_POINTS.setflags(write=False)
 #: per-cell starting lattice of the two-axis search
 LATTICE = 5
 
@@ -270,7 +273,7 @@ def _segment_minima(flat: FloatArray, g_pts: FloatArray, point_sq: FloatArray, g
         return s_out.reshape(n_cand, n_seg), sq_out.reshape(n_cand, n_seg)
     lo = flat[:, :-1].reshape(-1, n)[rows]  # one row per (candidate, segment) kept
     d = (flat[:, 1:] - flat[:, :-1]).reshape(-1, n)[rows]
-    lattice = np.linspace(0.0, 1.0, SEARCH_LATTICE)
+    lattice = _SEARCH_POINTS
     inner = lattice[1:-1]
     trial = lo[:, None, :] + inner[None, :, None] * d[:, None, :]
     cos_i = cos.reshape(shape)[:, 0]
@@ -281,7 +284,7 @@ def _segment_minima(flat: FloatArray, g_pts: FloatArray, point_sq: FloatArray, g
     i0 = np.argmin(grid_sq, axis=1)
     step = 1.0 / (SEARCH_LATTICE - 1)
     # the parabola through the best lattice point and its neighbours (the middle three where it is an end)
-    j = np.clip(i0, 1, SEARCH_LATTICE - 2)
+    j = np.minimum(np.maximum(i0, 1), SEARCH_LATTICE - 2)
     f0, f1, f2 = grid_sq[r_all, j - 1], grid_sq[r_all, j], grid_sq[r_all, j + 1]
     curv = f0 - 2.0 * f1 + f2
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -289,7 +292,7 @@ def _segment_minima(flat: FloatArray, g_pts: FloatArray, point_sq: FloatArray, g
     lattice_min = grid_sq[r_all, i0]
     left = np.maximum(lattice[i0] - step, 0.0)
     right = np.minimum(lattice[i0] + step, 1.0)
-    s = np.clip(lattice[j] + np.clip(offset, -1.0, 1.0) * step, left, right)
+    s = np.minimum(np.maximum(lattice[j] + np.minimum(np.maximum(offset, -1.0), 1.0) * step, left), right)
     active = np.arange(len(rows))  # rows still moving by more than XATOL; a converged row is left where it is
     for _ in range(NEWTON_STEPS):
         if len(active) == 0:
