@@ -385,7 +385,7 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
             body = service.answers.get((target, query.printer, query.k, query.metric))
             if body is not None:
                 return Response(body, media_type="application/json")
-            if service.ready(query.metric):  # an analytic match takes a few ms: on the loop, no thread hand-off
+            if service.on_loop(query.metric):  # a match of a few ms: on the loop, with no thread hand-off
                 return answer(query, target, here=True)
             return await run_in_threadpool(answer, query, target)
         return await run_in_threadpool(answer, query, None)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import tempfile
 import threading
+import time
 import uuid
 from collections import OrderedDict
 from collections.abc import Callable
@@ -67,6 +68,12 @@ MAX_UPLOADS = 16
 MAX_STORED_UPLOADS = 256
 #: bytes of JSON answers kept by :class:`AnswerCache` (a 5-match answer on a 64 x 64 grid at 6 incidences is ~3 MB)
 ANSWER_CACHE_BYTES = 128 * 1024 * 1024
+#: CPU time of an analytic match up to which :meth:`MatchService.on_loop` lets the event loop match [s]
+LOOP_BUDGET_S = 0.005
+#: weight of the newest match in that moving average
+COST_SMOOTHING = 0.1
+#: the targets matched on the event loop when they are cheap (the app builds them from the request alone)
+ANALYTIC = (AshikhminShirleyTarget, BlinnPhongTarget, MicrofacetTarget)
 #: the RGL tensor file's magic
 RGL_MAGIC = b"tensor_file\0"
 #: the MERL header, int32 (90, 90, 180) little-endian
@@ -274,6 +281,7 @@ class MatchService:
         self._gamut: Gamut | None = None
         self._spec: dict[str, Any] | None = None
         self._matchers: dict[str, Matcher] = {}
+        self._cost: dict[str, float] = {}  # per metric: moving average of an analytic match's CPU time [s]
         self._uploads: OrderedDict[str, Upload] = OrderedDict()
         self.answers = AnswerCache()
 
@@ -310,19 +318,38 @@ class MatchService:
                 self._matchers[metric] = Matcher(gamut, metric)
             return self._matchers[metric]
 
-    def ready(self, metric: str) -> bool:
-        """Whether the gamut is read and the matcher for ``metric`` built (a match then starts at once)."""
+    def on_loop(self, metric: str) -> bool:
+        """Whether a new analytic target may be matched on the event loop (:meth:`match_here`).
+
+        Once the matcher for ``metric`` is built and its analytic matches have cost at most :data:`LOOP_BUDGET_S` of
+        CPU (a moving average): on a small gamut (the 16 x 16 grid of the benchmarks: 2-3 ms) the loop is then spared
+        the thread hand-off and the waits for the GIL; on a large one (64 x 64 bins at 18 incidences: about 100 ms)
+        matches stay in the request threads, so that the loop keeps answering other connections meanwhile.
+        """
         with self._lock:
-            return metric in self._matchers
+            cost = self._cost.get(metric)
+            return metric in self._matchers and cost is not None and cost <= LOOP_BUDGET_S
+
+    def _timed(self, target: Target, metric: str, run: Callable[[], list[Match]]) -> list[Match]:
+        """Run a match, keeping the moving average of what analytic ones cost (thread CPU time [s], :meth:`on_loop`)."""
+        if not isinstance(target, ANALYTIC):
+            return run()
+        start = time.thread_time()
+        found = run()
+        spent = time.thread_time() - start
+        with self._lock:
+            old = self._cost.get(metric)
+            self._cost[metric] = spent if old is None else old + COST_SMOOTHING * (spent - old)
+        return found
 
     def match_here(self, target: Target, printer: str, k: int, metric: str) -> list[Match]:
         """:meth:`match` on the calling thread without taking a turn: for the event loop, which must never wait.
 
-        For analytic targets on a :meth:`ready` matcher (a few milliseconds): run on the event loop they cost no
-        thread hand-off, and the loop is not kept waiting for the GIL while a request thread computes. A match in a
-        request thread may run alongside; the matcher is thread-safe.
+        For analytic targets when :meth:`on_loop` allows it. A match in a request thread may run alongside; the
+        matcher is thread-safe.
         """
-        return self.matcher(metric).match(target, printer=printer, k=k)
+        matcher = self.matcher(metric)
+        return self._timed(target, metric, lambda: matcher.match(target, printer=printer, k=k))
 
     def match(self, target: Target, printer: str, k: int, metric: str) -> list[Match]:
         """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`), one request thread at a time.
@@ -334,7 +361,7 @@ class MatchService:
         """
         matcher = self.matcher(metric)
         with self._turn:
-            return matcher.match(target, printer=printer, k=k)
+            return self._timed(target, metric, lambda: matcher.match(target, printer=printer, k=k))
 
     def upload(self, data: bytes, filename: str = "") -> Upload:
         """Read an uploaded file into a target and keep it (in memory, and on disk for the other workers); return it."""

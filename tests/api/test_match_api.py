@@ -199,3 +199,28 @@ def test_missing_merl_cells_take_the_nearest_measured_cell_at_smaller_theta_d():
     assert np.all(filled[1, 6, :, 9] == 0.0)
     ok = ~np.isnan(table)
     np.testing.assert_array_equal(filled[ok], table[ok])
+
+
+def test_cheap_analytic_matches_move_to_the_event_loop_and_answer_the_same(store, tmp_path, monkeypatch):
+    """The first matches run in request threads; once they cost under LOOP_BUDGET_S the loop takes them, same bytes."""
+    import api.matching
+    from api.app import create_app
+    from api.settings import Settings
+    from tests.api.test_app import serve
+
+    def app_at(budget: float, name: str):
+        monkeypatch.setattr(api.matching, "LOOP_BUDGET_S", budget)
+        return create_app(Settings(db_url=f"sqlite:///{tmp_path / name}.db"), store=store, recipes_dir=tmp_path / name,
+                          rate=None)
+
+    targets = [polyjet_entry(m, a) for m, a in ((15.0, 0.3), (40.0, 0.5), (70.0, 0.6))] + [dlp_entry(1.5, 20.0, True)]
+    bodies = {}
+    for name, budget in (("threads", 0.0), ("loop", 10.0)):
+        app = app_at(budget, name)
+        service = app.state.matching
+        with serve(app) as c:
+            assert not service.on_loop("log")  # nothing measured yet: the first match runs in a thread
+            bodies[name] = [c.post("/v1/match", json={"target": t, "k": 3}).content for t in targets]
+            assert service.on_loop("log") == (budget > 0.0)
+            assert not service.on_loop("cuberoot")  # that matcher is not built
+    assert bodies["threads"] == bodies["loop"]
