@@ -68,8 +68,9 @@ MAX_UPLOADS = 16
 MAX_STORED_UPLOADS = 256
 #: bytes of JSON answers kept by :class:`AnswerCache` (a 5-match answer on a 64 x 64 grid at 6 incidences is ~3 MB)
 ANSWER_CACHE_BYTES = 128 * 1024 * 1024
-#: CPU time of an analytic match up to which :meth:`MatchService.on_loop` lets the event loop match [s]
-LOOP_BUDGET_S = 0.005
+#: CPU time of an analytic match up to which :meth:`MatchService.on_loop` lets the event loop match [s]: the
+#: longest the loop is kept from other connections (well above a small gamut's 2-6 ms, so that load cannot tip it)
+LOOP_BUDGET_S = 0.02
 #: weight of the newest match in that moving average
 COST_SMOOTHING = 0.1
 #: the targets matched on the event loop when they are cheap (the app builds them from the request alone)
@@ -322,9 +323,10 @@ class MatchService:
         """Whether a new analytic target may be matched on the event loop (:meth:`match_here`).
 
         Once the matcher for ``metric`` is built and its analytic matches have cost at most :data:`LOOP_BUDGET_S` of
-        CPU (a moving average): on a small gamut (the 16 x 16 grid of the benchmarks: 2-3 ms) the loop is then spared
-        the thread hand-off and the waits for the GIL; on a large one (64 x 64 bins at 18 incidences: about 100 ms)
-        matches stay in the request threads, so that the loop keeps answering other connections meanwhile.
+        CPU (a moving average): on a small gamut (the 16 x 16 grid of the benchmarks: 2-3 ms, up to 6 ms on a loaded
+        machine) the loop is then spared the thread hand-off and the waits for the GIL; on a large one (64 x 64 bins
+        at 18 incidences: about 100 ms) matches stay in the request threads, so that the loop keeps answering other
+        connections meanwhile.
         """
         with self._lock:
             cost = self._cost.get(metric)
