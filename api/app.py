@@ -56,6 +56,7 @@ from starlette.concurrency import run_in_threadpool
 
 from api.catalog import Catalog, CatalogError, NotFoundError, ShardRecord, SweepRecord
 from api.catalog.models import utc_now
+from api.connections import RecycleConnections
 from api.errors import ApiError, install_error_handlers
 from api.guards import DEFAULT_MAX_BODY_BYTES, DEFAULT_RATE, ApiKeyMiddleware, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
 from api.matching import MatchService, to_target, upload_content
@@ -321,6 +322,8 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         app.add_middleware(ApiKeyMiddleware, api_key=settings.api_key.get_secret_value())
     if rate is not None:
         app.add_middleware(RateLimitMiddleware, rate=rate)
+    if settings.keepalive_requests:  # outermost: every answer counts, a 429 or 413 too
+        app.add_middleware(RecycleConnections, every=settings.keepalive_requests)
 
     @app.get("/health", response_model=Health, responses={503: {"model": Health, "description": "catalog unreachable"}})
     def health(request: Request, response: Response) -> Health:

@@ -12,6 +12,8 @@ variable               default                 meaning
 ``GAMUT_RATE``         ``20``                  requests per second per client address and
                                                worker process (token bucket); 0: no limit
 ``GAMUT_RATE_BURST``   ``200``                 the bucket's size [requests]
+``GAMUT_KEEPALIVE_``   ``25``                  answers a keep-alive connection gets before it
+``REQUESTS``                                   is closed (api.connections); 0: never
 =====================  ======================  ==============================================
 
 The defaults run the embedded mode with nothing to configure. A deployed
@@ -25,6 +27,8 @@ from typing import Literal
 
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from api.connections import DEFAULT_EVERY
 
 #: The API key's placeholder: fine on one machine, refused when deployed.
 PLACEHOLDER_API_KEY = "change-me"
@@ -49,6 +53,9 @@ class Settings(BaseSettings):
         Sustained requests per second per client address (and worker process), >= 0; 0 turns the limit off.
     rate_burst : int
         Requests a client may make at once, >= 1.
+    keepalive_requests : int
+        Requests a keep-alive connection serves before the answer closes it, >= 0 (default 25); 0: never
+        (:mod:`api.connections`: keeps ``--workers N`` balanced).
 
     Raises
     ------
@@ -66,6 +73,7 @@ class Settings(BaseSettings):
     recipes_dir: str | None = None
     rate: float = Field(default=20.0, ge=0.0, allow_inf_nan=False)
     rate_burst: int = Field(default=200, ge=1)
+    keepalive_requests: int = Field(default=DEFAULT_EVERY, ge=0)
 
     @model_validator(mode="after")
     def _refuse_placeholder_secret(self) -> Settings:

@@ -7,7 +7,9 @@ the 175 kB answer); this client writes prepared bytes and reads the answer by
 its ``Content-Length``, a few tens of microseconds, as a compiled tool (wrk,
 hey) would. Only what a benchmark needs: ``POST``/``GET`` with a JSON body,
 answers with ``Content-Length`` (what uvicorn sends for these routes),
-``Connection: keep-alive``.
+``Connection: keep-alive``; an answer with ``Connection: close`` (the service
+recycles connections, :mod:`api.connections`) is followed by a new connection,
+its handshake counted in that request's latency.
 
 Two drivers, both returning ``(latencies [s], non-200 count, wall [s])``:
 
@@ -44,28 +46,41 @@ def get(host: str, port: int, path: str) -> Request:
 
 
 class Connection:
-    """One keep-alive connection: send a prepared request, read the whole answer; return its status."""
+    """One keep-alive connection: send a prepared request, read the whole answer; return its status.
 
-    def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    An answer with ``Connection: close`` (the service hands connections back, :mod:`api.connections`) is read
+    whole, then the connection is opened again, as any HTTP/1.1 client would.
+    """
+
+    def __init__(self, host: str, port: int, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.host, self.port = host, port
         self.reader, self.writer = reader, writer
+        self.reopened = 0
 
     @classmethod
     async def open(cls, host: str, port: int) -> Connection:
         reader, writer = await asyncio.open_connection(host, port, limit=1 << 20)
-        return cls(reader, writer)
+        return cls(host, port, reader, writer)
 
     async def send(self, request: Request) -> int:
         self.writer.write(request)
         head = await self.reader.readuntil(b"\r\n\r\n")
         status = int(head[9:12])
-        length = 0
+        length = -1
+        close = False
         for line in head.split(b"\r\n")[1:]:
-            if line[:15].lower() == b"content-length:":
+            name = line[:16].lower()
+            if name.startswith(b"content-length:"):
                 length = int(line[15:])
-                break
-        else:
+            elif name.startswith(b"connection:"):
+                close = b"close" in line[11:].lower()
+        if length < 0:
             raise RuntimeError(f"an answer without Content-Length: {head[:200]!r}")
         await self.reader.readexactly(length)
+        if close:
+            self.writer.close()
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port, limit=1 << 20)
+            self.reopened += 1
         return status
 
     def close(self) -> None:
