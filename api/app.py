@@ -37,6 +37,7 @@ expects it migrated (``python -m api.catalog URL``).
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 from collections.abc import AsyncIterator
@@ -306,6 +307,9 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         if preload:
             await run_in_threadpool(service.preload)
+            # what startup made (the gamut, its matcher, the modules) lives as long as the process: out of the
+            # collector's sight, so that its full collections walk only what requests leave behind
+            gc.freeze()
         yield
         recipes.close()  # first: it writes its queue of issued recipes to the catalog
         lazy.close()

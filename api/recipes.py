@@ -172,7 +172,7 @@ class RecipeStore:
         self._rows = flush_rows
         self._resolve_wait = resolve_wait_s
         self._lock = threading.Lock()
-        self._requests: OrderedDict[str, dict[str, Any]] = OrderedDict()
+        self._requests: OrderedDict[str, str] = OrderedDict()  # id -> the request's canonical JSON
         self._built: dict[str, Recipe] = {}
         self._files: dict[str, dict[str, Path]] = {}
         self._pending: list[IssuedRecipe] = []
@@ -238,7 +238,7 @@ class RecipeStore:
         with self._lock:
             if recipe_id in self._requests:
                 return recipe_id
-            self._remember(recipe_id, request)
+            self._remember(recipe_id, text)
             if self._catalog is None:
                 self._write_request(recipe_id, text)
                 return recipe_id
@@ -250,12 +250,14 @@ class RecipeStore:
                 self._wake.set()
         return recipe_id
 
-    def _remember(self, recipe_id: str, request: dict[str, Any]) -> None:
-        """Keep ``request`` in memory (under the lock), forgetting the oldest beyond :data:`MAX_REMEMBERED`.
+    def _remember(self, recipe_id: str, text: str) -> None:
+        """Keep a request's canonical JSON in memory (under the lock), forgetting the oldest beyond :data:`MAX_REMEMBERED`.
 
-        A forgotten id that is still queued resolves once the queue is written (``_look_up`` waits for it).
+        Kept as text, not as dicts: strings are not tracked by the garbage collector, whose full collections would
+        otherwise walk every remembered request (78 ms for 65,536 of them, a latency spike each time). A forgotten
+        id that is still queued resolves once the queue is written (``_look_up`` waits for it).
         """
-        self._requests[recipe_id] = request
+        self._requests[recipe_id] = text
         while len(self._requests) > MAX_REMEMBERED:
             self._requests.popitem(last=False)
 
@@ -303,15 +305,15 @@ class RecipeStore:
     def _request(self, recipe_id: str) -> dict[str, Any]:
         """Return the request of an issued recipe: memory, catalog, request.json, the catalog again (module docstring)."""
         with self._lock:
-            request = self._requests.get(recipe_id)
-        if request is not None:
-            return request
-        if RECIPE_ID.fullmatch(recipe_id):
-            request = self._look_up(recipe_id)
+            text = self._requests.get(recipe_id)
+        if text is not None:
+            known: dict[str, Any] = json.loads(text)
+            return known
+        request = self._look_up(recipe_id) if RECIPE_ID.fullmatch(recipe_id) else None
         if request is None:
             raise ApiError(404, f"no recipe {recipe_id!r}: recipe ids come with the matches of POST /v1/match")
         with self._lock:
-            self._remember(recipe_id, request)
+            self._remember(recipe_id, _canonical(request))
         return request
 
     def _look_up(self, recipe_id: str) -> dict[str, Any] | None:

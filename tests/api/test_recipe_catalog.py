@@ -7,6 +7,7 @@ a failing catalog is a real one whose ``recipes`` table was migrated away.
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -237,3 +238,5 @@ def test_memory_keeps_the_newest_ids_and_a_forgotten_one_resolves_from_the_catal
     assert wait_until(lambda: store.pending == 0)
     assert store.recipe(ids[0]).to_dict()["params"] == dlp(1.0)[2]  # read back from the catalog
     assert len(store._requests) == 3 and ids[0] in store._requests
+    # kept as text: the garbage collector does not walk remembered requests
+    assert not any(gc.is_tracked(v) for v in store._requests.values())
