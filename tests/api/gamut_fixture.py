@@ -9,6 +9,7 @@ on a 16 x 16 grid at 0, 30 and 60 degrees of incidence, written by :mod:`workers
 from __future__ import annotations
 
 import socket
+import subprocess
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -71,6 +72,16 @@ def gamut_client(store: str | None, tmp: Path, *, settings: Settings | None = No
     app = create_app(settings, store=store, recipes_dir=tmp / "recipes", rate=rate, max_body_bytes=max_body_bytes)
     with serve(app) as client:
         yield client
+
+
+def stop(proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
+    """Stop a ``gamut serve`` subprocess as a supervisor would: SIGTERM, then SIGKILL after ``timeout`` seconds."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def assert_error(response: httpx.Response, status: int, field: str | None = None) -> dict[str, Any]:

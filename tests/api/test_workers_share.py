@@ -25,7 +25,7 @@ from api.settings import Settings
 from gamut.client import Client, RetryPolicy
 from gamut.io.merl import write_merl
 from gamut.io.png import encode_png
-from tests.api.gamut_fixture import dlp_entry, free_port, polyjet_entry, write_store
+from tests.api.gamut_fixture import dlp_entry, free_port, polyjet_entry, stop, write_store
 from tests.api.test_app import serve
 
 KD = 0.3
@@ -140,10 +140,6 @@ def test_gamut_serve_with_two_workers_answers_on_every_connection(store: str, tm
                 assert c.match({"target_id": target_id}, k=1)[0].error >= 0.0
                 assert c.match(polyjet_entry(100.0, 0.5), k=1)[0].params["m"] == 100.0
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc)
     assert proc.returncode is not None
     assert not any(p.name.startswith("gamut-recipes-") for p in scratch.iterdir())

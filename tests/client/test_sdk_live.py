@@ -14,7 +14,7 @@ import pytest
 from api.app import create_app
 from api.settings import Settings
 from gamut.client import AsyncClient, Client, NotFoundError, RetryPolicy, ValidationError
-from tests.api.gamut_fixture import ALPHA_SPACING, free_port, polyjet_entry, write_store
+from tests.api.gamut_fixture import ALPHA_SPACING, free_port, polyjet_entry, stop, write_store
 
 
 @pytest.fixture(scope="module")
@@ -61,11 +61,7 @@ def test_sync_client_against_a_live_gamut_serve(store: str, tmp_path: Path) -> N
             with pytest.raises(NotFoundError):
                 c.recipe("r_nosuch")
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc, timeout=20)
     assert proc.returncode is not None
 
 
