@@ -1,19 +1,23 @@
-"""Sparse convolution noise, closed form, exactly as DESIGN section 5 gives it.
+"""Sparse convolution noise, closed form, as Luongo et al. 2020 Appendix A define it.
 
 Sparse convolution noise [Lewis1984]_ in the closed form of [Frisvad2007]_,
-as [Luongo2020]_ use it for greyscale microstructure:
+as [Luongo2020]_ (Appendix A) use it for greyscale microstructure, and as
+DESIGN section 5 spells it out:
 
-* LCG: t <- (3125 t + 49) mod 65536; each draw advances t and returns
-  t / 65536.
+* LCG: one sequence t_0 = 0, t_{n+1} = (3125 t_n + 49) mod 65536, and
+  rnd(t_n) = t_{n+1} / 65536. Its period is the full 65536 (3125 = 1 mod 4,
+  49 odd), so t_n = T[n mod 65536] from one table of the period
+  (:func:`lcg_sequence`).
 * Kernel: cubic(v) = (1 - 4 v.v)^3 for v.v < 1/4, else 0 (radius 1/2).
 * For a point p the cells q_i = floor(p - (1/2, 1/2, 1/2)) + (i mod 2,
   floor(i/2) mod 2, floor(i/4) mod 2), i = 0..7, are the only ones whose
   impulses can reach p.
-* In cell q, impulse j = 1..N (N = 30) seeds t = 4 (N (q.a) + j) mod 65536
-  with a = (1, 1000, 576) (Python's modulo: a non-negative integer for
-  negative cells too) and draws, in this order, the weight
-  w = draw (1 - 2 (j mod 2)) and the offsets xi_x, xi_y, xi_z; the impulse
-  sits at q + xi.
+* In cell q, impulse j = 1..N (N = 30) has the sequence **index**
+  n = 4 (N (q.a) + j) mod 65536 with a = (1, 1000, 576) (Python's modulo: a
+  non-negative integer for negative cells too). The weight is
+  w = rnd(t_n) (1 - 2 (j mod 2)) and the offsets are
+  xi = (rnd(t_{n+1}), rnd(t_{n+2}), rnd(t_{n+3})); the impulse sits at q + xi.
+  Each impulse thus owns four consecutive states of the one sequence.
 * noise(p) = 4 / (5 cbrt(N)) sum_i sum_j w_ij cubic(q_i + xi_ij - p).
 
 Coordinates are in noise cells (callers scale: the pattern uses B times
@@ -28,7 +32,7 @@ Two evaluations of the same definition:
 * :func:`noise_plane` for points on a plane z = const (a flat layer): the
   fast path, used for whole layers.
 
-How the fast path is fast, without changing the function. The seed
+How the fast path is fast, without changing the function. The index
 4 (N s + j) mod 65536 depends on s = q.a only modulo 65536 / gcd(4 N, 65536)
 = 8192 (:data:`SEED_PERIOD`), so there are only 8192 distinct cells, and the
 impulses of the 8 cells around a point are fixed by the key (q_0 . a) mod 8192
@@ -36,7 +40,7 @@ of the first one. On a plane, impulses whose distance from it is at least 1/2
 never contribute; of the others, per key and per bucket of the point's
 position inside its cell (a 4 x 2 split, so that key and bucket make a 16-bit
 row index) only those that can reach some point of the bucket are kept: at
-most :attr:`PlaneTable.width` = 49 of the 240, 37 on average. The table
+most :attr:`PlaneTable.width` of the 240, about 37 on average. The table
 (:func:`plane_table`) is built once per plane (z modulo 1) and precision, in
 a few tenths of a second, and cached. Points are then grouped by row with a
 16-bit radix sort, and each group's kernel arguments are one small matrix
@@ -49,24 +53,32 @@ Single precision (the fast path's default) is used only for positions
 relative to the cell, after the floor and the cell key have been taken in
 double precision; the noise value then differs from the double-precision
 transcription of the definition by less than 1e-6 (the tests check this at
-random points against a plain Python transcription of the spec).
+random points against a plain Python transcription of Appendix A).
 
-Two properties of the definition itself, not of this implementation:
+Properties of the definition itself, not of this implementation:
 
-* The seed's period: cells q, q + (8192, 0, 0), q + (1000, -1, 0) and
+* The index's period: cells q, q + (8192, 0, 0), q + (1000, -1, 0) and
   q + (576, 0, -1) carry the same impulses, so the noise repeats under those
   shifts. At the pattern frequency B = 32 per mm, (1000, -1) cells is a 31 mm
   shift, beyond a layer; the finest ground octave (2 um cells) repeats every
   2 mm along x.
-* The LCG is affine and the seeds are affine in q, so the impulses of cell
-  q + (1, 0, 0) are those of cell q shifted by fixed amounts modulo 1 (the
-  weights' draws by 0.722, the offsets by (0.393, 0.477, 0.402)); along y the
-  shifts are 0.046 and (0.433, 0.929, 0.222). Neighbouring cells are therefore
-  strongly correlated, and the power spectrum has strong lines off the grid
-  axes: on a 128 x 128-cell patch the bins near (+-0.12, +-0.85) cycles per
-  cell hold 10^5 to 10^6 times their ring's median power, and 0.1 % of the bins
-  hold 90 % of the variance. A layer image shows them as parallel streaks.
-  This is what DESIGN section 5 specifies, transcribed exactly.
+* Isotropy. Because n is an index into the sequence (not a state to draw
+  from), neighbouring cells' impulses are not affine images of each other;
+  the field's slopes along x and y agree to a few per cent and its power
+  spectrum has no lines (tests/dlp/test_noise.py). Its standard deviation is
+  about 0.149. An earlier version of this module read n as the LCG state
+  itself; that made neighbouring cells affine copies of each other, a field
+  2.5 times steeper along y than along x with about 90 % of its variance in
+  0.1 % of the frequency bins.
+* Not every trace of the generator is gone. Consecutive LCG states are
+  correlated (the multiplier 3125 is small against 65536), so an impulse's
+  weight and its x offset are too: the field's mean varies with the position
+  inside a cell by about 1e-3 (0.6 % of its spread). Sampled at 8 points per
+  cell over 64 x 64 cells, 0.14 % of the variance lies within one frequency
+  bin of (1, 0) cycles per cell (independent impulses: 0.008 %), and the top
+  0.1 % of the bins hold 21 % of the variance (independent impulses: 7 %; at
+  the projector's 1x pitch at B = 32, 10 %). This is the published noise, and
+  it is kept.
 """
 
 from __future__ import annotations
@@ -97,24 +109,39 @@ LCG_MODULUS = 65536
 NOISE_SCALE = 4.0 / (5.0 * N_IMPULSES ** (1.0 / 3.0))
 """The factor 4 / (5 cbrt(N)) in front of the impulse sum."""
 SEED_PERIOD = LCG_MODULUS // math.gcd(4 * N_IMPULSES, LCG_MODULUS)
-"""Seeds depend on q.a only modulo this (8192): the number of distinct cells."""
+"""Sequence indices depend on q.a only modulo this (8192): the number of distinct cells."""
 
 _PAD_D0 = -8.0  # the kernel argument of a padding slot: always clamped to 0
 _BLOCK = 4096  # point slots per block of the plane evaluation
 
 
-def lcg_draws(seed: NDArray[np.int64], count: int) -> list[FloatArray]:
-    """Advance the LCG ``count`` times from ``seed`` (any shape); return each draw t / 65536."""
-    t = np.asarray(seed, dtype=np.int64) % LCG_MODULUS
-    draws = []
-    for _ in range(count):
+@functools.lru_cache(maxsize=1)
+def lcg_sequence() -> NDArray[np.int64]:
+    """Return one period of the LCG sequence, T[n] = t_n for n = 0..65535, from t_0 = 0.
+
+    t_{n+1} = (3125 t_n + 49) mod 65536 [Luongo2020]_ (Appendix A); the period
+    is the full 65536, so t_n = T[n mod 65536] for every n >= 0.
+    """
+    seq = np.empty(LCG_MODULUS, dtype=np.int64)
+    t = 0
+    for n in range(LCG_MODULUS):
+        seq[n] = t
         t = (LCG_MULTIPLIER * t + LCG_INCREMENT) % LCG_MODULUS
-        draws.append(t / LCG_MODULUS)
-    return draws
+    seq.setflags(write=False)
+    return seq
+
+
+def rnd(index: NDArray[np.int64]) -> FloatArray:
+    """Return rnd(t_n) = t_{n+1} / 65536 for sequence indices ``n`` (any shape, any sign), in [0, 1)."""
+    return lcg_sequence()[(np.asarray(index, dtype=np.int64) + 1) % LCG_MODULUS] / LCG_MODULUS
 
 
 def cell_impulses(s: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Return the impulses of the cells whose key is ``s`` = q.a.
+
+    Impulse j of the cell has the sequence index n = 4 (N s + j) mod 65536,
+    weight rnd(t_n) (1 - 2 (j mod 2)) and offsets rnd(t_{n+1..n+3})
+    [Luongo2020]_ (Appendix A).
 
     Parameters
     ----------
@@ -130,10 +157,10 @@ def cell_impulses(s: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """
     s64 = np.asarray(s, dtype=np.int64)
     j = np.arange(1, N_IMPULSES + 1, dtype=np.int64)
-    seed = (4 * (N_IMPULSES * s64[..., None] + j)) % LCG_MODULUS
-    draw_w, xi_x, xi_y, xi_z = lcg_draws(seed, 4)
-    w = draw_w * (1 - 2 * (j % 2))
-    return w, np.stack([xi_x, xi_y, xi_z], axis=-1)
+    index = (4 * (N_IMPULSES * s64[..., None] + j)) % LCG_MODULUS
+    w = rnd(index) * (1 - 2 * (j % 2))
+    xi = np.stack([rnd(index + 1), rnd(index + 2), rnd(index + 3)], axis=-1)
+    return w, xi
 
 
 @functools.lru_cache(maxsize=1)
@@ -398,7 +425,9 @@ __all__ = [
     "SEED_PERIOD",
     "PlaneTable",
     "cell_impulses",
+    "lcg_sequence",
     "noise_at",
     "noise_plane",
     "plane_table",
+    "rnd",
 ]

@@ -7,32 +7,40 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gamut.dlp.noise import NOISE_SCALE, SEED_PERIOD, cell_impulses, noise_at, noise_plane
+from gamut.dlp.noise import NOISE_SCALE, SEED_PERIOD, cell_impulses, lcg_sequence, noise_at, noise_plane
 from gamut.errors import InvalidParameterError
 
 
 def reference_noise(p):
-    """DESIGN section 5 line by line, in plain Python: the 8 cells, N = 30 reseeded impulses each, the cubic kernel."""
+    """Luongo et al. 2020 Appendix A line by line, in plain Python: one LCG sequence t_0 = 0, t_{n+1} = (3125 t_n + 49)
+    mod 65536, rnd(t_n) = t_{n+1} / 65536; impulse j of cell q has the sequence index n = 4 (N q.a + j), weight
+    rnd(t_n) and offsets rnd(t_{n+1}), rnd(t_{n+2}), rnd(t_{n+3}); the 8 cells around p, the cubic kernel."""
     n_imp = 30
+
+    def t(n):  # the n-th state of the sequence, stepped from t_0 = 0 (memoised: the period is 65536)
+        while len(_STATES) <= n:
+            _STATES.append((3125 * _STATES[-1] + 49) % 65536)
+        return _STATES[n]
+
+    def rnd(n):
+        return t(n + 1) / 65536
+
     q0 = [math.floor(c - 0.5) for c in p]
     total = 0.0
     for i in range(8):
         q = (q0[0] + i % 2, q0[1] + (i // 2) % 2, q0[2] + (i // 4) % 2)
         for j in range(1, n_imp + 1):
-            t = (4 * (n_imp * (q[0] * 1 + q[1] * 1000 + q[2] * 576) + j)) % 65536  # Python %: non-negative
-
-            def draw():
-                nonlocal t
-                t = (3125 * t + 49) % 65536
-                return t / 65536
-
-            w = draw() * (1 - 2 * (j % 2))
-            xi = (draw(), draw(), draw())
+            n = (4 * (n_imp * (q[0] * 1 + q[1] * 1000 + q[2] * 576) + j)) % 65536  # Python %: non-negative
+            w = rnd(n) * (1 - 2 * (j % 2))
+            xi = (rnd(n + 1), rnd(n + 2), rnd(n + 3))
             v = [q[k] + xi[k] - p[k] for k in range(3)]
             vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
             if vv < 0.25:
                 total += w * (1 - 4 * vv) ** 3
     return 4 / (5 * n_imp ** (1 / 3)) * total
+
+
+_STATES = [0]
 
 
 RNG = np.random.default_rng(20240601)
@@ -46,27 +54,32 @@ def test_constants_are_the_published_ones():
     assert SEED_PERIOD == 8192  # 65536 / gcd(4 N, 65536)
 
 
-def test_impulses_follow_the_lcg_in_draw_order():
+def test_the_sequence_is_the_lcg_from_zero_with_full_period():
+    seq = lcg_sequence()
+    assert seq[0] == 0 and seq[1] == 49 and seq[2] == (3125 * 49 + 49) % 65536
+    assert np.array_equal(seq[1:], (3125 * seq[:-1] + 49) % 65536)
+    assert (3125 * int(seq[-1]) + 49) % 65536 == 0  # back to t_0 after 65536 steps
+    assert len(np.unique(seq)) == 65536  # full period: every state once
+
+
+def test_impulses_index_the_one_sequence():
+    """Impulse j of cell key s: index n = 4 (N s + j) mod 65536; w = rnd(t_n), xi = rnd(t_{n+1..n+3}), rnd = t_{n+1}/65536."""
     w, xi = cell_impulses([0, -1, 12345])
-    t = (4 * (30 * -1 + 1)) % 65536  # cell key -1, impulse j = 1 (odd: negative weight)
-    seq = []
-    for _ in range(4):
-        t = (3125 * t + 49) % 65536
-        seq.append(t / 65536)
-    assert w[1, 0] == -seq[0] and tuple(xi[1, 0]) == tuple(seq[1:])
+    seq = lcg_sequence()
+    n = (4 * (30 * -1 + 1)) % 65536  # cell key -1, impulse j = 1 (odd: negative weight)
+    assert w[1, 0] == -seq[n + 1] / 65536
+    assert tuple(xi[1, 0]) == tuple(seq[n + 2 : n + 5] / 65536)
     assert np.all(w[:, 1::2] >= 0) and np.all(w[:, 0::2] <= 0)  # j = 2, 4, ... positive
     assert np.all((xi >= 0) & (xi < 1))
 
 
-def test_neighbouring_cells_are_affine_images_of_each_other():
-    """A property of the definition (affine LCG, affine seeds): cell q + (1, 0, 0) holds the impulses of cell q shifted by
-    3125^k 120 / 65536 modulo 1 in its k-th draw, for every cell and impulse."""
+def test_neighbouring_cells_are_not_affine_images_of_each_other():
+    """The misreading (n taken as the LCG state) made cell q + (1, 0, 0) hold cell q's impulses shifted by one constant
+    per draw; with n an index into the sequence the shifts are spread over [0, 1)."""
     w, xi = cell_impulses(np.arange(-50, 50))
-    draws = np.concatenate([np.abs(w)[..., None], xi], axis=-1)  # the four draws of each impulse
+    draws = np.concatenate([np.abs(w)[..., None], xi], axis=-1)
     shift = np.mod(draws[1:] - draws[:-1], 1.0)
-    expected = [(120 * 3125**k) % 65536 / 65536 for k in range(1, 5)]
-    assert np.allclose(shift, expected, atol=1e-12)
-    assert expected == pytest.approx([0.722, 0.3934, 0.4769, 0.4022], abs=1e-4)
+    assert np.all(shift.std(axis=(0, 1)) > 0.2)  # uniform on [0, 1) has std 0.289; the misreading had 0
 
 
 def test_general_path_equals_the_transcription():
@@ -103,7 +116,7 @@ def test_deterministic_and_thread_independent():
 
 
 def test_the_seed_period_is_a_symmetry_of_the_definition():
-    """Seeds depend on q.a modulo 8192: shifts by 8192 cells along x, (1000, -1, 0) or (576, 0, -1) change nothing."""
+    """Sequence indices depend on q.a modulo 8192: shifts by 8192 cells along x, (1000, -1, 0) or (576, 0, -1) change nothing."""
     p = POINTS[:30]
     for shift in ((8192, 0, 0), (1000, -1, 0), (576, 0, -1)):
         assert np.max(np.abs(noise_at(p + np.array(shift)) - noise_at(p))) < 1e-9
@@ -112,7 +125,7 @@ def test_the_seed_period_is_a_symmetry_of_the_definition():
 def test_mean_near_zero_and_bounded():
     x = 0.37 * np.arange(1200) - 200.0  # 1.44 million samples over about 200 000 cells
     v = noise_plane(x[None, :], x[:, None])
-    assert abs(v.mean()) < 0.01 < 0.2 < v.std()  # mean small against the spread
+    assert abs(v.mean()) < 0.01 < 0.1 < v.std()  # mean small against the spread (std about 0.149)
     assert np.max(np.abs(v)) < 1.0  # DESIGN: "in about [-1, 1]"
 
 
@@ -128,19 +141,20 @@ def test_continuous_with_differences_linear_in_the_step():
 
 
 def test_no_grid_aligned_peaks_in_the_power_spectrum():
-    """No lattice artefact: at (k, 0), (0, k), (k, k) cycles per cell the power is of the order of its ring's median."""
+    """No lattice artefact worth the name: within one bin of (k, 0), (0, k), (k, k) cycles per cell lies under 0.5 % of
+    the variance. (Not zero: consecutive LCG states are correlated, so an impulse's weight and x offset are too, and
+    0.14 % of the variance sits near (1, 0) cycles per cell, against 0.008 % for independent impulses: a property of
+    the definition, see gamut/dlp/noise.py.)"""
     n, step = 512, 1 / 8  # 64 x 64 cells, 8 samples per cell
     x = (np.arange(n) + 0.5) * step + 3.1
     v = noise_plane(x[None, :], x[:, None], dtype=np.float64)
     power = np.abs(np.fft.fft2(v - v.mean())) ** 2
-    f = np.fft.fftfreq(n, d=step)
-    df = f[1]
-    ring = np.rint(np.hypot(f[None, :], f[:, None]) / df).astype(int)
-    median = np.array([np.median(power[ring == r]) for r in range(ring.max() + 1)])
+    total = power.sum()
+    df = 1.0 / (n * step)
     for fx, fy in ((1, 0), (0, 1), (1, 1), (1, -1), (2, 0), (0, 2), (2, 2), (3, 0), (0, 3)):
         i, j = round(fx / df), round(fy / df)
         local = max(power[(j + dj) % n, (i + di) % n] for dj in (-1, 0, 1) for di in (-1, 0, 1))
-        assert local < 20 * median[ring[j % n, i % n]], (fx, fy)
+        assert local < 5e-3 * total, (fx, fy, local / total)
 
 
 def test_bad_points_are_refused():
@@ -148,3 +162,30 @@ def test_bad_points_are_refused():
         noise_at(np.zeros((4, 2)))
     with pytest.raises(InvalidParameterError, match="finite"):
         noise_plane(np.array([0.0, np.nan]), 0.0)
+
+
+def _pattern_field(b_per_mm=32.0, size_mm=2.0, pitch_um=7.54):
+    """noise(B p) over a size x size mm patch sampled at the projector's 1x pitch: (field, sample spacing in cells)."""
+    n = round(size_mm * 1000.0 / pitch_um)
+    step = pitch_um / 1000.0 * b_per_mm  # cells per sample
+    x = (np.arange(n) + 0.5) * step + 0.37
+    return noise_plane(x[None, :], x[:, None] + 11.0, dtype=np.float64), step
+
+
+def test_isotropic_slopes_on_a_2mm_patch_at_b32():
+    """Equal slopes along x and y (the misreading: 2.5 times steeper along y): RMS slope ratio y/x in [0.9, 1.1]."""
+    v, step = _pattern_field()
+    sx = np.sqrt(np.mean(np.diff(v, axis=1) ** 2)) / step
+    sy = np.sqrt(np.mean(np.diff(v, axis=0) ** 2)) / step
+    assert 0.9 <= sy / sx <= 1.1, sy / sx
+
+
+def test_no_spectral_lines():
+    """Noise without grid artefacts: the top 0.1 % of frequency bins hold well under 40 % of the variance (the misread
+    field: 86-90 %), and the standard deviation is about 0.149 (Luongo et al. 2020's reading)."""
+    v, _ = _pattern_field()
+    power = np.abs(np.fft.fft2(v - v.mean())) ** 2
+    flat = np.sort(power.ravel())[::-1]
+    top = flat[: max(1, flat.size // 1000)].sum() / flat.sum()
+    assert top < 0.2, top  # about 0.10 here
+    assert v.std() == pytest.approx(0.149, abs=0.01)
