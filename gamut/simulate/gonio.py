@@ -17,23 +17,32 @@ of ``W_n^2`` in the bin.
 Splitting (the default, ``splits = K > 1``). Most light leaves a printed
 surface right after its first scattering event, and that event's exit
 direction is known in distribution: the material at the first hit. Each
-path therefore also draws ``K - 1`` more exit samples at its first hit (no
-rays) and contributes
+path therefore also draws ``K - 1`` more exit samples ``wo_1 .. wo_{K-1}``
+at its first hit, from the same density as its own first sample ``wo_0``,
+and casts one visibility ray along each (``V_k = 1`` where it reaches the
+sky without hitting a face; a direction below the face's local horizon is
+occluded). With ``s_k = w_k [bin of wo_k]`` the sample's weight binned, the
+path contributes
 
-``Z_n = s_exit + (1/K) sum_{k=0}^{K-1} s_k - s_0``,
+``Z_n = (1 - V_0) s_exit + (1/K) sum_{k=0}^{K-1} V_k s_k``,
 
-where ``s_exit`` is its real exit (weight into its bin), ``s_k`` are the
-first event's samples binned as if nothing occluded them, ``s_0`` being the
-path's own first sample. The ``s_k`` share one distribution, so the last two
-terms cancel in expectation and ``E[Z] = E[s_exit]``: the estimator is
-unbiased (tested against ``K = 1``). For a path that leaves right after its
-first bounce ``s_exit = s_0`` and ``Z`` is the average of ``K`` samples; only
-occluded and multiply scattered paths keep the plain estimator's noise. On
-the benchmark's dome lattice and Lambertian height field, ``K = 16`` costs
-2.7x and 1.9x the time of ``K = 1`` and cuts the variance 17x and 11x (6x
-and 6x more table per second at equal noise; ``benchmarks/simulate.py``). The standard error then comes from the
-spread of 64 group means (paths ``n = g mod 64``), not from a per-path
-formula.
+where ``s_exit`` is its real exit, weight into its bin. Unbiasedness: the
+path's exit splits into leaving right after the first event and leaving
+later, ``s_exit = V_0 s_0 + (1 - V_0) s_exit``, so
+``E[s_exit] = E[V s] + E[(1 - V_0) s_exit]``; the ``K`` samples share the
+distribution of ``(wo_0, w_0)`` and their visibility is the same function
+of the direction, so ``E[(1/K) sum_k V_k s_k] = E[V s]`` and
+``E[Z] = E[s_exit]`` (tested against ``K = 1``). Every term is a weight
+times an indicator, so ``Z_n >= 0`` in every bin and every table value is
+``>= 0``. The directly escaping light is averaged over ``K`` samples; only
+occluded and multiply scattered paths keep the plain estimator's noise. The
+price is one any-hit ray per extra sample. (The estimator before this one
+binned the extra samples as if nothing occluded them and subtracted
+``s_0``, a control variate without visibility rays that was unbiased too
+but left negative values in sparsely hit bins.) The standard error comes
+from the spread of 64 group means (paths ``n = g mod 64``): the ``Z_n`` are
+independent across paths, so the group means are too, whatever the
+correlation of one path's samples.
 
 Determinism. Path ``n`` of incidence ``i`` draws its random numbers from
 PCG32 stream ``n`` seeded by ``(seed, i)``, so a table is a pure function of
@@ -103,7 +112,7 @@ GROUPS = 64
 
 def _split_sums(b: Any, out: np.ndarray, groups: int, nb: int) -> FloatArray:
     """Per-(group, bin) sums of the splitting estimator's per-path contributions (see the module notes)."""
-    total: FloatArray = np.bincount(b.key[out], b.weight[out], minlength=groups * nb).astype(np.float64)
+    total: FloatArray = np.bincount(b.key[out], b.value[out], minlength=groups * nb).astype(np.float64)
     for key, value in zip(b.split_key, b.split_value, strict=True):
         total += np.bincount(key, value, minlength=groups * nb)
     return total
@@ -150,16 +159,17 @@ def simulate_brdf(
         ``truncated`` in the attributes (not silently dropped).
     splits : int
         ``K``, 1 to 64 (default 16): with ``K > 1`` each path's first
-        scattering event is sampled ``K`` times (no extra rays) and the
-        estimator of the module notes ("Splitting") is used; 1 gives the plain
-        binning estimator.
+        scattering event is sampled ``K`` times, ``K - 1`` visibility rays
+        are cast, and the estimator of the module notes ("Splitting") is
+        used; 1 gives the plain binning estimator.
     progress : callable(done, total), optional
         Called after each batch with paths done and total over all incidences.
 
     Returns
     -------
     BRDFTable
-        With attributes ``paths``, ``seed``, ``segments``, ``seconds``,
+        With attributes ``paths``, ``seed``, ``segments`` (the visibility
+        rays' ``visibility_segments`` included), ``estimator``, ``seconds``,
         ``segments_per_second``, ``truncated`` (per incidence, fraction of the
         incident power), ``albedo_stderr``, ``code_version`` and the tile's
         description.
@@ -186,6 +196,7 @@ def simulate_brdf(
     truncated = np.zeros(len(wi))
     albedo_se = np.zeros(len(wi))
     segments = 0
+    visibility_segments = 0
     t_trace = 0.0
     done = 0
     groups = min(GROUPS, paths // 100)
@@ -202,8 +213,9 @@ def simulate_brdf(
                              splits=splits, groups=groups)
             t_trace += time.perf_counter() - tb
             segments += b.segments
+            visibility_segments += b.visibility_segments
             out = b.escaped & (b.weight > 0.0)
-            per_path = np.where(out, b.weight, 0.0)
+            per_path = np.where(out, b.value, 0.0)
             if splits == 1:
                 k = b.bin[out]
                 wt = b.weight[out]
@@ -244,6 +256,8 @@ def simulate_brdf(
         "max_bounces": max_bounces,
         "max_segments": max_segments,
         "segments": segments,
+        "visibility_segments": visibility_segments,
+        "estimator": "plain binning" if splits == 1 else "first-event splitting with visibility rays",
         "splits": splits,
         "seconds": seconds,
         "seconds_tracing": t_trace,

@@ -184,7 +184,7 @@ def _trace(
     first_n = mi.Vector3f(0.0, 0.0, 1.0)
     first_wi = mi.Vector3f(0.0, 0.0, 1.0)
     first_wo = mi.Vector3f(0.0, 0.0, -1.0)
-    first_w = mi.Float(0.0)
+    first_p = mi.Point3f(0.0, 0.0, 0.0)
     first_mat = mi.UInt32(0)
     first_hit = mi.Bool(False)
     while active:
@@ -209,7 +209,7 @@ def _trace(
             first_n = dr.select(first, nrm, first_n)
             first_wi = dr.select(first, wi_local, first_wi)
             first_wo = dr.select(first, frame.to_world(wo), first_wo)
-            first_w = dr.select(first, weight, first_w)
+            first_p = dr.select(first, p, first_p)
             first_mat = dr.select(first, mat, first_mat)
             first_hit |= first
             # a path that has made its max_bounces bounces and hits the surface again stops here, truncated
@@ -232,7 +232,49 @@ def _trace(
                 py = dr.select(wrap_y, dr.select(d.y > 0, 0.0, ly), dr.clip(p.y, 0.0, ly))
                 o = mi.Point3f(px, py, p.z)
         active &= segments < max_segments
-    return d, w, escaped, segments, bounces, first_n, first_wi, first_wo, first_w, first_mat, first_hit
+    return d, w, escaped, segments, bounces, first_n, first_wi, first_wo, first_p, first_mat, first_hit
+
+
+@dr.syntax
+def _escapes(scene: Any, size: Any, o: Any, d: Any, active: Any, max_segments: Any) -> tuple[Any, Any]:
+    """Visibility of the sky from ``o`` along ``d``: (escaped, segments cast).
+
+    The ray walks the periodic cell exactly as a path's segment does in
+    :func:`_trace` (limited to the cell, wrapped through the side walls) and
+    escapes when it rises through the top plane without hitting a face
+    (``scene.ray_test``, an any-hit query). A ray still inside after
+    ``max_segments`` segments counts as occluded, as a path stopped by that
+    limit counts as truncated. Lanes not ``active`` cast nothing and do not escape.
+    """
+    lx, ly, ztop = size
+    inf = mi.Float(math.inf)
+    escaped = mi.Bool(False)
+    segments = mi.UInt32(0)
+    active = mi.Bool(active)
+    while active:
+        tx = dr.select(d.x > 0, (lx - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, inf))
+        ty = dr.select(d.y > 0, (ly - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, inf))
+        tz = dr.select(d.z > 0, (ztop - o.z) / d.z, inf)
+        twall = dr.minimum(tx, ty)
+        tmax = dr.maximum(dr.minimum(twall, tz), 0.0)
+        ray = mi.Ray3f(o, d, tmax, 0.0, [])
+        hit = scene.ray_test(ray, active)
+        segments += 1
+        if hit:
+            active = mi.Bool(False)
+        else:
+            if (d.z > 0) & (tz <= twall):
+                escaped = mi.Bool(True)
+                active = mi.Bool(False)
+            else:
+                p = ray(twall)
+                wrap_x = tx <= ty
+                wrap_y = ty <= tx
+                px = dr.select(wrap_x, dr.select(d.x > 0, 0.0, lx), dr.clip(p.x, 0.0, lx))
+                py = dr.select(wrap_y, dr.select(d.y > 0, 0.0, ly), dr.clip(p.y, 0.0, ly))
+                o = mi.Point3f(px, py, p.z)
+        active &= segments < max_segments
+    return escaped, segments
 
 
 MAX_LEVEL = 10
@@ -257,28 +299,36 @@ class Batch:
         Exit bin on the hemisphere grid (meaningful where ``escaped``).
     key : (n,) int
         ``(path mod groups) * bins^2 + bin`` of the exit (the splitting estimator's accumulator index).
-    split_key : list of K (n,) int arrays
-        The same for the first scattering event's unoccluded samples:
-        column 0 is the path's own first sample, columns 1.. fresh ones
+    value : (n,) float
+        The exit's contribution to the estimator (>= 0): ``weight``, or
+        ``weight / K`` where the path left right after its first scattering
+        event (see :meth:`SceneKernel.trace`); 0 where it did not escape.
+    split_key : list of K - 1 (n,) int arrays
+        The accumulator index of the first scattering event's extra samples
         (see :meth:`SceneKernel.trace`); empty without splitting.
-    split_value : list of K (n,) float32 arrays
-        Their contributions to the estimator, ``w / K`` (``w / K - w`` for
-        column 0); 0 below the horizon or where the path hit nothing.
+    split_value : list of K - 1 (n,) float32 arrays
+        Their contributions, ``w_k / K`` where the sample's direction sees
+        the sky, else 0 (always >= 0).
     weight : (n,) float
         Path throughput at exit; 0 for absorbed paths.
     escaped : (n,) bool
         The path left the surface (False: absorbed, or truncated with its weight in ``weight``).
     segments : int
-        Ray segments cast (intersection queries), the throughput unit.
+        Ray segments cast (intersection queries, the throughput unit), the
+        visibility rays' included.
+    visibility_segments : int
+        Of ``segments``, those of the extra samples' visibility rays (any-hit queries).
     """
 
     bin: np.ndarray
     weight: np.ndarray
     key: np.ndarray
+    value: np.ndarray
     split_key: list[np.ndarray]
     split_value: list[np.ndarray]
     escaped: np.ndarray
     segments: int
+    visibility_segments: int = 0
 
 
 class SceneKernel:
@@ -314,16 +364,20 @@ class SceneKernel:
 
         Exit directions are binned on the ``bins x bins`` hemisphere grid
         inside the kernel. With ``splits = K > 1`` the first scattering event
-        of each path is also sampled ``K - 1`` more times (no rays: the
-        material alone, from an independent stream), and these samples and
-        the path's own first sample are binned as if nothing occluded them
-        (``split_bin``, ``split_weight``), for the estimator of
-        :func:`gamut.simulate.gonio.simulate_brdf`.
+        of each path is sampled ``K - 1`` more times (the material alone,
+        from an independent stream) and each extra direction gets a
+        visibility ray (:func:`_escapes`); those that see the sky are binned
+        with ``w_k / K`` (``split_key``, ``split_value``), and a path that
+        itself leaves right after its first event is binned with ``w / K``
+        instead of ``w`` (``value``): the estimator of
+        :func:`gamut.simulate.gonio.simulate_brdf`, every term >= 0. A
+        direction below the face's local horizon (into the body) is
+        occluded, not escaped.
         """
         level, strata = stratification(total)
         wi_dr = mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi])
         nb = dr.opaque(mi.UInt32, bins)
-        d, w, esc, seg, _bounces, fn, fwi, fwo, fw, fmat, fhit = _trace(
+        d, w, esc, seg, bounces, fn, fwi, fwo, fp, fmat, fhit = _trace(
             self.scene, self.normals, self.face_material, self.table, self.size, wi_dr,
             dr.opaque(mi.UInt64, seed), dr.opaque(mi.UInt64, offset), n, dr.opaque(mi.UInt64, strata),
             dr.opaque(mi.UInt32, level), dr.opaque(mi.UInt32, max_bounces), dr.opaque(mi.UInt32, max_segments),
@@ -331,29 +385,38 @@ class SceneKernel:
         k = _bin_index(d, nb)
         group = mi.UInt32((dr.arange(mi.UInt64, n) + dr.opaque(mi.UInt64, offset)) % dr.opaque(mi.UInt64, groups))
         base = group * nb * nb
-        inv_k = 1.0 / splits
+        key = base + k
+        # the path saw the sky from its first event: its first sample escaped (V_0 = 1)
+        direct = esc & (bounces == 1) & fhit & (dr.dot(fwo, fn) > 0.0)
+        value = dr.select(esc, dr.select(direct, w * (1.0 / splits), w), 0.0)
+        dr.eval(k, key, w, esc, seg, value, fn, fwi, fp, fmat, fhit)
         split_keys, split_values = [], []
+        vis_segments = 0
         if splits > 1:
-            split_keys.append(base + _bin_index(fwo, nb))
-            split_values.append(dr.select(fhit & (fwo.z > 0.0), fw * (inv_k - 1.0), 0.0))
             # an independent stream for the extra samples: (seed', p) for path p, seed' = seed xor a constant
             rng = mi.PCG32(size=n, initstate=dr.opaque(mi.UInt64, seed ^ 0x5DEECE66D) + dr.opaque(mi.UInt64, offset),
                            initseq=dr.opaque(mi.UInt64, offset))
             frame = mi.Frame3f(fn)
             params = _gather_material(self.table, fmat)
+            # the visibility ray leaves the first hit where the path's next segment does (kernel _trace's offset)
+            origin = mi.Point3f(fp + fn * (OFFSET * (1.0 + dr.max(dr.abs(fp)))))
+            limit = dr.opaque(mi.UInt32, max_segments)
+            inv_k = 1.0 / splits
             for _ in range(splits - 1):
-                wo, weight, _ = sample_material(params, fwi, rng.next_float32(), rng.next_float32(), rng.next_float32())
+                wo, weight, *_ = sample_material(params, fwi, rng.next_float32(), rng.next_float32(), rng.next_float32())
                 wo_world = frame.to_world(wo)
-                split_keys.append(base + _bin_index(wo_world, nb))
-                split_values.append(dr.select(fhit & (wo_world.z > 0.0), weight * inv_k, 0.0))
-        key = base + k
-        dr.eval(k, key, w, esc, seg, split_keys, split_values)
+                sees, vseg = _escapes(self.scene, self.size, origin, wo_world, fhit & (wo.z > 0.0) & (weight > 0.0), limit)
+                split_key = base + _bin_index(wo_world, nb)
+                split_value = dr.select(sees, weight * inv_k, 0.0)
+                dr.eval(split_key, split_value, vseg, rng.state)
+                split_keys.append(np.asarray(split_key, dtype=np.int64))
+                split_values.append(np.asarray(split_value))
+                vis_segments += int(np.asarray(vseg, dtype=np.int64).sum())
         return Batch(
             bin=np.asarray(k, dtype=np.int64), weight=np.asarray(w, dtype=np.float64), escaped=np.asarray(esc, dtype=bool),
-            key=np.asarray(key, dtype=np.int64),
-            split_key=[np.asarray(x) for x in split_keys],
-            split_value=[np.asarray(x) for x in split_values],
-            segments=int(np.asarray(seg, dtype=np.int64).sum()),
+            key=np.asarray(key, dtype=np.int64), value=np.asarray(value, dtype=np.float64),
+            split_key=split_keys, split_value=split_values,
+            segments=int(np.asarray(seg, dtype=np.int64).sum()) + vis_segments, visibility_segments=vis_segments,
         )
 
     def raycast_ceiling(self, wi: np.ndarray, n: int, seed: int = 0, full: bool = False) -> float:
