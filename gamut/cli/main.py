@@ -22,6 +22,7 @@ from gamut.cli.demo import demo_command
 from gamut.cli.dlp import dlp_app
 from gamut.cli.dome import dome_command
 from gamut.cli.match import match_command
+from gamut.cli.profile import profile_app
 from gamut.cli.simulate import fit_command, simulate_app
 
 app = typer.Typer(
@@ -36,6 +37,7 @@ app.command("dome")(dome_command)
 app.command("demo")(demo_command)
 app.add_typer(dlp_app, name="dlp")
 app.add_typer(simulate_app, name="simulate")
+app.add_typer(profile_app, name="profile")
 app.command("fit")(fit_command)
 app.command("match")(match_command)
 for _ep in entry_points(group="gamut.cli"):
