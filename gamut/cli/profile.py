@@ -101,11 +101,11 @@ def new_command(
     out: Annotated[Path, typer.Option("--out", help="The profile file to write (.json).")],
     dome: Annotated[Path | None, typer.Option("--dome", help="Measured dome material (gamut calibrate material).")] = None,
     base: Annotated[Path | None, typer.Option("--base", help="Measured base material (gamut calibrate material).")] = None,
-    layer_um: Annotated[float | None, typer.Option("--layer-um", help="Layer thickness [um] (default: the base profile's).")] = None,
+    layer_um: Annotated[float | None, typer.Option("--layer-um", help="Layer thickness [um] (default: the base's).")] = None,
     dome_eta: Annotated[float | None, typer.Option("--dome-eta", help="Clear profiles: index of the dome.")] = None,
     dome_specular: Annotated[Path | None, typer.Option(
-        "--dome-specular", help="Clear profiles: CSV theta_deg,reflectance of the dome's specular reflection; fits the index.")] = None,
-    base_albedo: Annotated[float | None, typer.Option("--base-albedo", help="Clear profiles: chosen base albedo, in [0, 1].")] = None,
+        "--dome-specular", help="Clear profiles: CSV theta_deg,reflectance of the dome; fits its index.")] = None,
+    base_albedo: Annotated[float | None, typer.Option("--base-albedo", help="Clear profiles: base albedo [0, 1].")] = None,
     name: Annotated[str | None, typer.Option("--name", help="Profile name (default: the --out file's stem).")] = None,
 ) -> None:
     """Write a new PolyJet profile from a base profile with measured materials in place of its defaults."""
