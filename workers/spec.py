@@ -319,7 +319,7 @@ def parse_spec(raw: Any) -> SweepSpec:
     SpecError
         Naming the first invalid field by its path.
     """
-    from gamut.profiles import load_profile, profile_names
+    from gamut.profiles import load_profile
 
     if not isinstance(raw, dict):
         raise SpecError("spec", f"must be a mapping of fields, got {type(raw).__name__}")
@@ -332,23 +332,30 @@ def parse_spec(raw: Any) -> SweepSpec:
     if "seed" not in raw:
         raise SpecError("seed", "required: the seed every table's random streams derive from")
     seed = _int("seed", raw["seed"], 0, 2**63 - 1)
+    # A profile is a shipped name or a profile file's path; the spec keeps its reference (the name, or
+    # "<absolute path>@sha256:<content hash>"), so the spec hash changes with the file's content and a
+    # recorded spec whose file was edited since is refused (gamut.profiles.load_profile).
+    def resolve(where: str, value: Any) -> Any:
+        if not isinstance(value, str) or not value:
+            raise SpecError(where, f"must be a profile name or the path of a profile file (.json), got {value!r}")
+        try:
+            return load_profile(value)
+        except InvalidParameterError as exc:
+            raise SpecError(where, exc.message if exc.name == "profile" else f"{exc.name}: {exc.message}") from exc
+
     profiles = dict(DEFAULT_PROFILES)
     rp = raw.get("profiles", {})
-    if isinstance(rp, list):  # a list of profile names: each names its printer
-        for i, n in enumerate(rp):
-            if n not in profile_names():
-                raise SpecError(f"profiles[{i}]", f"unknown profile {n!r}; known: {', '.join(profile_names())}")
-        rp = {load_profile(n).printer: n for n in rp}
+    if isinstance(rp, list):  # a list of profile names or paths: each names its printer
+        rp = {p.printer: p.reference for p in (resolve(f"profiles[{i}]", n) for i, n in enumerate(rp))}
     if not isinstance(rp, dict):
-        raise SpecError("profiles", f"must map printers (polyjet, dlp) to profile names, got {rp!r}")
+        raise SpecError("profiles", f"must map printers (polyjet, dlp) to profile names or paths, got {rp!r}")
     for printer, pname in rp.items():
         if printer not in DEFAULT_PROFILES:
             raise SpecError(f"profiles.{printer}", f"unknown printer; printers: {', '.join(DEFAULT_PROFILES)}")
-        if pname not in profile_names():
-            raise SpecError(f"profiles.{printer}", f"unknown profile {pname!r}; known: {', '.join(profile_names())}")
-        if load_profile(pname).printer != printer:
-            raise SpecError(f"profiles.{printer}", f"profile {pname!r} is for the {load_profile(pname).printer} printer")
-        profiles[printer] = pname
+        prof = resolve(f"profiles.{printer}", pname)
+        if prof.printer != printer:
+            raise SpecError(f"profiles.{printer}", f"profile {prof.name!r} is for the {prof.printer} printer")
+        profiles[printer] = prof.reference
     inc = tuple(_number(f"incidence_deg[{i}]", v) for i, v in enumerate(_list("incidence_deg", raw.get("incidence_deg"))))
     for i, t in enumerate(inc):
         if not 0.0 <= t <= 89.0:
