@@ -15,7 +15,18 @@ Builders:
   square split into two triangles;
 * :func:`dome_lattice_tile`: the PolyJet hexagonal dome lattice at density
   ``alpha`` over the base plane (DESIGN section 4.2), optionally
-  stair-stepped at the printer's layer thickness.
+  stair-stepped at the printer's layer thickness;
+* :func:`slab_tile`: a flat clear slab over a base (the closed form the
+  coat model is exact for).
+
+Clear bodies. A dome (or slab) of a *clear* dielectric
+(:func:`gamut.simulate.materials.clear_dielectric`) is traced through: the
+light that a facet transmits travels inside the body to the base under it or
+to another facet (seen from inside). The body is closed by the base under
+it, a face of its own material index facing up (into the body): for a dome
+lattice, each dome's footprint polygon at z = 0 (material 2, the base
+material seen from inside the dome), and the base between the domes is
+lowered by :data:`BASE_GAP` so that the two never coincide.
 
 Density. ``alpha`` is the fraction of the base covered by dome footprints:
 ``alpha = 2 A_fp / (Lx Ly)`` for the rectangular cell of two domes. The hex
@@ -42,6 +53,8 @@ from gamut.ndf.base import FloatArray
 from gamut.simulate.materials import Material
 
 ALPHA_MAX = float(np.pi / (2.0 * np.sqrt(3.0)))
+BASE_GAP = 1.0e-5
+"""Depth [tile units] of the base between clear domes below their footprints (20 nm at a 2 mm dome radius)."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +110,51 @@ def flat_tile(material: Material) -> Tile:
     """Return a flat surface of ``material`` (unit square cell, 1 tile unit = 1 um)."""
     v, f = _rectangle(-0.25, 1.25, -0.25, 1.25, 0.0)
     return Tile(v, f, np.zeros(len(f), int), (material,), (1.0, 1.0), 1e-3, 1.0, {"kind": "flat"})
+
+
+def slab_tile(interface: Material, base: Material, thickness: float = 0.5) -> Tile:
+    """Return a flat slab of ``thickness`` [tile units] of a clear ``interface`` over a ``base`` (1 tile unit = 1 um).
+
+    Material 0 is the base (the slab's floor, z = 0, seen from inside), 1 the
+    slab's top face (z = ``thickness``).
+    """
+    if not interface.clear:
+        raise InvalidParameterError("interface", f"material {interface.name!r} is not a clear dielectric")
+    if not (np.isfinite(thickness) and thickness > 0.0):
+        raise InvalidParameterError("thickness", f"must be > 0, got {thickness!r}")
+    bv, bf = _rectangle(-0.25, 1.25, -0.25, 1.25, 0.0)
+    tv, tf = _rectangle(-0.25, 1.25, -0.25, 1.25, float(thickness))
+    v = np.concatenate([bv, tv])
+    f = np.concatenate([bf, tf + len(bv)])
+    mats = np.concatenate([np.zeros(len(bf), int), np.ones(len(tf), int)])
+    desc = {"kind": "slab", "thickness": float(thickness)}
+    return Tile(v, f, mats, (base, interface), (1.0, 1.0), float(thickness) + 1e-3, 1.0, desc)
+
+
+def footprint_cap(vertices: FloatArray, triangles: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+    """Close an open dome surface (no base face) with its footprint polygon, facing up (into the dome).
+
+    The boundary of the surface (edges used by one triangle) is the convex
+    footprint polygon at z = 0; it is fanned from its centroid. Returns the
+    cap's vertices (boundary vertices plus the centroid, last) and triangles
+    indexing them.
+    """
+    tri = np.asarray(triangles)
+    edges = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    key = np.sort(edges, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    boundary = edges[counts[inverse.ravel()] == 1]
+    if len(boundary) < 3:
+        raise InvalidParameterError("dome_mesh", "the dome surface has no open footprint to close")
+    ids = np.unique(boundary)
+    remap = {int(k): i for i, k in enumerate(ids)}
+    pts = np.asarray(vertices, float)[ids]
+    centre = pts.mean(axis=0)
+    faces = np.array([[remap[int(a)], remap[int(b)], len(ids)] for a, b in boundary])
+    out = np.concatenate([pts, centre[None, :]])
+    n = np.cross(out[faces[:, 1]] - out[faces[:, 0]], out[faces[:, 2]] - out[faces[:, 0]])
+    faces = np.where((n[:, 2] < 0.0)[:, None], faces[:, ::-1], faces)
+    return out, faces
 
 
 def check_heights(heights_um: FloatArray, pitch_um: float) -> FloatArray:
@@ -184,7 +242,10 @@ def dome_lattice_tile(
     alpha : float
         Covered fraction of the base, in (0, 0.9069].
     dome_material, base_material : Material
-        f_s on the domes, f_b on the base between them.
+        f_s on the domes, f_b on the base between them. A clear
+        ``dome_material`` (:func:`~gamut.simulate.materials.clear_dielectric`)
+        makes clear domes, traced through, over ``base_material`` (see the
+        module notes).
     layer_mm : float, optional [mm]
         Stair-step the domes at this layer thickness (see
         :func:`gamut.dome.terrace.terraced_dome`).
@@ -193,7 +254,8 @@ def dome_lattice_tile(
 
     Notes
     -----
-    One tile unit is the dome's footprint radius. Material 0 is the base, 1 the domes.
+    One tile unit is the dome's footprint radius. Material 0 is the base, 1
+    the domes, and for clear domes 2 the base under each dome (seen from inside).
     """
     lx_mm, ly_mm = lattice_cell(dome, alpha)
     scale = dome.radius_mm
@@ -207,11 +269,20 @@ def dome_lattice_tile(
             dome_mesh = (dome.vertices, dome.triangles[keep])
     dv, dt = dome_mesh
     dv = np.asarray(dv, float) / scale
+    dt = np.asarray(dt)
+    mat_of = np.ones(len(dt), int)
+    clear = dome_material.clear
+    if clear:  # close each dome with its footprint, facing into the dome, material 2
+        cv, ct = footprint_cap(dv, dt)
+        ct = ct + len(dv)
+        dv = np.concatenate([dv, cv])
+        dt = np.concatenate([dt, ct])
+        mat_of = np.concatenate([mat_of, np.full(len(ct), 2)])
     lx, ly = lx_mm / scale, ly_mm / scale
     ax, ay = (e / scale for e in dome.footprint_extent_mm)
     margin = 0.05 * min(lx, ly)
     verts, faces, mats = [], [], []
-    bv, bf = _rectangle(-margin - ax, lx + margin + ax, -margin - ay, ly + margin + ay, 0.0)
+    bv, bf = _rectangle(-margin - ax, lx + margin + ax, -margin - ay, ly + margin + ay, -BASE_GAP if clear else 0.0)
     verts.append(bv)
     faces.append(bf)
     mats.append(np.zeros(len(bf), int))
@@ -224,7 +295,7 @@ def dome_lattice_tile(
                     continue
                 verts.append(dv + np.array([cx, cy, 0.0]))
                 faces.append(dt + count)
-                mats.append(np.ones(len(dt), int))
+                mats.append(mat_of)
                 count += len(dv)
     v = np.concatenate(verts)
     desc = {
@@ -232,5 +303,9 @@ def dome_lattice_tile(
         "facets": dome.facets, "radius_mm": dome.radius_mm, "height_mm": dome.height_mm,
         "cell_mm": [lx_mm, ly_mm], "layer_mm": layer_mm,
     }
-    return Tile(v, np.concatenate(faces), np.concatenate(mats), (base_material, dome_material), (lx, ly),
+    materials: tuple[Material, ...] = (base_material, dome_material)
+    if clear:
+        desc["dome_body"] = "clear, traced"
+        materials = (base_material, dome_material, base_material)
+    return Tile(v, np.concatenate(faces), np.concatenate(mats), materials, (lx, ly),
                 float(dv[:, 2].max()) + 1e-4, scale * 1000.0, desc)

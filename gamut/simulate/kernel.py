@@ -35,6 +35,7 @@ import numpy as np
 
 from gamut.simulate.backend import load_mitsuba
 from gamut.simulate.geometry import Tile
+from gamut.simulate.materials import N_PARAMETERS
 
 mi = load_mitsuba()
 import drjit as dr  # noqa: E402  (after the variant is set)
@@ -44,20 +45,39 @@ OFFSET = 2.0**-16
 
 
 def _fresnel(cos: Any, eta: Any) -> Any:
-    """Unpolarised Fresnel reflectance of a smooth interface of relative index ``eta`` from outside."""
-    cos_t = dr.safe_sqrt(1.0 - (1.0 - cos * cos) / (eta * eta))
+    """Unpolarised Fresnel reflectance at incidence ``cos`` (>= 0) of an interface of relative index ``eta``.
+
+    ``eta`` is the index on the far side over the index on the near side
+    (``< 1`` seen from inside a body); 1 under total internal reflection.
+    """
+    sin_t2 = (1.0 - cos * cos) / (eta * eta)
+    cos_t = dr.safe_sqrt(1.0 - sin_t2)
     rs = (cos - eta * cos_t) / (cos + eta * cos_t)
     rp = (eta * cos - cos_t) / (eta * cos + cos_t)
-    return 0.5 * (rs * rs + rp * rp)
+    return dr.select(sin_t2 >= 1.0, 1.0, 0.5 * (rs * rs + rp * rp))
 
 
-def _weights(P: list[Any], cos_i: Any) -> tuple[Any, Any, Any]:
-    """Albedo estimates of the parts at incidence ``cos_i``: (delta, cosine-lobe, coat Fresnel F_i)."""
-    r_m, kd, _ks1, _m1, _ks2, _m2, eta, rho, f_int = P
+def _lobe_fresnel(P: list[Any], cos_d: Any) -> Any:
+    """``F_l(c) / ks_l`` of the glossy lobes at ``c = wi.h``: ``1 + b (1 - c)^5`` for ``"schlick"``, 1 for ``"none"``.
+
+    :mod:`gamut.simulate.materials` notes: ``b = (1 - R_m - kd - S) / S``, ``S = ks_1 + ks_2``.
+    """
+    r_m, kd, ks1, _m1, ks2, _m2, _eta, _rho, _f_int, _clear, lobe_fresnel = P
+    s = ks1 + ks2
+    b = dr.maximum(1.0 - r_m - kd - s, 0.0) / dr.maximum(s, 1e-30)
+    x = 1.0 - dr.clip(cos_d, 0.0, 1.0)
+    x2 = x * x
+    return dr.select(lobe_fresnel > 0.5, 1.0 + b * (x2 * x2 * x), 1.0)
+
+
+def _weights(P: list[Any], cos_i: Any) -> tuple[Any, Any, Any, Any, Any]:
+    """Albedo estimates of the parts at incidence ``cos_i``: (delta, cosine-lobe, coat Fresnel F_i, lobe 1, lobe 2)."""
+    r_m, kd, ks1, _m1, ks2, _m2, eta, rho, f_int, _clear, _lf = P
     coated = eta > 1.0
     f_i = dr.select(coated, _fresnel(cos_i, eta), 0.0)
     c_cd = dr.select(coated, (1.0 - f_i) * rho * (1.0 - f_int) / (1.0 - rho * f_int), 0.0)
-    return r_m + f_i, kd + c_cd, f_i
+    phi = _lobe_fresnel(P, cos_i)
+    return r_m + f_i, kd + c_cd, f_i, ks1 * phi, ks2 * phi
 
 
 def eval_material(P: list[Any], wi: Any, wo: Any) -> tuple[Any, Any]:
@@ -66,19 +86,24 @@ def eval_material(P: list[Any], wi: Any, wo: Any) -> tuple[Any, Any]:
     The density is that of :func:`sample_material` restricted to its non-delta
     parts (it integrates to the non-delta share of the mixture).
     """
-    _r_m, kd, ks1, m1, ks2, m2, eta, rho, f_int = P
-    c_delta, c_cos, f_i = _weights(P, wi.z)
-    total = c_delta + c_cos + ks1 + ks2
+    _r_m, kd, ks1, m1, ks2, m2, eta, rho, f_int, _clear, lobe_fresnel = P
+    c_delta, c_cos, f_i, c1, c2 = _weights(P, wi.z)
+    total = c_delta + c_cos + c1 + c2
     cos_o = wo.z
     hv = dr.normalize(wi + wo)
     ch = dr.maximum(hv.z, 0.0)
     oh = dr.maximum(dr.dot(wo, hv), 1e-12)
     d1 = dr.power(ch, m1)
     d2 = dr.power(ch, m2)
-    pdf = c_cos * cos_o * INV_PI + ks1 * (m1 + 1.0) * d1 / (8.0 * math.pi * oh) + ks2 * (m2 + 1.0) * d2 / (8.0 * math.pi * oh)
+    pdf = c_cos * cos_o * INV_PI + c1 * (m1 + 1.0) * d1 / (8.0 * math.pi * oh) + c2 * (m2 + 1.0) * d2 / (8.0 * math.pi * oh)
     coat = (1.0 - f_i) * (1.0 - _fresnel(cos_o, eta)) * rho * INV_PI / (eta * eta * (1.0 - rho * f_int))
     f_coat = dr.select(eta > 1.0, coat, 0.0)
-    f = kd * INV_PI + ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1 + ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2 + f_coat
+    # "schlick" lobes: the Ashikhmin-Shirley microfacet form with the Fresnel factor (materials module notes)
+    schlick = lobe_fresnel > 0.5
+    scale = _lobe_fresnel(P, oh) / (oh * dr.maximum(dr.maximum(wi.z, cos_o), 1e-12))
+    lobe1 = dr.select(schlick, ks1 * (m1 + 1.0) / (8.0 * math.pi) * d1 * scale, ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1)
+    lobe2 = dr.select(schlick, ks2 * (m2 + 1.0) / (8.0 * math.pi) * d2 * scale, ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2)
+    f = kd * INV_PI + lobe1 + lobe2 + f_coat
     ok = (wi.z > 0.0) & (cos_o > 0.0) & (total > 0.0)
     return dr.select(ok, f, 0.0), dr.select(ok, pdf / dr.maximum(total, 1e-30), 0.0)
 
@@ -87,14 +112,19 @@ def sample_material(P: list[Any], wi: Any, u0: Any, u1: Any, u2: Any) -> tuple[A
     """Sample the parametric material ``P`` (gathered parameters) for local ``wi``: (wo, weight, delta?).
 
     ``weight`` is ``f cos / pdf`` of the mixture (``C`` for the delta parts).
+    A clear interface (``clear``) is sampled from either side (``wi.z < 0``:
+    the path arrives from inside the body): Fresnel reflection with
+    probability ``F``, else Snell transmission (a direction below the local
+    horizon from outside, above it from inside), weight 1 either way (the
+    power splits exactly as ``F : 1 - F``); total internal reflection has ``F = 1``.
     """
-    _r_m, _kd, ks1, m1, ks2, m2, _eta, _rho, _f_int = P
-    c_delta, c_cos, _ = _weights(P, wi.z)
-    total = c_delta + c_cos + ks1 + ks2
+    _r_m, _kd, _ks1, m1, _ks2, m2, eta, _rho, _f_int, clear, _lf = P
+    c_delta, c_cos, _, c1, c2 = _weights(P, wi.z)
+    total = c_delta + c_cos + c1 + c2
     x = u0 * total
     pick_delta = x < c_delta
     pick_cos = ~pick_delta & (x < c_delta + c_cos)
-    pick_l1 = ~pick_delta & ~pick_cos & (x < c_delta + c_cos + ks1)
+    pick_l1 = ~pick_delta & ~pick_cos & (x < c_delta + c_cos + c1)
     mirror_dir = mi.Vector3f(-wi.x, -wi.y, wi.z)
     cos_dir = mi.warp.square_to_cosine_hemisphere(mi.Point2f(u1, u2))
     m = dr.select(pick_l1, m1, m2)
@@ -107,7 +137,17 @@ def sample_material(P: list[Any], wi: Any, u0: Any, u1: Any, u2: Any) -> tuple[A
     f, pdf = eval_material(P, wi, wo)
     weight = dr.select(pick_delta, total, f * wo.z / dr.maximum(pdf, 1e-30))
     ok = (wi.z > 0.0) & (wo.z > 0.0) & (total > 0.0)
-    return wo, dr.select(ok, weight, 0.0), pick_delta
+    # a clear interface: reflect or refract (Snell), from outside (eta) or from inside (1 / eta)
+    is_clear = clear > 0.5
+    inside = wi.z < 0.0
+    eta_rel = dr.select(inside, 1.0 / eta, eta)
+    ci = dr.abs(wi.z)
+    reflect = u0 < _fresnel(ci, eta_rel)
+    cos_t = dr.safe_sqrt(1.0 - (1.0 - ci * ci) / (eta_rel * eta_rel))
+    refracted = mi.Vector3f(-wi.x / eta_rel, -wi.y / eta_rel, dr.select(inside, cos_t, -cos_t))
+    wo = dr.select(is_clear, dr.select(reflect, mirror_dir, refracted), wo)
+    weight = dr.select(is_clear, dr.select(ci > 0.0, 1.0, 0.0), dr.select(ok, weight, 0.0))
+    return wo, weight, pick_delta | is_clear
 
 
 def _bin_index(d: Any, n: Any) -> Any:
@@ -159,8 +199,9 @@ def _origins(rng: Any, idx: Any, strata: Any, level: Any, size: list[Any]) -> An
 
 
 def _gather_material(table: Any, index: Any) -> list[Any]:
-    base = index * 9
-    return [dr.gather(mi.Float, table, base + k) for k in range(9)]
+    """Gather the :data:`~gamut.simulate.materials.PARAMETERS` vector of material ``index`` from the flat ``table``."""
+    base = index * N_PARAMETERS
+    return [dr.gather(mi.Float, table, base + k) for k in range(N_PARAMETERS)]
 
 
 @dr.syntax
@@ -218,7 +259,8 @@ def _trace(
             w = dr.select(over, w, w * weight)
             bounces += dr.select(over, 0, 1)
             eps = OFFSET * (1.0 + dr.max(dr.abs(p)))
-            o = mi.Point3f(p + nrm * eps)
+            # leave on the side the new direction points to (transmitted: into the body; inside: back in)
+            o = mi.Point3f(p + nrm * dr.select(wo.z < 0.0, -eps, eps))
             active &= ~over & (weight > 0.0)
         else:
             if (d.z > 0) & (tz <= twall):

@@ -32,6 +32,8 @@ class GamutBSDF(mi.BSDF):  # type: ignore[name-defined]
         flags = mi.BSDFFlags.FrontSide
         if self.values[0] > 0.0 or self.values[PARAMETERS.index("eta")] > 1.0:
             flags |= mi.BSDFFlags.DeltaReflection
+        if self.values[PARAMETERS.index("clear")] > 0.5:
+            flags |= mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.BackSide
         flags |= mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DiffuseReflection
         self.m_flags = flags
         self.m_components = [flags]
@@ -46,9 +48,12 @@ class GamutBSDF(mi.BSDF):  # type: ignore[name-defined]
         _f, pdf = eval_material(P, si.wi, wo)
         bs = dr.zeros(mi.BSDFSample3f)
         bs.wo = wo
-        bs.eta = 1.0
+        eta = self.values[PARAMETERS.index("eta")]
+        transmitted = wo.z * si.wi.z < 0.0
+        bs.eta = dr.select(transmitted, dr.select(si.wi.z > 0.0, eta, 1.0 / eta), 1.0)
         bs.pdf = dr.select(delta, 1.0, pdf)
-        bs.sampled_type = mi.UInt32(dr.select(delta, +mi.BSDFFlags.DeltaReflection, +mi.BSDFFlags.GlossyReflection))
+        bs.sampled_type = mi.UInt32(dr.select(transmitted, +mi.BSDFFlags.DeltaTransmission,
+                                              dr.select(delta, +mi.BSDFFlags.DeltaReflection, +mi.BSDFFlags.GlossyReflection)))
         bs.sampled_component = mi.UInt32(0)
         ok = active & (weight > 0.0)
         return bs, dr.select(ok, mi.Spectrum(weight), mi.Spectrum(0.0))
