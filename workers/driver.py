@@ -99,16 +99,18 @@ def _catalog(db_url: str) -> Any:
 
 
 def _profiles(spec: SweepSpec) -> list[Any]:
+    """Return the catalog's records of the spec's profiles: the whole profile, its content hash and provenance."""
     from api.catalog import ProfileInfo
     from gamut.profiles import load_profile
 
     printers = {f.definition.printer for f in spec.families}
     out = []
     for printer in sorted(printers):
-        p = load_profile(spec.profiles[printer])
-        data = {"description": p.description, "note": p.note, "layer_um": p.layer_um, "base_albedo": p.base_albedo,
-                "dome": p.dome, "dlp": p.dlp, "materials": p.raw_materials}
-        out.append(ProfileInfo(name=p.name, printer=p.printer, measured=p.measured, data=data))
+        p = load_profile(spec.profiles[printer])  # a file's reference is checked against its content hash here
+        out.append(ProfileInfo(name=p.name, printer=p.printer, measured=p.measured, data=p.to_dict(),
+                               content_hash=p.content_hash, source=p.path or p.source,
+                               provenance={k: dict(v) for k, v in p.provenance.items()}
+                               | {f"materials.{k}": p.section_provenance(f"materials.{k}") for k in p.raw_materials}))
     return out
 
 

@@ -11,9 +11,13 @@ from api.catalog.repository import (
     IssuedRecipe,
     NotFoundError,
     ProfileInfo,
+    ProfileRecord,
     ShardPlan,
     ShardRecord,
     SweepRecord,
 )
 
-__all__ = ["Catalog", "CatalogError", "IssuedRecipe", "NotFoundError", "ProfileInfo", "ShardPlan", "ShardRecord", "SweepRecord"]
+__all__ = [
+    "Catalog", "CatalogError", "IssuedRecipe", "NotFoundError", "ProfileInfo", "ProfileRecord", "ShardPlan", "ShardRecord",
+    "SweepRecord",
+]

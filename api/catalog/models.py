@@ -4,7 +4,7 @@
 table                     rows
 ========================  ==========================================================
 ``printers``              one per printer kind (``polyjet``, ``dlp``)
-``profiles``              a printer profile: its definition as JSON, measured or not
+``profiles``              a printer profile: its definition as JSON, content hash, provenance
 ``sweeps``                a sweep: spec, status, seed, Zarr store, the driver running it
 ``sweep_profiles``        which profiles a sweep simulates
 ``shards``                one unit of work of a sweep: status, attempts, error, timings
@@ -130,15 +130,28 @@ class Printer(Base):
 
 
 class Profile(Base):
-    """A printer profile: the printer's materials and process parameters (the profile definition as JSON)."""
+    """A printer profile: the printer's materials and process parameters (the profile definition as JSON).
+
+    One row per (name, content): ``content_hash`` is the SHA-256 of the
+    profile's canonical JSON (:attr:`gamut.profiles.Profile.content_hash`),
+    so a profile edited between two sweeps gets a row of its own and each
+    sweep keeps the very profile it simulated. ``provenance`` holds, per
+    section (``materials.dome``...), whether its numbers are measured and
+    where they come from; ``source`` where the profile comes from (a file's
+    path, or the package). Rows recorded before revision 0003 have no hash.
+    """
 
     __tablename__ = "profiles"
+    __table_args__ = (UniqueConstraint("name", "content_hash"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    name: Mapped[str] = mapped_column(String(128), unique=True)
+    name: Mapped[str] = mapped_column(String(128))
     printer_id: Mapped[int] = mapped_column(ForeignKey("printers.id"))
     measured: Mapped[bool] = mapped_column(default=False)
     data: Mapped[dict[str, Any]] = mapped_column(JSON)
+    content_hash: Mapped[str | None] = mapped_column(String(64))
+    source: Mapped[str | None] = mapped_column(Text)
+    provenance: Mapped[dict[str, Any] | None] = mapped_column(JSON)
 
     printer: Mapped[Printer] = relationship(back_populates="profiles")
 

@@ -1,7 +1,7 @@
 """The catalog's records: the plain frozen dataclasses that go into and come out of :class:`api.catalog.Catalog`.
 
 :class:`ProfileInfo` and :class:`ShardPlan` describe what a new sweep needs;
-:class:`SweepRecord` and :class:`ShardRecord` are what the catalog holds, with
+:class:`SweepRecord`, :class:`ShardRecord` and :class:`ProfileRecord` are what the catalog holds, with
 timestamps as aware UTC datetimes; :class:`IssuedRecipe` is a recipe issued by
 a match, going in. None of them refers to SQLAlchemy.
 """
@@ -27,12 +27,47 @@ class ProfileInfo:
         Whether the materials were fitted to measurements (else illustrative defaults).
     data : dict
         The profile definition (JSON-serialisable).
+    content_hash : str or None
+        SHA-256 (64 hex digits) of the profile's canonical JSON; the catalog keeps one row per
+        (name, content_hash). None: a profile without a hash, updated in place by name.
+    source : str or None
+        Where the profile comes from (a file's path, or the package).
+    provenance : dict or None
+        Per section (``materials.dome``...): ``{"measured": bool, "source": str, ...}``.
     """
 
     name: str
     printer: str
     measured: bool
     data: dict[str, Any]
+    content_hash: str | None = None
+    source: str | None = None
+    provenance: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class ProfileRecord:
+    """A profile a sweep simulated, as the catalog holds it (:meth:`api.catalog.Catalog.sweep_profiles`).
+
+    Parameters
+    ----------
+    name, printer, measured, data, content_hash, source, provenance
+        As in :class:`ProfileInfo` (``content_hash`` None for rows recorded before hashes were kept).
+    """
+
+    name: str
+    printer: str
+    measured: bool
+    data: dict[str, Any]
+    content_hash: str | None
+    source: str | None
+    provenance: dict[str, Any] | None
+
+    def materials_measured(self) -> dict[str, bool]:
+        """Whether each material is measured: its provenance entry's ``measured``, else the profile's flag."""
+        mats = self.data.get("materials", {}) if isinstance(self.data, dict) else {}
+        prov = self.provenance or {}
+        return {key: bool(prov.get(f"materials.{key}", {}).get("measured", self.measured)) for key in mats}
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ from api.catalog.models import (
     Sweep,
     utc_now,
 )
-from api.catalog.records import IssuedRecipe, ProfileInfo, ShardPlan, ShardRecord, SweepRecord
+from api.catalog.records import IssuedRecipe, ProfileInfo, ProfileRecord, ShardPlan, ShardRecord, SweepRecord
 
 __all__ = [
     "Catalog",
@@ -52,6 +52,7 @@ __all__ = [
     "IssuedRecipe",
     "NotFoundError",
     "ProfileInfo",
+    "ProfileRecord",
     "ShardPlan",
     "ShardRecord",
     "SweepRecord",
@@ -176,8 +177,10 @@ class Catalog:
     ) -> int:
         """Create a pending sweep and its pending shards, in one transaction.
 
-        Printers and profiles are upserted by name (a profile's printer,
-        ``measured`` flag and data are updated). Any failure rolls everything
+        Printers are upserted by name; a profile with a ``content_hash`` is
+        found by (name, content_hash) and added when new, so every sweep keeps
+        the very profile it simulated (a profile without a hash is updated in
+        place by name: its printer, ``measured`` flag and data). Any failure rolls everything
         back: no printer, profile, sweep or shard row of this call remains.
 
         Parameters
@@ -449,6 +452,20 @@ class Catalog:
             sweep = self._sweep(session, sweep_id)
             return self._records(session, [sweep])[0]
 
+    def sweep_profiles(self, sweep_id: int) -> list[ProfileRecord]:
+        """Return the profiles sweep ``sweep_id`` simulated, by name, with their content hash and provenance.
+
+        Raises
+        ------
+        NotFoundError
+            For an unknown sweep.
+        """
+        with self._transaction(f"read the profiles of sweep {sweep_id}") as session:
+            sweep = self._sweep(session, sweep_id)
+            return [ProfileRecord(name=p.name, printer=p.printer.name, measured=p.measured, data=p.data,
+                                  content_hash=p.content_hash, source=p.source, provenance=p.provenance)
+                    for p in sweep.profiles]
+
     def list_sweeps(self) -> list[SweepRecord]:
         """Return every sweep with its progress, newest first.
 
@@ -563,6 +580,8 @@ def _check_plan(name: str, spec_hash: str, seed: int, profiles: list[ProfileInfo
         raise CatalogError(f"profile names repeat in {names}; give each profile once")
     for p in profiles:
         _check_length("profile name", p.name, 128)
+        if p.content_hash is not None and (len(p.content_hash) != 64 or any(c not in "0123456789abcdef" for c in p.content_hash)):
+            raise CatalogError(f"profile {p.name!r}: content_hash must be 64 lower-case hex digits, got {p.content_hash!r}")
         if p.printer not in PRINTERS:
             raise CatalogError(f"profile {p.name!r}: printer {p.printer!r} is not one of {', '.join(PRINTERS)}")
     for plan in shards:
@@ -578,21 +597,27 @@ def _check_length(what: str, value: str, limit: int) -> None:
 
 
 def _upsert_profiles(session: Session, profiles: list[ProfileInfo]) -> list[Profile]:
-    """Insert or update printers and profiles by name; return the profile rows in the given order."""
+    """Find or add profiles by (name, content_hash), updating hash-less ones by name; return the rows in the given order."""
     printers = {p.name: p for p in session.scalars(select(Printer).where(Printer.name.in_({p.printer for p in profiles})))}
     for kind in sorted({p.printer for p in profiles} - set(printers)):
         printers[kind] = Printer(name=kind, description=PRINTERS[kind])
         session.add(printers[kind])
-    existing = {p.name: p for p in session.scalars(select(Profile).where(Profile.name.in_([p.name for p in profiles])))}
+    existing = {(p.name, p.content_hash): p
+                for p in session.scalars(select(Profile).where(Profile.name.in_([p.name for p in profiles])))}
     rows = []
     for info in profiles:
-        row = existing.get(info.name)
+        row = existing.get((info.name, info.content_hash))
         if row is None:
-            row = Profile(name=info.name)
+            row = Profile(name=info.name, content_hash=info.content_hash)
             session.add(row)
+        elif info.content_hash is not None:  # the same content: nothing to update
+            rows.append(row)
+            continue
         row.printer = printers[info.printer]
         row.measured = info.measured
         row.data = info.data
+        row.source = info.source
+        row.provenance = info.provenance
         rows.append(row)
     session.flush()
     return rows

@@ -9,13 +9,13 @@ import pytest
 from alembic import command
 from sqlalchemy import inspect, text
 
-from api.catalog import Catalog, IssuedRecipe
+from api.catalog import Catalog, IssuedRecipe, ProfileInfo
 from api.catalog.engine import create_catalog_engine
 from api.catalog.migrate import alembic_config, current_revision, downgrade, main, schema_differences, upgrade
 from tests.api.sample import SHARDS, new_sweep, row_counts
 
 CATALOG_TABLES = {"printers", "profiles", "sweeps", "sweep_profiles", "shards", "recipes"}
-HEAD = "0002"
+HEAD = "0003"
 
 
 def test_upgrade_on_empty_database_creates_the_models_schema(db_url, raw):
@@ -71,11 +71,7 @@ def test_downgrade_to_base_drops_the_catalog_and_upgrade_restores_it(catalog, ra
 def test_0002_adds_the_recipes_table_keeping_the_rows_and_downgrading_drops_only_it(db_url, raw):
     upgrade(raw, "0001")
     assert current_revision(raw) == "0001" and "recipes" not in inspect(raw).get_table_names()
-    old = Catalog(db_url, migrate=False)  # the code at 0001 writes sweeps
-    try:
-        sweep_id = new_sweep(old)
-    finally:
-        old.dispose()
+    sweep_id = legacy_sweep(raw)  # what the code of revisions 0001 and 0002 wrote
     before = row_counts_at_0001(raw)
     upgrade(raw)
     assert current_revision(raw) == HEAD
@@ -91,6 +87,67 @@ def test_0002_adds_the_recipes_table_keeping_the_rows_and_downgrading_drops_only
         assert set(inspect(raw).get_table_names()) == CATALOG_TABLES - {"recipes"} | {"alembic_version"}
         assert row_counts_at_0001(raw) == before
         assert catalog.get_sweep(sweep_id).total_shards == len(SHARDS)
+    finally:
+        catalog.dispose()
+
+
+def legacy_sweep(engine, name: str = "legacy") -> int:
+    """Write a sweep with two profiles and its shards as the catalog code of revisions 0001 and 0002 did; return its id."""
+    now = datetime.now(UTC)
+    with engine.begin() as conn:
+        for printer in ("polyjet", "dlp"):
+            if conn.execute(text("SELECT count(*) FROM printers WHERE name = :n"), {"n": printer}).scalar_one() == 0:
+                conn.execute(text("INSERT INTO printers (name, description) VALUES (:n, '')"), {"n": printer})
+        ids = []
+        for pname, printer in (("vero-tango", "polyjet"), ("resin-default", "dlp")):
+            found = conn.execute(text("SELECT id FROM profiles WHERE name = :n"), {"n": pname}).scalar_one_or_none()
+            if found is None:
+                conn.execute(text("INSERT INTO profiles (name, printer_id, measured, data) SELECT :n, id, false, :d "
+                                  "FROM printers WHERE name = :p"), {"n": pname, "p": printer, "d": '{"layer_um": 16.0}'})
+                found = conn.execute(text("SELECT id FROM profiles WHERE name = :n"), {"n": pname}).scalar_one()
+            ids.append(found)
+        conn.execute(text("INSERT INTO sweeps (name, status, spec, spec_hash, seed, store_url, created_at) "
+                          "VALUES (:n, 'pending', '{}', :h, 7, 'file:///tmp/x.zarr', :t)"), {"n": name, "h": "b" * 64, "t": now})
+        sweep_id = conn.execute(text("SELECT max(id) FROM sweeps")).scalar_one()
+        for pid in ids:
+            conn.execute(text("INSERT INTO sweep_profiles (sweep_id, profile_id) VALUES (:s, :p)"), {"s": sweep_id, "p": pid})
+        for s in SHARDS:
+            conn.execute(text('INSERT INTO shards (sweep_id, family, "index", tables, status, attempts) '
+                              "VALUES (:s, :f, :i, :n, 'pending', 0)"),
+                         {"s": sweep_id, "f": s.family, "i": s.index, "n": s.tables})
+    return int(sweep_id)
+
+
+def test_0003_keeps_legacy_profiles_records_one_row_per_content_and_downgrades_to_the_newest(db_url, raw):
+    upgrade(raw, "0002")
+    old_sweep = legacy_sweep(raw)
+    upgrade(raw)
+    assert current_revision(raw) == HEAD and schema_differences(raw) == []
+    catalog = Catalog(db_url)
+    try:
+        legacy = catalog.sweep_profiles(old_sweep)
+        assert [(p.name, p.content_hash) for p in legacy] == [("resin-default", None), ("vero-tango", None)]
+        assert catalog.get_sweep(old_sweep).total_shards == len(SHARDS)
+        first, second = "1" * 64, "2" * 64
+        v1 = [ProfileInfo("vero-tango", "polyjet", True, {"layer_um": 16.0}, content_hash=first, source="/lab/a.json")]
+        v2 = [ProfileInfo("vero-tango", "polyjet", True, {"layer_um": 14.0}, content_hash=second, source="/lab/a.json")]
+        s1, s2 = new_sweep(catalog, "one", profiles=v1), new_sweep(catalog, "two", profiles=v2)
+        s3 = new_sweep(catalog, "three", profiles=v1)  # the same content again: the same row
+        assert [p.content_hash for p in catalog.sweep_profiles(s1)] == [first]
+        assert [p.data for p in catalog.sweep_profiles(s2)] == [{"layer_um": 14.0}]
+        assert row_counts(raw)["profiles"] == 4  # 2 legacy + 2 contents of vero-tango
+        downgrade(raw, "0002")
+        assert current_revision(raw) == "0002"
+        with raw.connect() as conn:
+            names = conn.execute(text("SELECT name FROM profiles ORDER BY name")).scalars().all()
+            links = conn.execute(text("SELECT s.name, p.name FROM sweep_profiles sp JOIN sweeps s ON s.id = sp.sweep_id "
+                                      "JOIN profiles p ON p.id = sp.profile_id ORDER BY s.name, p.name")).all()
+        assert names == ["resin-default", "vero-tango"]  # one row per name: the newest
+        assert [tuple(r) for r in links] == [("legacy", "resin-default"), ("legacy", "vero-tango"), ("one", "vero-tango"),
+                                             ("three", "vero-tango"), ("two", "vero-tango")]
+        upgrade(raw)
+        assert schema_differences(raw) == []
+        assert {s for s in (s1, s2, s3) if catalog.get_sweep(s).profiles == ["vero-tango"]} == {s1, s2, s3}
     finally:
         catalog.dispose()
 
