@@ -17,7 +17,10 @@ Arrays (dimension names in brackets, stored as Zarr v3 ``dimension_names`` so
 
 Group attributes: ``format = "gamut.brdf/1"``, ``bins`` (grid side), and
 everything the simulation recorded (geometry, materials, paths, seed, code
-version, timings). The group is written to a temporary folder beside the
+version, timings). Attributes that are not a string, a number or a flat list
+of numbers (nested dicts, bools, None) are stored as JSON text and named in
+the attribute ``json_attrs``, so that ``xarray.open_zarr(path).to_netcdf(...)``
+works; :func:`read_brdf_table` decodes them. The group is written to a temporary folder beside the
 target and renamed into place, with consolidated metadata, so a reader never
 sees half a file.
 """
@@ -47,6 +50,53 @@ class FormatError(GamutError, ValueError):
 
 def _json_safe(x: Any) -> Any:
     return json.loads(json.dumps(x, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+JSON_ATTRS = "json_attrs"
+"""The root attribute listing the attributes stored as JSON text (space-separated names)."""
+
+
+def _flat_value(value: Any) -> bool:
+    """Whether ``value`` is a netCDF attribute as it is: a string, a (non-bool) number or a list of numbers."""
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    return isinstance(value, str) or number(value) or (isinstance(value, list) and bool(value) and all(map(number, value)))
+
+
+def encode_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
+    """Flatten attributes for netCDF: nested values (dicts, bools, None, mixed lists) become JSON text.
+
+    netCDF attributes hold only strings, numbers and flat numeric arrays, so
+    ``xarray.open_zarr(path).to_netcdf(...)`` fails on nested dicts. The names
+    of the JSON-encoded attributes are listed in ``json_attrs``;
+    :func:`decode_attrs` reverses the encoding.
+    """
+    safe = _json_safe(attrs)
+    out: dict[str, Any] = {}
+    encoded = []
+    for key, value in safe.items():
+        if _flat_value(value):
+            out[key] = value
+        else:
+            out[key] = json.dumps(value, sort_keys=True)
+            encoded.append(key)
+    out[JSON_ATTRS] = " ".join(encoded)
+    return out
+
+
+def decode_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
+    """Inverse of :func:`encode_attrs` (attributes written before the encoding pass through unchanged)."""
+    out = dict(attrs)
+    names = out.pop(JSON_ATTRS, None)
+    if isinstance(names, str):
+        for key in names.split():
+            if isinstance(out.get(key), str):
+                try:
+                    out[key] = json.loads(out[key])
+                except ValueError as exc:
+                    raise FormatError(f"attribute {key!r} is listed in {JSON_ATTRS} but is not JSON ({exc})") from exc
+    return out
 
 
 def consolidate(store: Any) -> None:
@@ -94,7 +144,7 @@ def write_brdf_table(path: str | os.PathLike[str], table: BRDFTable, extra: dict
             a = root.create_array(name, shape=values.shape, dtype="float64", dimension_names=dims, chunks=values.shape)
             a[...] = np.asarray(values, dtype=np.float64)
             a.attrs.update(attrs)
-        root.attrs.update(_json_safe({**table.attrs, "format": FORMAT, "bins": table.grid.n}))
+        root.attrs.update(encode_attrs({**table.attrs, "format": FORMAT, "bins": table.grid.n}))
         consolidate(str(tmp))
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")
@@ -123,7 +173,7 @@ def read_brdf_table(path: str | os.PathLike[str]) -> BRDFTable:
         root = zarr.open_group(str(path), mode="r")
     except (FileNotFoundError, ValueError, KeyError) as exc:
         raise FormatError(f"{path} is not a Zarr group ({exc}); expected a {FORMAT} table") from exc
-    attrs = dict(root.attrs)
+    attrs = decode_attrs(dict(root.attrs))
     if attrs.get("format") != FORMAT:
         raise FormatError(f"{path} has format {attrs.get('format')!r}; expected {FORMAT}")
     bins = attrs.get("bins")

@@ -1,5 +1,7 @@
 """The gamut.brdf/1 table file: round trip, labelled dims for xarray, atomic replace, format errors."""
 
+import json
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -59,3 +61,25 @@ def test_not_a_table(tmp_path):
         read_brdf_table(tmp_path / "other.zarr")
     with pytest.raises(FormatError):
         read_brdf_table(tmp_path / "missing.zarr")
+
+
+def test_netcdf_export_with_nested_attributes(tmp_path):
+    """xarray's to_netcdf takes the file: nested attributes (geometry, materials, bools, None) are stored as JSON text,
+    and read_brdf_table gives them back as they were."""
+    t = make_table()
+    t = t.with_attrs(geometry={"kind": "domes", "alpha": 0.6, "lattice": {"spacing_mm": 4.1}},
+                     materials=[{"name": "base", "kd": 0.1, "lobes": [[0.04, 300.0]]}], ground=True, note=None,
+                     albedo_stderr=[0.1, 0.2])
+    write_brdf_table(tmp_path / "t.zarr", t)
+    ds = xr.open_zarr(tmp_path / "t.zarr")
+    ds.to_netcdf(tmp_path / "t.nc", engine="scipy")
+    back = xr.open_dataset(tmp_path / "t.nc", engine="scipy")
+    assert np.array_equal(back["brdf"].values, t.brdf)
+    assert back["brdf"].dims == ("wi", "wo") and back["brdf"].attrs["units"] == "1/sr"
+    assert json.loads(back.attrs["geometry"]) == {"kind": "domes", "alpha": 0.6, "lattice": {"spacing_mm": 4.1}}
+    assert set(back.attrs["json_attrs"].split()) == {"geometry", "materials", "ground", "note"}
+    back.close()
+    r = read_brdf_table(tmp_path / "t.zarr")
+    assert r.attrs["geometry"]["lattice"] == {"spacing_mm": 4.1} and r.attrs["ground"] is True and r.attrs["note"] is None
+    assert r.attrs["materials"][0]["lobes"] == [[0.04, 300.0]] and r.attrs["albedo_stderr"] == [0.1, 0.2]
+    assert "json_attrs" not in r.attrs
