@@ -10,6 +10,15 @@ with the incident unit vectors. The axes and the incidence dimension are
 read from each array's ``dimension_names``, so a family keeps its own
 incidence set.
 
+Only printable tables are read. A sweep's comparison arrays (an ideal
+printer without ground noise, the subgroup ``reference``) are never read,
+so the matcher never offers them and no recipe is issued for them. A store
+written before ground noise became part of the dlp profile has a boolean
+``ground`` axis in ``dlp_noise``: the reader keeps its realisable slice
+(``ground = true``, what the printer makes), drops the axis and logs a
+warning saying how to re-sweep; a store holding only ``ground = false``
+tables is refused.
+
 Reading loads every table into memory (float32, as stored): a 64 x 64 grid
 with 3 incidences is 48 KiB a table. Consolidated metadata (written at the
 end of a sweep) is used where present, so an object store answers with one
@@ -18,6 +27,7 @@ request for the whole hierarchy.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from typing import Any
 
@@ -27,6 +37,10 @@ from gamut.match.gamut import FamilyTables, Gamut
 from gamut.simulate.bins import HemisphereGrid
 from workers.spec import FAMILIES
 from workers.store import FORMAT, StoreError, is_url, open_store
+
+log = logging.getLogger(__name__)
+#: the model switch old stores swept as an axis, and the value a printer makes
+LEGACY_GROUND = "ground"
 
 
 class GamutStoreError(StoreError):
@@ -126,5 +140,25 @@ def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, 
                                   f"(axes {[len(v) for _, v in axes]}, {wi_dim} {len(wi_dir)}, wo {grid.size} = {bins}^2)")
         tables = np.asarray(arr[...])
         stderr = np.asarray(group[f"{name}_stderr"][...]) if with_stderr and f"{name}_stderr" in group else None
+        if LEGACY_GROUND in axis_names:
+            axes, tables, stderr = _printable_slice(location, name, axes, tables, stderr)
         out.append(FamilyTables(name, printer, profile, axes, tables, wi_dir, stderr))
     return Gamut(tuple(out), grid)
+
+
+def _printable_slice(location: str, name: str, axes: tuple[tuple[str, np.ndarray], ...], tables: np.ndarray,
+                     stderr: np.ndarray | None) -> tuple[tuple[tuple[str, np.ndarray], ...], np.ndarray, np.ndarray | None]:
+    """Keep the ``ground = true`` slice of an old store's family and drop the axis (module notes)."""
+    k = [n for n, _ in axes].index(LEGACY_GROUND)
+    values = np.asarray(axes[k][1])
+    hits = np.flatnonzero(values.astype(bool)) if values.dtype == bool else np.flatnonzero(values == 1)
+    hint = ("ground noise is now part of the dlp profile and no longer an axis; re-sweep with the current spec "
+            "(remove the ground axis; gamut sweep run --spec ... or --preset small)")
+    if len(hits) == 0:
+        raise GamutStoreError(f"{location}: {name} holds only ideal-printer tables (ground = false), which no printer "
+                              f"makes; {hint}")
+    i = int(hits[0])
+    log.warning("%s: %s was swept over ground %s; only ground = true (what the printer makes) is read, the ideal-printer "
+                "half is left out; %s", location, name, values.tolist(), hint)
+    kept = tuple(a for j, a in enumerate(axes) if j != k)
+    return kept, np.take(tables, i, axis=k), None if stderr is None else np.take(stderr, i, axis=k)

@@ -10,7 +10,15 @@ prints what was simulated:
   ``radius_mm``, ``quantise`` (its ``dome`` section) and ``seed`` =
   :func:`workers.layout.dome_seed` (spec seed, family, NDF parameters): the
   very dome the sweep simulated.
-* DLP: ``lens`` and ``size_mm`` (its ``dlp`` section).
+* DLP: ``profile`` (the spec's dlp profile: calibration, membrane and
+  ground noise, as :func:`gamut.recipes.dlp.profile_printer` reads them),
+  ``lens`` and ``size_mm`` (its ``dlp`` section).
+
+Only printable entries become recipes: the gamut the matcher searches holds
+no ideal-printer tables (:mod:`api.gamut_store`). A request recorded before
+ground noise became part of the profile may carry ``ground`` in its
+parameters: ``ground = true`` (what the printer makes) is built without it,
+``ground = false`` (an ideal printer) is refused, 422 ``not_printable``.
 
 Storage (DESIGN section 7: the catalog holds the recipes issued):
 
@@ -108,6 +116,8 @@ def recipe_options(printer: str, family: str, params: Mapping[str, Any], spec: M
     if printer == "dlp" and family in DLP_FAMILIES:
         dlp = spec.get("dlp", {})
         out: dict[str, Any] = {}
+        if "dlp" in spec.get("profiles", {}):
+            out["profile"] = spec["profiles"]["dlp"]
         if "lens" in dlp:
             out["lens"] = dlp["lens"]
         if "size_mm" in dlp:
@@ -118,14 +128,20 @@ def recipe_options(printer: str, family: str, params: Mapping[str, Any], spec: M
 
 def _build(request: Mapping[str, Any]) -> Recipe:
     options = dict(request["options"])
+    params = dict(request["params"])
     if request["printer"] == "dlp":
-        from gamut.dlp.printer import DLPPrinter
+        from gamut.recipes.dlp import profile_printer
 
-        if "lens" in options:
-            options["printer"] = DLPPrinter(lens=options.pop("lens"))
+        if "ground" in params:  # recorded before ground noise was the profile's (module notes)
+            if params.pop("ground") is not True:
+                raise ApiError(422, f"this recipe is for {request['family']} {request['params']}: an ideal printer without "
+                                    "ground noise, which no printer makes; match again on a gamut swept since ground noise "
+                                    "became part of the dlp profile", code="not_printable", field="params.ground")
+        if "profile" in options or "lens" in options:
+            options["printer"] = profile_printer(options.pop("profile", None), lens=options.pop("lens", "1x"))
         if "size_mm" in options:
             options["size_mm"] = tuple(options["size_mm"])
-    return make_recipe(request["printer"], request["family"], request["params"], **options)
+    return make_recipe(request["printer"], request["family"], params, **options)
 
 
 def _canonical(request: Mapping[str, Any]) -> str:

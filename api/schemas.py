@@ -141,8 +141,8 @@ class MatchOut(BaseModel):
     printer: str
     family: str
     profile: str
-    params: dict[str, float | bool] = Field(description="sweep axis values (DESIGN section 7 names); alpha and "
-                                                        "base_albedo solved continuously")
+    params: dict[str, float] = Field(description="sweep axis values, every one a print setting (DESIGN section 7 names); "
+                                                 "alpha and base_albedo solved continuously")
     error: float = Field(description="distance to the target, in the unit of the metric")
     metric: str
     recipe_id: str = Field(description="GET /v1/recipes/{recipe_id}")

@@ -16,6 +16,14 @@ cut into shards. DESIGN section 7 says "seeded from (sweep id, shard
 index)"; we seed from the spec instead, so that the same spec gives the same
 bytes under a new sweep id (a rerun in another catalog) and re-sharding
 changes no value.
+
+Comparison arrays. With ``compare: {ideal_printer: true}`` each DLP family
+``f`` is simulated a second time on an ideal printer (no ground noise) into
+``reference/f`` (:func:`reference_array`), a Zarr group apart from the
+families: its units are named by that path (``WorkUnit.family`` is the array
+path, :func:`is_reference`), come after all printable units, and use the same
+table seeds as the printable tables, so the difference between the two shows
+the ground noise without independent Monte Carlo noise on top.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from workers.spec import FamilySpec, SweepSpec
+from workers.spec import REFERENCE_PREFIX, FamilySpec, SweepSpec
 
 WI = "wi"
 WI_ANISO = "wi_aniso"
@@ -120,14 +128,29 @@ def shard_shape(spec: SweepSpec, family: FamilySpec) -> tuple[int, ...]:
     return (*family.shard, *shape[-2:])
 
 
+def reference_array(family: str) -> str:
+    """Return the path of a family's comparison array (ideal printer), ``reference/<family>``."""
+    return REFERENCE_PREFIX + family
+
+
+def is_reference(array: str) -> bool:
+    """Whether an array path (a unit's ``family``) is a comparison array, never a family a match may search."""
+    return array.startswith(REFERENCE_PREFIX)
+
+
 def work_units(spec: SweepSpec) -> list[WorkUnit]:
-    """All units of the sweep, family by family, in row-major order of each family's task grid."""
+    """All units of the sweep, family by family, in row-major order of each family's task grid.
+
+    The printable families come first, then the comparison arrays of ``spec.reference_families``
+    (named ``reference/<family>``, see the module notes).
+    """
     units: list[WorkUnit] = []
-    for fam in spec.families:
+    arrays = [(f.name, f) for f in spec.families] + [(reference_array(f.name), f) for f in spec.reference_families]
+    for array, fam in arrays:
         ranges = [range(0, n, t) for n, t in zip(fam.shape, fam.task, strict=True)]
         for i, start in enumerate(itertools.product(*ranges)):
             stop = tuple(min(a + t, n) for a, t, n in zip(start, fam.task, fam.shape, strict=True))
-            units.append(WorkUnit(fam.name, i, tuple(start), stop))
+            units.append(WorkUnit(array, i, tuple(start), stop))
     return units
 
 

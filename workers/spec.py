@@ -9,6 +9,7 @@ path budget and, per family, the values of each sweep axis::
     incidence_deg: [0, 30, 60]
     azimuth_deg: [0, 45, 90]          # anisotropic families only
     paths: 20000
+    compare: {ideal_printer: false}   # optional: also simulate an ideal DLP printer, stored apart
     families:
       polyjet_isotropic:
         m: [10, 100, 1000]
@@ -21,7 +22,7 @@ family                    axes (in array order)                       printer
 ========================  ==========================================  ==================
 ``polyjet_isotropic``     ``m``, ``alpha`` [, ``base_albedo``]        polyjet
 ``polyjet_anisotropic``   ``nu``, ``nv``, ``alpha`` [, ``base_albedo``] polyjet
-``dlp_noise``             ``A``, ``B`` [1/mm], ``ground`` (bool)      dlp
+``dlp_noise``             ``A``, ``B`` [1/mm]                         dlp
 ``dlp_sinusoid``          ``lambda_u_um``, ``lambda_v_um`` [um]       dlp
 ``dlp_ridges``            ``pitch_um`` [um], ``inclination_deg`` [deg] dlp
 ========================  ==========================================  ==================
@@ -32,6 +33,41 @@ incidences ``incidence_deg`` in the x-z plane (dimension ``wi``); the
 anisotropic ones (``polyjet_anisotropic``, ``dlp_sinusoid``,
 ``dlp_ridges``) at every pair of ``incidence_deg`` and ``azimuth_deg``
 (dimension ``wi_aniso``; normal incidence once).
+
+Only print settings are axes
+----------------------------
+Every axis is a setting the printer can be given, so every table of a sweep
+is a recipe the printer can make (DESIGN section 7). What the printer does by
+itself belongs to its profile, and model switches kept for comparison are
+stored apart (``compare``). The audit of every axis and option:
+
+=========================================  ===================  ==========================================
+axis or option                             kind                 where it lives
+=========================================  ===================  ==========================================
+``m``; ``nu``, ``nv``                      print setting        axis (the dome's NDF, printed as facets)
+``alpha``                                  print setting        axis (dome density on the lattice)
+``base_albedo``                            print setting        axis (a base colour the printer prints)
+``A``, ``B``                               print setting        axis (the noise pattern's grey levels)
+``lambda_u_um``, ``lambda_v_um``           print setting        axis (the sinusoid pattern)
+``pitch_um``, ``inclination_deg``          print setting        axis (the ridge pattern)
+ground noise (was ``ground``)              printer property     the dlp profile (``ground_octaves``):
+                                                                every DLP table carries it
+ideal printer (no ground noise)            model switch         ``compare.ideal_printer``: arrays under
+                                                                the store's ``reference`` group, never
+                                                                loaded as a family, never a recipe
+``dome.quantise`` (stair-stepping)         printer property     the polyjet profile's ``dome.quantise``
+                                                                (absent: false); the spec may restate
+                                                                the profile's value, not change it
+``dome.facets``, ``dome.radius_mm``        print setting        spec option; the recipe prints that dome
+``dlp.lens``                               print setting        spec option (the lens fitted for the job);
+                                                                the recipe carries it
+``dlp.size_mm``, ``dlp.supersample``       simulation setting   spec option (patch and height sampling)
+``paths``, ``splits``, ``bins``, ``seed``,  simulation setting   spec option (estimator and exit grid)
+``incidence_deg``, ``azimuth_deg``
+=========================================  ===================  ==========================================
+
+A spec that still sweeps ``ground`` is refused with a message saying so
+(``families.dlp_noise.ground``).
 
 Every error is a :class:`SpecError` naming the field by its path in the
 spec (``families.dlp_ridges.inclination_deg``), so the CLI can report it
@@ -51,6 +87,8 @@ from typing import Any
 from gamut.errors import InvalidParameterError
 
 SPEC_VERSION = 1
+#: path prefix of the comparison arrays (an ideal printer), a Zarr group apart from the families (``reference/dlp_noise``)
+REFERENCE_PREFIX = "reference/"
 
 
 class SpecError(InvalidParameterError):
@@ -66,7 +104,6 @@ class Axis:
     low: float
     high: float
     low_open: bool = False
-    kind: str = "float"  # "float" | "bool"
     log: bool = False  # whether the natural spacing is logarithmic (for the docs and presets)
 
 
@@ -93,8 +130,7 @@ FAMILIES: dict[str, FamilyDef] = {
         FamilyDef("polyjet_isotropic", "polyjet", (Axis("m", "1", 0.0, 1e5, low_open=True, log=True), _ALPHA), False),
         FamilyDef("polyjet_anisotropic", "polyjet",
                   (Axis("nu", "1", 0.0, 1e5, log=True), Axis("nv", "1", 0.0, 1e5, log=True), _ALPHA), True),
-        FamilyDef("dlp_noise", "dlp", (Axis("A", "1", 0.0, 100.0), Axis("B", "1/mm", 0.0, 1e4, low_open=True),
-                                       Axis("ground", "1", 0, 1, kind="bool")), False),
+        FamilyDef("dlp_noise", "dlp", (Axis("A", "1", 0.0, 100.0), Axis("B", "1/mm", 0.0, 1e4, low_open=True)), False),
         FamilyDef("dlp_sinusoid", "dlp", (Axis("lambda_u_um", "um", 0.0, 1e5, low_open=True),
                                           Axis("lambda_v_um", "um", 0.0, 1e5, low_open=True)), True),
         FamilyDef("dlp_ridges", "dlp", (Axis("pitch_um", "um", 0.0, 1e5, low_open=True),
@@ -104,7 +140,13 @@ FAMILIES: dict[str, FamilyDef] = {
 BASE_ALBEDO = Axis("base_albedo", "1", 0.0, 1.0)
 DEFAULT_PROFILES = {"polyjet": "polyjet-black", "dlp": "dlp"}
 TOP_KEYS = {"name", "seed", "profiles", "incidence_deg", "azimuth_deg", "paths", "bins", "splits", "retries", "dome", "dlp",
-            "families", "description"}
+            "compare", "families", "description"}
+#: model switches that are not print settings: once sweep axes, now refused there (axis name -> what to do instead)
+NOT_AXES = {
+    "ground": "the printer's ground noise is part of the dlp profile (ground_octaves), not a sweep axis: every print "
+              "carries it; remove this axis (for an ideal printer without it, add compare: {ideal_printer: true}, "
+              "stored apart and never offered as a recipe)",
+}
 
 
 @dataclass(frozen=True)
@@ -161,6 +203,7 @@ class SweepSpec:
     dlp: dict[str, Any]
     families: tuple[FamilySpec, ...]
     description: str = ""
+    compare: dict[str, bool] = field(default_factory=lambda: {"ideal_printer": False})
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -169,11 +212,19 @@ class SweepSpec:
         return sum(f.tables for f in self.families)
 
     def family(self, name: str) -> FamilySpec:
-        """Return the family ``name``."""
+        """Return the family ``name`` (or the family of a comparison array ``reference/<family>``)."""
+        base = name.removeprefix(REFERENCE_PREFIX)
         for f in self.families:
-            if f.name == name:
+            if f.name == base and (base == name or f in self.reference_families):
                 return f
         raise KeyError(name)
+
+    @property
+    def reference_families(self) -> tuple[FamilySpec, ...]:
+        """The families also simulated on the ideal printer (``compare.ideal_printer``: the DLP ones), stored apart."""
+        if not self.compare.get("ideal_printer"):
+            return ()
+        return tuple(f for f in self.families if f.definition.printer == "dlp")
 
     def to_dict(self) -> dict[str, Any]:
         """Return the canonical dict (every default filled in); :func:`parse_spec` of it gives the same spec."""
@@ -187,7 +238,7 @@ class SweepSpec:
             "name": self.name, "description": self.description, "seed": self.seed, "profiles": dict(self.profiles),
             "incidence_deg": list(self.incidence_deg), "azimuth_deg": list(self.azimuth_deg), "paths": self.paths,
             "bins": self.bins, "splits": self.splits, "retries": self.retries, "dome": dict(self.dome), "dlp": dict(self.dlp),
-            "families": fams,
+            "compare": dict(self.compare), "families": fams,
         }
 
     @property
@@ -227,11 +278,6 @@ def _axis_values(path: str, axis: Axis, raw: Any) -> tuple[Any, ...]:
     out: list[Any] = []
     for i, v in enumerate(values):
         p = f"{path}[{i}]"
-        if axis.kind == "bool":
-            if not isinstance(v, bool):
-                raise SpecError(p, f"must be true or false, got {v!r}")
-            out.append(bool(v))
-            continue
         x = _number(p, v)
         below = x <= axis.low if axis.low_open else x < axis.low
         if below or x > axis.high:
@@ -279,6 +325,9 @@ def _family(path: str, name: str, raw: Any, base_albedo_axis: bool) -> FamilySpe
             raise SpecError(f"{path}.base_albedo", "only a profile with a coloured base has this axis (polyjet-clear)")
         axes.append(BASE_ALBEDO)
     names = tuple(a.name for a in axes)
+    banned = [k for k in raw if k in NOT_AXES]
+    if banned:
+        raise SpecError(f"{path}.{banned[0]}", NOT_AXES[banned[0]])
     unknown = [k for k in raw if k not in (*names, "shard", "task")]
     if unknown:
         raise SpecError(f"{path}.{unknown[0]}", f"not an axis of {name} (axes: {', '.join(names)}; and shard, task)")
@@ -376,6 +425,7 @@ def parse_spec(raw: Any) -> SweepSpec:
     retries = _int("retries", raw.get("retries", 2), 0, 10)
     dome = _dome(raw.get("dome", {}), profiles["polyjet"])
     dlp = _dlp(raw.get("dlp", {}))
+    compare = _compare(raw.get("compare", {}))
     rf = raw.get("families")
     if not isinstance(rf, dict) or not rf:
         raise SpecError("families", f"required: at least one of {', '.join(FAMILIES)}")
@@ -398,7 +448,7 @@ def parse_spec(raw: Any) -> SweepSpec:
     if not isinstance(desc, str):
         raise SpecError("description", "must be text")
     return SweepSpec(name=name, seed=seed, profiles=profiles, incidence_deg=inc, azimuth_deg=az, paths=paths, bins=bins,
-                     splits=splits, retries=retries, dome=dome, dlp=dlp, families=fams, description=desc)
+                     splits=splits, retries=retries, dome=dome, dlp=dlp, families=fams, description=desc, compare=compare)
 
 
 def _dome(raw: Any, profile_name: str) -> dict[str, float]:
@@ -414,9 +464,14 @@ def _dome(raw: Any, profile_name: str) -> dict[str, float]:
     radius = _number("dome.radius_mm", raw.get("radius_mm", defaults.get("radius_mm", 2.0)))
     if not 0.01 <= radius <= 100.0:
         raise SpecError("dome.radius_mm", f"must be in [0.01, 100] mm, got {radius:g}")
-    quantise = raw.get("quantise", False)
+    # stair-stepping at the layer thickness is what the printer does by itself: the profile's, restated or left out here
+    quantise = defaults.get("quantise", False)
     if not isinstance(quantise, bool):
-        raise SpecError("dome.quantise", f"must be true or false, got {quantise!r}")
+        raise SpecError("dome.quantise", f"the profile {profile_name} has dome.quantise {quantise!r}; it must be true or false")
+    if "quantise" in raw and raw["quantise"] is not quantise:
+        raise SpecError("dome.quantise", f"stair-stepping is a property of the printer, not a spec option: the profile "
+                                         f"{profile_name} says {str(quantise).lower()}; leave it out (or set the profile's "
+                                         "dome.quantise)")
     return {"facets": facets, "radius_mm": radius, "quantise": quantise}
 
 
@@ -438,6 +493,18 @@ def _dlp(raw: Any) -> dict[str, Any]:
         raise SpecError("dlp.lens", f"must be 1x or 2x, got {lens!r}")
     supersample = _int("dlp.supersample", raw.get("supersample", 1), 1, 16)
     return {"size_mm": [sx, sy], "lens": lens, "supersample": supersample}
+
+
+def _compare(raw: Any) -> dict[str, bool]:
+    if not isinstance(raw, dict):
+        raise SpecError("compare", f"must be a mapping (ideal_printer), got {raw!r}")
+    unknown = [k for k in raw if k != "ideal_printer"]
+    if unknown:
+        raise SpecError(f"compare.{unknown[0]}", "unknown field; compare has ideal_printer")
+    ideal = raw.get("ideal_printer", False)
+    if not isinstance(ideal, bool):
+        raise SpecError("compare.ideal_printer", f"must be true or false, got {ideal!r}")
+    return {"ideal_printer": ideal}
 
 
 def load_spec(path: str | Path) -> SweepSpec:

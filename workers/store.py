@@ -12,7 +12,16 @@ array                                   dimensions                            co
 ``wo_dir``                              (wo, xyz)                             exit bin centres
 ``wo_solid_angle``                      (wo)                                  bin solid angles [sr]
 ``wo_projected_solid_angle``            (wo)                                  int_bin cos theta d omega [sr]
+``reference/<family>`` (+ ``_stderr``)  as ``<family>``                       ideal printer, comparison only
 ======================================  ====================================  ===========================
+
+Every top-level family array is printable (attribute ``printable = true``):
+each of its tables is a setting the profile's printer can be given, simulated
+with everything the printer does by itself (the DLP ground noise included).
+The subgroup ``reference`` exists only for ``compare: {ideal_printer: true}``
+and holds the same DLP families simulated without ground noise, with
+coordinates of its own; arrays there carry ``printable = false`` and are
+never read by the gamut reader, so they are never matched nor become recipes.
 
 The BRDF arrays are float32 (a Monte Carlo table's relative error is 1e-3
 or more, float32 resolves 1e-7), Blosc-zstd with byte shuffle, one table
@@ -53,9 +62,12 @@ from workers.layout import (
     shard_shape,
     wi_dimension,
 )
-from workers.spec import BASE_ALBEDO, FAMILIES, SweepSpec
+from workers.spec import BASE_ALBEDO, FAMILIES, REFERENCE_PREFIX, FamilySpec, SweepSpec
 
 FORMAT = "gamut.gamut/1"
+#: what the ``reference`` group holds (its ``description`` attribute)
+IDEAL_PRINTER = ("the DLP families simulated on an ideal printer without its ground noise, for comparison only: no "
+                 "printer makes these surfaces, so they are never matched and never become recipes")
 _URL = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*://")
 
 
@@ -142,16 +154,12 @@ def _coord(group: Any, name: str, values: np.ndarray, dims: list[str], attrs: di
     a.attrs.update(attrs)
 
 
-def create_gamut(location: str, spec: SweepSpec, sweep_id: int) -> None:
-    """Create the group, its coordinates and the (empty) family arrays; nothing is consolidated yet."""
-    import zarr
-    from zarr.codecs import BloscCodec
-
+def _coordinates(group: Any, spec: SweepSpec, families: tuple[FamilySpec, ...]) -> None:
+    """Write the incidence, exit-grid and axis coordinates that ``families`` use into ``group``."""
     from gamut.simulate.bins import HemisphereGrid
 
-    group = zarr.open_group(open_store(location), mode="a", zarr_format=3, use_consolidated=False)
     grid = HemisphereGrid(spec.bins)
-    dims_used = {wi_dimension(f) for f in spec.families}
+    dims_used = {wi_dimension(f) for f in families}
     for dim in (WI, WI_ANISO):
         if dim not in dims_used:
             continue
@@ -165,23 +173,48 @@ def create_gamut(location: str, spec: SweepSpec, sweep_id: int) -> None:
     _coord(group, "wo_solid_angle", np.full(grid.size, grid.solid_angle), ["wo"], {"units": "sr"})
     _coord(group, "wo_projected_solid_angle", grid.projected_solid_angle, ["wo"], {"units": "sr"})
     units = {a.name: a.unit for f in FAMILIES.values() for a in f.axes} | {BASE_ALBEDO.name: BASE_ALBEDO.unit}
-    for fam in spec.families:
+    for fam in families:
         for axis, values in fam.axes:
             if axis not in group:
-                dtype = bool if axis == "ground" else np.float64
-                _coord(group, axis, np.asarray(values, dtype=dtype), [axis], {"units": units[axis]})
+                _coord(group, axis, np.asarray(values, dtype=np.float64), [axis], {"units": units[axis]})
+
+
+def _family_arrays(group: Any, spec: SweepSpec, fam: FamilySpec, attrs: dict[str, Any]) -> None:
+    """Create the (empty) arrays ``<family>`` and ``<family>_stderr`` in ``group``."""
+    from zarr.codecs import BloscCodec
+
     compressor = BloscCodec(cname="zstd", clevel=5, shuffle="shuffle", typesize=4)
+    dim = wi_dimension(fam)
+    suffix = "" if dim == WI else "_aniso"
+    dims = [a for a, _ in fam.axes] + [dim, "wo"]
+    for name, long in ((fam.name, "cosine-weighted bin-average BRDF"), (f"{fam.name}_stderr", "standard error")):
+        a = group.create_array(name, shape=array_shape(spec, fam), dtype="float32", chunks=chunk_shape(spec, fam),
+                               shards=shard_shape(spec, fam), compressors=[compressor], fill_value=np.nan,
+                               dimension_names=dims, overwrite=True)
+        a.attrs.update({"units": "1/sr", "long_name": long, "printer": fam.definition.printer,
+                        "profile": spec.profiles[fam.definition.printer],
+                        "coordinates": f"theta_i{suffix}_deg phi_i{suffix}_deg", **attrs})
+
+
+def create_gamut(location: str, spec: SweepSpec, sweep_id: int) -> None:
+    """Create the group, its coordinates and the (empty) family arrays; nothing is consolidated yet.
+
+    With ``compare: {ideal_printer: true}`` the comparison arrays go into the subgroup ``reference`` with
+    coordinates of their own (so ``xarray.open_zarr(store, group="reference")`` labels them too); the gamut
+    reader (:func:`api.gamut_store.load_gamut`) reads only the families at the top level.
+    """
+    import zarr
+
+    group = zarr.open_group(open_store(location), mode="a", zarr_format=3, use_consolidated=False)
+    _coordinates(group, spec, spec.families)
     for fam in spec.families:
-        dim = wi_dimension(fam)
-        suffix = "" if dim == WI else "_aniso"
-        dims = [a for a, _ in fam.axes] + [dim, "wo"]
-        for name, long in ((fam.name, "cosine-weighted bin-average BRDF"), (f"{fam.name}_stderr", "standard error")):
-            a = group.create_array(name, shape=array_shape(spec, fam), dtype="float32", chunks=chunk_shape(spec, fam),
-                                   shards=shard_shape(spec, fam), compressors=[compressor], fill_value=np.nan,
-                                   dimension_names=dims, overwrite=True)
-            a.attrs.update({"units": "1/sr", "long_name": long, "printer": fam.definition.printer,
-                            "profile": spec.profiles[fam.definition.printer],
-                            "coordinates": f"theta_i{suffix}_deg phi_i{suffix}_deg"})
+        _family_arrays(group, spec, fam, {"printable": True})
+    if spec.reference_families:
+        ref = group.require_group(REFERENCE_PREFIX.rstrip("/"))
+        ref.attrs.update({"comparison": "ideal printer", "printable": False, "description": IDEAL_PRINTER})
+        _coordinates(ref, spec, spec.reference_families)
+        for fam in spec.reference_families:
+            _family_arrays(ref, spec, fam, {"printable": False, "comparison": "ideal printer", "ground_noise": False})
     group.attrs.update({"format": FORMAT, "name": spec.name, "sweep_id": sweep_id, "spec": spec.to_dict(),
                         "spec_hash": spec.spec_hash, "code_version": __version__, "bins": spec.bins,
                         "bin_average": "cosine-weighted (power through the bin / projected solid angle)"})

@@ -15,9 +15,13 @@ Per family, a table is:
   unit and NDF, tiled at density ``alpha`` with the polyjet profile's
   materials (:func:`gamut.simulate.polyjet.simulate_domes`, without Eq. 1);
 * ``dlp_noise`` / ``dlp_sinusoid`` / ``dlp_ridges``: the pattern printed by
-  the dlp profile's printer and simulated with its resin
-  (:func:`gamut.simulate.dlp.simulate_dlp`); ridge inclinations are given
-  in degrees in the spec, in radians to the pattern.
+  the dlp profile's printer (:func:`gamut.recipes.dlp.profile_printer`: its
+  calibration, membrane and ground noise, with the spec's lens) and simulated
+  with its resin (:func:`gamut.simulate.dlp.simulate_dlp`); ridge
+  inclinations are given in degrees in the spec, in radians to the pattern.
+  Every printable table carries the printer's ground noise; a comparison
+  unit (``reference/<family>``, ``compare: {ideal_printer: true}``) simulates
+  the same pattern, with the same seed, without it.
 
 Fault injection (for tests and failure drills): ``GAMUT_FAULT_UNITS`` holds
 comma-separated ``family/index`` entries; such a unit raises
@@ -37,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from gamut.errors import GamutError
-from workers.layout import WorkUnit, dome_seed, incidence_dirs, table_params, table_seed, wi_dimension
+from workers.layout import WorkUnit, dome_seed, incidence_dirs, is_reference, table_params, table_seed, wi_dimension
 from workers.spec import FamilySpec, SweepSpec
 
 log = logging.getLogger(__name__)
@@ -95,14 +99,21 @@ def _inject_fault(unit: WorkUnit) -> None:
 
 
 class TableSimulator:
-    """Simulates single tables of one family of a spec, caching what tables of a unit share (domes)."""
+    """Simulates single tables of one family of a spec, caching what tables of a unit share (domes).
 
-    def __init__(self, spec: SweepSpec, family: FamilySpec) -> None:
+    ``ideal_printer`` (DLP families only) leaves out the printer's ground noise: the comparison arrays of
+    ``compare: {ideal_printer: true}``, never printable tables.
+    """
+
+    def __init__(self, spec: SweepSpec, family: FamilySpec, *, ideal_printer: bool = False) -> None:
         from gamut.profiles import load_profile
         from gamut.simulate.bins import HemisphereGrid
 
+        if ideal_printer and family.definition.printer != "dlp":
+            raise GamutError(f"{family.name}: only DLP families have an ideal-printer comparison (no ground noise)")
         self.spec = spec
         self.family = family
+        self.ideal_printer = ideal_printer
         self.grid = HemisphereGrid(spec.bins)
         self.wi = incidence_dirs(spec, wi_dimension(family))
         self.profile = load_profile(spec.profiles[family.definition.printer])
@@ -141,14 +152,12 @@ class TableSimulator:
 
     def _dlp_table(self, params: dict[str, Any], common: dict[str, Any]) -> Any:
         from gamut.dlp.patterns import make_pattern
-        from gamut.dlp.printer import DLPPrinter
+        from gamut.recipes.dlp import profile_printer
         from gamut.simulate.dlp import simulate_dlp
 
-        printer = DLPPrinter(lens=self.spec.dlp["lens"])
-        ground = True
+        printer = profile_printer(self.spec.profiles["dlp"], lens=self.spec.dlp["lens"])
         if self.family.name == "dlp_noise":
             pattern = make_pattern("noise", amplitude=params["A"], frequency=params["B"])
-            ground = bool(params["ground"])
         elif self.family.name == "dlp_sinusoid":
             pattern = make_pattern("sinusoid", lambda_u_um=params["lambda_u_um"], lambda_v_um=params["lambda_v_um"])
         else:
@@ -156,14 +165,14 @@ class TableSimulator:
                                    tau_um=printer.tau_um, top=printer.reachable_fraction)
         size = self.spec.dlp["size_mm"]
         return simulate_dlp(pattern, self.wi, printer=printer, size_mm=(size[0], size[1]),
-                            supersample=int(self.spec.dlp["supersample"]), ground=ground,
+                            supersample=int(self.spec.dlp["supersample"]), ground=not self.ideal_printer,
                             material=self.profile.materials()["resin"], **common)
 
 
 def compute_unit(spec: SweepSpec, unit: WorkUnit) -> tuple[np.ndarray, np.ndarray]:
     """Simulate every table of ``unit``; return its block ``(brdf, stderr)`` of shape ``(*unit.shape, n_wi, n_wo)``."""
     family = spec.family(unit.family)
-    sim = TableSimulator(spec, family)
+    sim = TableSimulator(spec, family, ideal_printer=is_reference(unit.family))
     n_wo = spec.bins * spec.bins
     brdf = np.empty((*unit.shape, len(sim.wi), n_wo), np.float32)
     stderr = np.empty_like(brdf)

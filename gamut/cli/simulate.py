@@ -287,7 +287,11 @@ def dlp_command(
     grey_levels: GreyOpt = 256,
     size_mm: Annotated[str, typer.Option("--size-mm", help="Simulated patch WxH [mm].")] = "2x2",
     supersample: Annotated[int, typer.Option("--supersample", help="Height samples per pixel pitch (>= 1).")] = 1,
-    ground: Annotated[bool, typer.Option("--ground/--no-ground", help="Add the printer's ground noise.")] = True,
+    ideal_printer: Annotated[bool, typer.Option(
+        "--ideal-printer",
+        help="Comparison only: simulate an ideal printer without its ground noise (no printer makes this surface; "
+             "the table is labelled ideal_printer and is not a gamut entry). Default: the printer as it prints, "
+             "ground noise included.")] = False,
     theta_i_deg: ThetaOpt = "0,30,60",
     phi_i_deg: PhiOpt = "0",
     paths: PathsOpt = 1_000_000,
@@ -308,11 +312,12 @@ def dlp_command(
         from gamut.simulate.bins import HemisphereGrid
         from gamut.simulate.dlp import simulate_dlp
 
-        return simulate_dlp(pat, wi, printer=printer, size_mm=size, supersample=supersample, ground=ground, paths=paths,
-                            seed=seed, grid=HemisphereGrid(bins), splits=splits, progress=cb)
+        return simulate_dlp(pat, wi, printer=printer, size_mm=size, supersample=supersample, ground=not ideal_printer,
+                            paths=paths, seed=seed, grid=HemisphereGrid(bins), splits=splits, progress=cb)
 
     from gamut.io.brdf_zarr import write_brdf_table
 
-    table = _run(f"dlp {pat.name}", work)
+    table = _run(f"dlp {pat.name}" + (" (ideal printer: no ground noise)" if ideal_printer else ""), work)
+    table = table.with_attrs(ideal_printer=ideal_printer, printable=not ideal_printer)
     write_brdf_table(out, table)
     typer.echo(json.dumps({**_summary(table, out), "sa_um": table.attrs["sa_um"], "sq_um": table.attrs["sq_um"]}, indent=2))

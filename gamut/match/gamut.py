@@ -99,7 +99,9 @@ class FamilyTables:
     profile : str
         The printer profile the sweep simulated.
     axes : tuple of (str, ndarray)
-        Sweep axes in array order, each with its values (float, or bool for ``ground``); units of DESIGN section 7.
+        Sweep axes in array order, each with its values (floats); units of DESIGN section 7. Every axis is a print
+        setting: a model switch (an ideal printer's missing ground noise) is never an axis, and a boolean axis is
+        refused.
     tables : (*axis lengths, n_wi, n_wo) float [1/sr]
         Cosine-weighted bin averages; NaN where not computed.
     wi_dir : (n_wi, 3) float
@@ -131,10 +133,12 @@ class FamilyTables:
             values = np.asarray(raw)
             if values.ndim != 1 or len(values) == 0:
                 raise InvalidParameterError("axes", f"axis {name!r} needs a non-empty 1-D array, got shape {values.shape}")
-            if values.dtype != bool:
-                values = values.astype(float)
-                if not np.all(np.isfinite(values)):
-                    raise InvalidParameterError("axes", f"axis {name!r} holds non-finite values")
+            if values.dtype == bool:
+                raise InvalidParameterError("axes", f"axis {name!r} is boolean: a model switch, not a print setting "
+                                                    "(DESIGN section 7); keep only the tables the printer makes")
+            values = values.astype(float)
+            if not np.all(np.isfinite(values)):
+                raise InvalidParameterError("axes", f"axis {name!r} holds non-finite values")
             if name in CONTINUOUS_AXES and np.any(np.diff(values) <= 0.0):
                 raise InvalidParameterError("axes", f"axis {name!r} must be strictly increasing, got {values.tolist()}")
             axes.append((name, values))
@@ -188,9 +192,9 @@ class FamilyTables:
         """The axes of :data:`CONTINUOUS_AXES` this family sweeps with at least two values."""
         return tuple(n for n, v in self.axes if n in CONTINUOUS_AXES and len(v) >= 2)
 
-    def params(self, position: Sequence[int]) -> dict[str, float | bool]:
-        """Return the axis values (name -> float or bool) of the table at ``position``."""
-        return {n: (bool(v[i]) if v.dtype == bool else float(v[i])) for (n, v), i in zip(self.axes, position, strict=True)}
+    def params(self, position: Sequence[int]) -> dict[str, float]:
+        """Return the axis values (name -> float) of the table at ``position``."""
+        return {n: float(v[i]) for (n, v), i in zip(self.axes, position, strict=True)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -248,9 +252,7 @@ class Gamut:
         total = done_all = 0
         for f in self.families:
             done = int(f.complete.sum())
-            axes = [{"name": n, "size": len(v),
-                     "min": bool(v.min()) if v.dtype == bool else float(v.min()),
-                     "max": bool(v.max()) if v.dtype == bool else float(v.max())} for n, v in f.axes]
+            axes = [{"name": n, "size": len(v), "min": float(v.min()), "max": float(v.max())} for n, v in f.axes]
             fams.append({"family": f.family, "printer": f.printer, "profile": f.profile, "n_wi": len(f.wi_dir), "axes": axes,
                          "tables": f.n_tables, "complete": done, "missing": f.n_tables - done})
             total += f.n_tables
@@ -286,7 +288,7 @@ class Match:
     printer: str
     family: str
     profile: str
-    params: dict[str, float | bool]
+    params: dict[str, float]
     error: float
     metric: str
     table: FloatArray
@@ -299,7 +301,7 @@ class Match:
 class _Candidate:
     family: int
     position: tuple[int, ...]  # grid position (continuous axes at the solved segment's nearest point)
-    params: dict[str, float | bool]
+    params: dict[str, float]
     error: float
     table: FloatArray
     neighbours: dict[str, tuple[float, float]]

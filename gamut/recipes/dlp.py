@@ -5,17 +5,22 @@ For a sweep family's parameters (the table axes of :mod:`workers.spec`),
 ================  ============  ======================================================
 family            pattern       parameters
 ================  ============  ======================================================
-``dlp_noise``     ``noise``     ``A`` (amplitude), ``B`` [1/mm] (frequency) [, ``ground``]
-``dlp_sinusoid``  ``sinusoid``  ``lambda_u_um``, ``lambda_v_um`` [um] [, ``orientation_deg``, ``ground``]
-``dlp_ridges``    ``ridges``    ``pitch_um`` [um], ``inclination_deg`` [deg] [, ``orientation_deg``, ``ground``]
+``dlp_noise``     ``noise``     ``A`` (amplitude), ``B`` [1/mm] (frequency)
+``dlp_sinusoid``  ``sinusoid``  ``lambda_u_um``, ``lambda_v_um`` [um] [, ``orientation_deg``]
+``dlp_ridges``    ``ridges``    ``pitch_um`` [um], ``inclination_deg`` [deg] [, ``orientation_deg``]
 ================  ============  ======================================================
 
-angles in degrees (radians to :func:`gamut.dlp.make_pattern`), ``ground``
-(default true) whether the printer's own ground noise is part of the predicted
-surface, the recipe holds the pattern, the printer profile and calibration it
-is for, and the predicted areal roughness Sa and Sq [um] of the printed
-surface (:func:`gamut.dlp.printed_surface` over the sample's footprint,
-sampled at the pixel centres, levelled by the mean, :mod:`gamut.dlp.roughness`).
+angles in degrees (radians to :func:`gamut.dlp.make_pattern`), the recipe
+holds the pattern, the printer profile and calibration it is for, and the
+predicted areal roughness Sa and Sq [um] of the printed surface
+(:func:`gamut.dlp.printed_surface` over the sample's footprint, sampled at the
+pixel centres, levelled by the mean, :mod:`gamut.dlp.roughness`).
+
+Every parameter is a print setting. The printer's own ground noise is not: a
+print always carries it, so the prediction always includes the profile's
+(``ground_octaves`` of :class:`~gamut.dlp.DLPPrinter`, recorded in the
+recipe's ``profile``), and a ``ground`` parameter is refused (DESIGN section 7:
+an ideal printer without ground noise is a comparison, never a recipe).
 Sa and Sq are statistics of the height distribution, so point samples at the
 pitch estimate them without bias even where the finest ground octave (2 um
 cells) is not resolved. Files:
@@ -62,7 +67,13 @@ DLP_FAMILIES: dict[str, tuple[str, dict[str, str], tuple[str, ...]]] = {
     "dlp_sinusoid": ("sinusoid", {"lambda_u_um": "lambda_u_um", "lambda_v_um": "lambda_v_um"}, ("orientation_deg",)),
     "dlp_ridges": ("ridges", {"pitch_um": "pitch_um", "inclination_deg": "inclination"}, ("orientation_deg",)),
 }
-"""family -> (pattern, required field -> pattern parameter, optional fields); every family also takes ``ground``."""
+"""family -> (pattern, required field -> pattern parameter, optional fields)."""
+
+NOT_PARAMETERS = {
+    "ground": "not a print setting: the printer's ground noise is part of its profile (ground_octaves) and every print "
+              "carries it; an ideal printer without it is a comparison, never a recipe",
+}
+"""Names once taken as parameters that are model switches, refused with the reason."""
 
 FILES = ("layer.png", "stack.zip", "recipe.json")
 """The files :meth:`DLPRecipe.write_files` writes."""
@@ -89,10 +100,8 @@ class DLPRecipe:
         Footprint pixels ``(n_x, n_y)``.
     layers : int
         Layers of the planar sample (the last one greyscale).
-    ground : bool
-        Whether the prediction includes the printer's ground noise.
     sa_um, sq_um : float [um]
-        Predicted Sa and Sq of the printed top surface.
+        Predicted Sa and Sq of the printed top surface, the profile's ground noise included.
     height_range_um : (float, float) [um]
         Lowest and highest predicted height above the previous full layer.
     """
@@ -104,7 +113,6 @@ class DLPRecipe:
     size_mm: tuple[float, float]
     pixels: tuple[int, int]
     layers: int
-    ground: bool
     sa_um: float
     sq_um: float
     height_range_um: tuple[float, float]
@@ -143,7 +151,7 @@ class DLPRecipe:
                 "sa_um": self.sa_um,
                 "sq_um": self.sq_um,
                 "height_range_um": list(self.height_range_um),
-                "ground": self.ground,
+                "ground_noise": "the profile's (ground_octaves)",
                 "level": "mean",
                 "sampled_at": "pixel centres",
             },
@@ -183,10 +191,44 @@ class DLPRecipe:
         return paths
 
 
-def _ground(value: Any) -> bool:
-    if isinstance(value, bool | np.bool_) or (isinstance(value, int | np.integer) and value in (0, 1)):
-        return bool(value)
-    raise InvalidParameterError("ground", f"must be true or false, got {value!r}")
+def profile_printer(profile: str | None = None, *, lens: str = "1x") -> DLPPrinter:
+    """Return the :class:`~gamut.dlp.DLPPrinter` of a dlp profile with ``lens`` fitted: what sweeps simulate and recipes print.
+
+    Parameters
+    ----------
+    profile : str, optional
+        A dlp profile (:func:`gamut.profiles.load_profile`); default ``dlp``.
+    lens : str
+        ``1x`` or ``2x``.
+
+    Notes
+    -----
+    The profile's ``dlp`` section gives every field of :class:`~gamut.dlp.DLPPrinter` it names (``projector`` and
+    ``membrane_clamp`` are the file's names of ``projector_px`` and ``membrane``; lists become tuples); a field it
+    leaves out keeps the printer's default, the published values of Luongo et al. 2020, ground noise included.
+    """
+    import dataclasses
+
+    from gamut.profiles import load_profile
+
+    prof = load_profile(profile or "dlp")
+    if prof.printer != "dlp":
+        raise InvalidParameterError("profile", f"{prof.name} is a {prof.printer} profile, not a dlp one")
+    aliases = {"projector": "projector_px", "membrane_clamp": "membrane"}
+    names = {f.name for f in dataclasses.fields(DLPPrinter)} - {"lens", "name"}
+    kwargs: dict[str, Any] = {}
+    for key, value in prof.dlp.items():
+        name = aliases.get(key, key)
+        if name in names:
+            kwargs[name] = _tuples(value)
+    try:
+        return DLPPrinter(lens=lens, name=prof.name, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError("profile", f"{prof.name}: its dlp section does not make a printer: {exc}") from exc
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def dlp_recipe(
@@ -206,7 +248,7 @@ def dlp_recipe(
     params : mapping
         The family's fields (see the module table); angles in degrees.
     printer : DLPPrinter, optional
-        The profile; default the published one (1x lens, 8 bit).
+        The profile; default the ``dlp`` profile's printer with the 1x lens (:func:`profile_printer`).
     size_mm : (float, float) [mm]
         Sample footprint (x, y), rounded to whole pixels; at most the projector frame.
     layers : int
@@ -222,12 +264,14 @@ def dlp_recipe(
     if family not in DLP_FAMILIES:
         raise InvalidParameterError("family", f"unknown DLP family {family!r}; choose one of {', '.join(DLP_FAMILIES)}")
     name, fields, optional = DLP_FAMILIES[family]
-    check_params(family, params, tuple(fields), (*optional, "ground"))
-    printer = printer or DLPPrinter()
+    banned = [k for k in params if k in NOT_PARAMETERS]
+    if banned:
+        raise InvalidParameterError(banned[0], NOT_PARAMETERS[banned[0]])
+    check_params(family, params, tuple(fields), optional)
+    printer = printer or profile_printer()
     if not (isinstance(layers, int | np.integer) and layers >= 1):
         raise InvalidParameterError("layers", f"must be an integer >= 1, got {layers!r}")
     pixels = printer.region_px(size_mm)
-    ground = _ground(params.get("ground", True))
     values: dict[str, float] = {}
     for key in (*fields, *optional):
         if params.get(key) is None:
@@ -246,21 +290,20 @@ def dlp_recipe(
         raise InvalidParameterError(back.get(exc.name, exc.name), exc.message) from exc
 
     size = (pixels[0] * printer.pitch_um / 1000.0, pixels[1] * printer.pitch_um / 1000.0)
-    heights = printed_surface(pattern, printer, size, ground=ground).heights_um
+    heights = printed_surface(pattern, printer, size).heights_um  # the printer's ground noise is always there
     log.info("dlp recipe %s %s: %d x %d px, Sa %.3g um", family, dict(params), *pixels, sa_um(heights))
     return DLPRecipe(
         family=family,
-        params={**values, **({"ground": ground} if "ground" in params else {})},
+        params=values,
         pattern=pattern,
         printer=printer,
         size_mm=size,
         pixels=pixels,
         layers=int(layers),
-        ground=ground,
         sa_um=sa_um(heights),
         sq_um=sq_um(heights),
         height_range_um=(float(heights.min()), float(heights.max())),
     )
 
 
-__all__ = ["DLP_FAMILIES", "FILES", "DLPRecipe", "dlp_recipe"]
+__all__ = ["DLP_FAMILIES", "FILES", "NOT_PARAMETERS", "DLPRecipe", "dlp_recipe", "profile_printer"]

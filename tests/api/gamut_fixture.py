@@ -2,7 +2,7 @@
 
 The tables are those of :mod:`tests.match.test_gamut`: the paper's Eq. 1 mixtures
 ``(1 - alpha) kd_base / pi + alpha f_lobe`` of a Lambertian base and Blinn-Phong lobes
-(``polyjet_isotropic[m, alpha]``) and Lambert plus Beckmann lobes (``dlp_noise[A, B, ground]``),
+(``polyjet_isotropic[m, alpha]``) and Lambert plus Beckmann lobes (``dlp_noise[A, B]``),
 on a 16 x 16 grid at 0, 30 and 60 degrees of incidence, written by :mod:`workers.store` as a sweep writes them.
 """
 
@@ -21,7 +21,7 @@ from api.app import create_app
 from api.guards import RateLimit
 from api.settings import Settings
 from tests.api.test_app import serve
-from tests.match.test_gamut import KD_BASE, KS, beckmann_alpha, ground_kd, synthetic_gamut
+from tests.match.test_gamut import KD_BASE, KD_DLP, KS, beckmann_alpha, synthetic_gamut
 from workers.spec import parse_spec
 from workers.store import consolidate_store, create_gamut, write_block
 
@@ -29,7 +29,7 @@ SPEC = {
     "name": "api-synthetic", "seed": 11, "incidence_deg": [0, 30, 60], "paths": 1000, "bins": 16, "dome": {"facets": 200},
     "families": {
         "polyjet_isotropic": {"m": [10, 30, 100], "alpha": [0.1, 0.3, 0.5, 0.7, 0.9]},
-        "dlp_noise": {"A": [1, 3], "B": [10, 50], "ground": [False, True]},
+        "dlp_noise": {"A": [1, 3], "B": [10, 30, 50, 70]},
     },
 }
 ALPHA_SPACING = 0.2
@@ -59,9 +59,9 @@ def polyjet_entry(m: float, alpha: float) -> dict[str, Any]:
     return {"model": "blinn-phong", "kd": (1.0 - alpha) * KD_BASE, "ks": alpha * KS, "m": m}
 
 
-def dlp_entry(a: float, b: float, ground: bool) -> dict[str, Any]:
-    """The Beckmann target equal to the dlp_noise table at (A, B, ground)."""
-    return {"model": "beckmann", "kd": ground_kd(ground), "ks": 0.85, "alpha": beckmann_alpha(a, b)}
+def dlp_entry(a: float, b: float) -> dict[str, Any]:
+    """The Beckmann target equal to the dlp_noise table at (A, B)."""
+    return {"model": "beckmann", "kd": KD_DLP, "ks": 0.85, "alpha": beckmann_alpha(a, b)}
 
 
 @contextmanager

@@ -1,6 +1,12 @@
-"""Reading a gamut store: a store created and filled by workers.store (synthetic tables, no simulation) loads back exactly."""
+"""Reading a gamut store: a store created and filled by workers.store (synthetic tables, no simulation) loads back exactly.
+
+Only printable tables are read: the comparison arrays of an ideal printer (``reference/``) never, and of an old store
+with a ``ground`` axis only its ``ground = true`` slice.
+"""
 
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 import pytest
@@ -8,6 +14,7 @@ import pytest
 from api.gamut_store import GamutStoreError, load_gamut
 from gamut.errors import GamutError
 from gamut.match.gamut import Matcher
+from gamut.match.targets import FunctionTarget
 from tests.match.test_gamut import GRID, WI, WI_ANISO, aniso_target, dlp_target, synthetic_gamut
 from workers.spec import parse_spec
 from workers.store import consolidate_store, create_gamut, write_block
@@ -17,9 +24,11 @@ SPEC = {
     "families": {
         "polyjet_isotropic": {"m": [10, 30, 100], "alpha": [0.1, 0.3, 0.5, 0.7, 0.9]},
         "polyjet_anisotropic": {"nu": [30, 100], "nv": [30, 100], "alpha": [0.1, 0.3, 0.5, 0.7, 0.9]},
-        "dlp_noise": {"A": [1, 3], "B": [10, 50], "ground": [False, True]},
+        "dlp_noise": {"A": [1, 3], "B": [10, 30, 50, 70]},
     },
 }
+#: the ideal printer's tables, written to the comparison group: the printable ones without their diffuse floor
+IDEAL_KD_SHIFT = 0.08
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +58,7 @@ def test_families_axes_and_tables_load_back(store):
         assert fam.axis_names == ref.axis_names
         for (_, values), (_, ref_values) in zip(fam.axes, ref.axes, strict=True):
             np.testing.assert_array_equal(values, ref_values)
-            assert values.dtype == ref_values.dtype  # ground stays boolean
+            assert values.dtype == np.float64
         assert fam.tables.shape == ref.tables.shape and fam.tables.dtype == np.float32
         np.testing.assert_allclose(fam.wi_dir, WI_ANISO if fam.family == "polyjet_anisotropic" else WI, atol=1e-12)
         ok = fam.complete
@@ -74,8 +83,8 @@ def test_a_match_over_the_loaded_gamut(store):
     assert (best.family, best.params["nu"], best.params["nv"]) == ("polyjet_anisotropic", 100.0, 30.0)
     assert best.params["alpha"] == pytest.approx(0.6, abs=1e-3)
     assert best.error < 1e-4  # float32 tables
-    (dlp,) = m.match(dlp_target(3.0, 50.0, False), printer="dlp")
-    assert dlp.params == {"A": 3.0, "B": 50.0, "ground": False} and dlp.profile == "dlp"
+    (dlp,) = m.match(dlp_target(3.0, 50.0), printer="dlp")
+    assert dlp.params == {"A": 3.0, "B": 50.0} and dlp.profile == "dlp"
 
 
 def test_a_folder_that_is_not_a_gamut_store(tmp_path):
@@ -90,3 +99,105 @@ def test_a_folder_that_is_not_a_gamut_store(tmp_path):
     with pytest.raises(GamutStoreError, match="not a gamut store") as info:
         load_gamut(str(other))
     assert isinstance(info.value, GamutError)
+
+
+def table_target(table: np.ndarray) -> FunctionTarget:
+    """Piecewise constant over the exit bins at each incidence of ``WI``: its bin averages are ``table``."""
+
+    def f(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        wi, wo = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
+        row = np.argmax(wi @ WI.T, axis=-1)
+        k = GRID.bin_index(wo)
+        return np.where(k >= 0, table[row, np.maximum(k, 0)], 0.0)
+
+    return FunctionTarget(f)
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory) -> str:
+    """A store holding the printable dlp_noise and, under reference/, an ideal printer's (a darker diffuse floor)."""
+    location = str(tmp_path_factory.mktemp("gamut") / "compared")
+    spec = parse_spec({**SPEC, "families": {"dlp_noise": SPEC["families"]["dlp_noise"]},
+                       "compare": {"ideal_printer": True}})
+    create_gamut(location, spec, sweep_id=2)
+    fam = synthetic_gamut().family("dlp_noise")
+    ideal = fam.tables - IDEAL_KD_SHIFT / np.pi
+    assert ideal.min() > 0.0
+    for name, tables in (("dlp_noise", fam.tables), ("reference/dlp_noise", ideal)):
+        write_block(location, name, (0, 0), tables.shape[:-2], tables, 0.01 * tables)
+    consolidate_store(location)
+    return location
+
+
+def test_the_ideal_printer_is_stored_apart_and_never_loaded(compared):
+    import xarray as xr
+
+    gamut = load_gamut(compared)
+    assert [f.family for f in gamut.families] == ["dlp_noise"]
+    np.testing.assert_allclose(gamut.families[0].tables, synthetic_gamut().family("dlp_noise").tables, rtol=1e-6)
+    # the comparison is there for whoever asks for it by its group, labelled as what it is
+    ref = xr.open_zarr(compared, group="reference")
+    assert ref["dlp_noise"].dims == ("A", "B", "wi", "wo")
+    assert ref.attrs["printable"] is False and ref["dlp_noise"].attrs["ground_noise"] is False
+    assert xr.open_zarr(compared)["dlp_noise"].attrs["printable"] is True
+
+
+def test_the_matcher_never_offers_an_ideal_printer_entry(compared):
+    """A target equal to an ideal-printer table comes back as a printable one, at a distance: never as itself."""
+    gamut = load_gamut(compared)
+    printable = gamut.families[0].tables
+    m = Matcher(gamut)
+    for i, j in ((0, 0), (1, 2)):
+        ideal = printable[i, j] - IDEAL_KD_SHIFT / np.pi
+        results = m.match(table_target(ideal), k=8)
+        assert len(results) == 8  # every printable entry, and nothing else
+        assert {(r.params["A"], r.params["B"]) for r in results} == {(a, b) for a in (1.0, 3.0) for b in (10.0, 30.0, 50.0, 70.0)}
+        assert all(set(r.params) == {"A", "B"} for r in results)
+        assert results[0].error > 1e-3
+        # while the printable table itself comes back exactly
+        (best,) = m.match(table_target(printable[i, j]))
+        assert best.error < 1e-5
+
+
+def write_legacy_store(location: str, ground: list[bool]) -> np.ndarray:
+    """A store as sweeps wrote it while ``ground`` was an axis: dlp_noise[A, B, ground, wi, wo], a boolean coordinate."""
+    import zarr
+
+    from workers.store import FORMAT
+
+    fam = synthetic_gamut().family("dlp_noise")
+    tables = np.stack([fam.tables - (0.0 if g else IDEAL_KD_SHIFT / np.pi) for g in ground], axis=2)
+    group = zarr.open_group(location, mode="w", zarr_format=3)
+    group.attrs.update({"format": FORMAT, "bins": GRID.n})
+    for name, values, dims in (("A", fam.axes[0][1], ["A"]), ("B", fam.axes[1][1], ["B"]),
+                               ("ground", np.asarray(ground), ["ground"]), ("wi_dir", WI, ["wi", "xyz"])):
+        a = group.create_array(name, shape=values.shape, dtype=values.dtype, dimension_names=dims)
+        a[...] = values
+    for name in ("dlp_noise", "dlp_noise_stderr"):
+        a = group.create_array(name, shape=tables.shape, dtype="float32", dimension_names=["A", "B", "ground", "wi", "wo"],
+                               fill_value=np.nan)
+        a[...] = tables if name == "dlp_noise" else 0.01 * tables
+        a.attrs.update({"printer": "dlp", "profile": "dlp"})
+    return tables
+
+
+def test_an_old_store_with_a_ground_axis_keeps_only_what_the_printer_makes(tmp_path, caplog):
+    location = str(tmp_path / "old")
+    tables = write_legacy_store(location, [True, False])
+    with caplog.at_level(logging.WARNING, logger="api.gamut_store"):
+        gamut = load_gamut(location, with_stderr=True)
+    (fam,) = gamut.families
+    assert fam.axis_names == ("A", "B")
+    np.testing.assert_array_equal(fam.tables, tables[:, :, 0].astype(np.float32))
+    np.testing.assert_array_equal(fam.stderr, (0.01 * tables[:, :, 0]).astype(np.float32))
+    assert any("ground = true" in r.getMessage() and "re-sweep" in r.getMessage() for r in caplog.records)
+    # the ideal half is not offered: its entries come back as printable ones, at a distance
+    (best,) = Matcher(gamut).match(table_target(tables[1, 2, 1].astype(float)))
+    assert set(best.params) == {"A", "B"} and best.error > 1e-3
+
+
+def test_an_old_store_of_ideal_tables_only_is_refused(tmp_path):
+    location = str(tmp_path / "ideal")
+    write_legacy_store(location, [False])
+    with pytest.raises(GamutStoreError, match=r"ideal-printer tables.*re-sweep"):
+        load_gamut(location)

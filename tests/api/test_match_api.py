@@ -65,11 +65,11 @@ def test_the_prediction_is_on_the_gamut_grid(client):
 
 
 def test_a_dlp_entry_with_the_printer_filter(client):
-    matches = match(client, dlp_entry(3.0, 50.0, True), printer="dlp", k=4, metric="cuberoot")
+    matches = match(client, dlp_entry(3.0, 50.0), printer="dlp", k=4, metric="cuberoot")
     assert all(m["printer"] == "dlp" and m["family"] == "dlp_noise" for m in matches)
-    assert matches[0]["params"] == {"A": 3.0, "B": 50.0, "ground": True}
+    assert matches[0]["params"] == {"A": 3.0, "B": 50.0}
     assert matches[0]["metric"] == "cuberoot" and matches[0]["error"] < 1e-3
-    only_polyjet = match(client, dlp_entry(3.0, 50.0, True), printer="polyjet", k=5)
+    only_polyjet = match(client, dlp_entry(3.0, 50.0), printer="polyjet", k=5)
     assert {m["printer"] for m in only_polyjet} == {"polyjet"}
 
 
@@ -161,7 +161,7 @@ def test_printers_gamut_and_health(client):
         {"printer": "polyjet", "profiles": ["polyjet-black"],
          "families": [{"family": "polyjet_isotropic", "profile": "polyjet-black", "axes": ["m", "alpha"]}]},
         {"printer": "dlp", "profiles": ["dlp"],
-         "families": [{"family": "dlp_noise", "profile": "dlp", "axes": ["A", "B", "ground"]}]},
+         "families": [{"family": "dlp_noise", "profile": "dlp", "axes": ["A", "B"]}]},
     ]
     summary = client.get("/v1/gamut").json()
     assert (summary["bins"], summary["tables"], summary["complete"], summary["missing"]) == (16, 15 + 8, 23, 0)
@@ -213,7 +213,7 @@ def test_cheap_analytic_matches_move_to_the_event_loop_and_answer_the_same(store
         return create_app(Settings(db_url=f"sqlite:///{tmp_path / name}.db"), store=store, recipes_dir=tmp_path / name,
                           rate=None)
 
-    targets = [polyjet_entry(m, a) for m, a in ((15.0, 0.3), (40.0, 0.5), (70.0, 0.6))] + [dlp_entry(1.5, 20.0, True)]
+    targets = [polyjet_entry(m, a) for m, a in ((15.0, 0.3), (40.0, 0.5), (70.0, 0.6))] + [dlp_entry(1.5, 20.0)]
     bodies = {}
     for name, budget in (("threads", 0.0), ("loop", 10.0)):
         app = app_at(budget, name)

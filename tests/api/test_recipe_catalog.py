@@ -25,7 +25,7 @@ from api.errors import ApiError
 from api.recipes import RecipeStore
 
 #: a DLP request of the synthetic gamut (tests/api/gamut_fixture.py): cheap to build
-DLP = ("dlp", "dlp_noise", {"A": 3.0, "B": 50.0, "ground": True}, {"size_mm": [1.0, 1.0]})
+DLP = ("dlp", "dlp_noise", {"A": 3.0, "B": 50.0}, {"size_mm": [1.0, 1.0]})
 
 
 def dlp(a: float) -> tuple[str, str, dict[str, Any], dict[str, Any]]:

@@ -69,9 +69,9 @@ def test_a_polyjet_recipe_is_the_swept_dome(served):
 
 def test_a_dlp_recipe(served):
     client, _ = served
-    m = best(client, dlp_entry(3.0, 50.0, True), printer="dlp")
+    m = best(client, dlp_entry(3.0, 50.0), printer="dlp")
     recipe = client.get(f"/v1/recipes/{m['recipe_id']}").json()
-    assert (recipe["printer"], recipe["family"], recipe["params"]) == ("dlp", "dlp_noise", {"A": 3.0, "B": 50.0, "ground": True})
+    assert (recipe["printer"], recipe["family"], recipe["params"]) == ("dlp", "dlp_noise", {"A": 3.0, "B": 50.0})
     assert recipe["size_mm"] == pytest.approx(SPEC.get("dlp", {}).get("size_mm", [2.0, 2.0]), abs=0.05)
     png = client.get(f"/v1/recipes/{m['recipe_id']}/files/layer.png")
     assert png.headers["content-type"] == "image/png" and png.content.startswith(PNG_SIGNATURE)

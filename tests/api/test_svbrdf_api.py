@@ -40,15 +40,15 @@ def post(client: httpx.Client, labels: bytes | None, targets: object, printer: s
 
 def test_a_dlp_job_matches_each_region_and_holds_its_patterns(client):
     labels = two_regions()
-    targets = {"3": dlp_entry(1.0, 10.0, False), "9": dlp_entry(3.0, 50.0, True)}
+    targets = {"3": dlp_entry(1.0, 10.0), "9": dlp_entry(3.0, 50.0)}
     r = post(client, encode_png(labels), targets)
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["printer"] == "dlp" and set(body["files"]) == {"layer.png", "stack.zip", "job.json"}
     regions = {reg["label"]: reg for reg in body["regions"]}
     assert {k: v["pixels"] for k, v in regions.items()} == {3: 300, 9: 300}
-    assert regions[3]["match"]["params"] == {"A": 1.0, "B": 10.0, "ground": False}
-    assert regions[9]["match"]["params"] == {"A": 3.0, "B": 50.0, "ground": True}
+    assert regions[3]["match"]["params"] == {"A": 1.0, "B": 10.0}
+    assert regions[9]["match"]["params"] == {"A": 3.0, "B": 50.0}
     assert regions[9]["match"]["rank"] == 1 and regions[9]["match"]["error"] < 1e-3
     top = decode_png(client.get(f"/v1/jobs/{body['job_id']}/files/layer.png").content).values
     half = top.shape[1] / 2
@@ -83,7 +83,7 @@ def test_a_polyjet_job_places_each_regions_domes(client):
 
 def test_errors_name_the_field(client, tmp_path):
     png = encode_png(two_regions())
-    good = {"3": dlp_entry(1.0, 10.0, False), "9": dlp_entry(3.0, 50.0, True)}
+    good = {"3": dlp_entry(1.0, 10.0), "9": dlp_entry(3.0, 50.0)}
     assert_error(post(client, b"not a png", good), 422, "labels")
     assert_error(post(client, None, good), 422, "labels")
     assert_error(post(client, png, {"3": good["3"]}), 422, "targets.9")

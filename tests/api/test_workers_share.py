@@ -55,7 +55,7 @@ def test_an_upload_and_a_job_made_by_one_worker_are_served_by_another(store: str
         recipe_id = on_a.json()["matches"][0]["recipe_id"]
         assert b.get(f"/v1/recipes/{recipe_id}").status_code == 200
         assert not list(shared.rglob("request.json"))  # issued recipes are in the catalog
-        targets = {"1": dlp_entry(1.0, 10.0, False), "2": dlp_entry(3.0, 50.0, True)}
+        targets = {"1": dlp_entry(1.0, 10.0), "2": dlp_entry(3.0, 50.0)}
         job = a.post("/v1/svbrdf", files={"labels": ("labels.png", encode_png(labels), "image/png")},
                      data={"targets": json.dumps(targets), "printer": "dlp", "size_mm": "1,0.5"}, timeout=120)
         assert job.status_code == 200, job.text

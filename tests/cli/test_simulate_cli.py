@@ -104,11 +104,13 @@ def test_fit_refuses_a_non_table(tmp_path):
 
 def test_dlp_table_records_the_print(tmp_path):
     out = tmp_path / "dlp.zarr"
-    r = run("simulate", "dlp", "--pattern", "ridges", "--pitch-um", "100", "--inclination-deg", "10", "--no-ground",
+    r = run("simulate", "dlp", "--pattern", "ridges", "--pitch-um", "100", "--inclination-deg", "10", "--ideal-printer",
             "--size-mm", "0.6x0.6", "--theta-i-deg", "0", "--paths", "100000", "--bins", "32", "--out", str(out))
     assert r.returncode == 0, r.stderr
     table = read_brdf_table(out)
     assert table.attrs["pattern"] == "ridges" and table.attrs["lens"] == "1x" and table.attrs["sa_um"] > 0
+    # labelled as the comparison it is: no printer makes a surface without its ground noise
+    assert table.attrs["ideal_printer"] is True and table.attrs["printable"] is False
     # the resin's top interface: about 4 % at normal incidence, nothing below the horizon
     assert table.albedo()[0] == pytest.approx(0.04, abs=0.004)
 

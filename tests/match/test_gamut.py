@@ -38,17 +38,13 @@ ALPHA = np.array([0.1, 0.3, 0.5, 0.7, 0.9])
 NU = NV = np.array([30.0, 100.0])
 ALPHA_ANISO = ALPHA  # families of one gamut share axis coordinates (DESIGN section 7)
 A = np.array([1.0, 3.0])
-B = np.array([10.0, 50.0])
-GROUND = np.array([False, True])
+B = np.array([10.0, 30.0, 50.0, 70.0])
+KD_DLP = 0.1  # the diffuse part every print carries (the printer's ground noise is in every table, never an axis)
 
 
 def beckmann_alpha(a: float, b: float) -> float:
     """The synthetic DLP family's roughness: grows with the noise amplitude A and (slower) its frequency B."""
     return 0.1 * a * (1.0 + b / 100.0)
-
-
-def ground_kd(ground: bool) -> float:
-    return 0.1 if ground else 0.02
 
 
 @functools.lru_cache(maxsize=1)
@@ -66,16 +62,16 @@ def eq1(alpha: float, lobe: np.ndarray, kd: float = KD_BASE) -> np.ndarray:
 
 @functools.lru_cache(maxsize=1)
 def synthetic_gamut() -> Gamut:
-    """polyjet_isotropic[m, alpha], polyjet_anisotropic[nu, nv, alpha] (wi_aniso), dlp_noise[A, B, ground]."""
+    """polyjet_isotropic[m, alpha], polyjet_anisotropic[nu, nv, alpha] (wi_aniso), dlp_noise[A, B]."""
     lb = lobes()
     iso = np.stack([np.stack([eq1(a, lb["iso"][(m,)]) for a in ALPHA]) for m in M])
     aniso = np.stack([np.stack([np.stack([eq1(a, lb["aniso"][(nu, nv)]) for a in ALPHA_ANISO]) for nv in NV]) for nu in NU])
-    dlp = np.stack([np.stack([np.stack([ground_kd(g) / np.pi + lb["dlp"][(a, b)] for g in GROUND]) for b in B]) for a in A])
+    dlp = np.stack([np.stack([KD_DLP / np.pi + lb["dlp"][(a, b)] for b in B]) for a in A])
     return Gamut((
         FamilyTables("polyjet_isotropic", "polyjet", "polyjet-black", (("m", M), ("alpha", ALPHA)), iso, WI),
         FamilyTables("polyjet_anisotropic", "polyjet", "polyjet-black", (("nu", NU), ("nv", NV), ("alpha", ALPHA_ANISO)),
                      aniso, WI_ANISO),
-        FamilyTables("dlp_noise", "dlp", "dlp", (("A", A), ("B", B), ("ground", GROUND)), dlp, WI),
+        FamilyTables("dlp_noise", "dlp", "dlp", (("A", A), ("B", B)), dlp, WI),
     ), GRID)
 
 
@@ -92,8 +88,8 @@ def aniso_target(nu: float, nv: float, alpha: float) -> AshikhminShirleyTarget:
     return AshikhminShirleyTarget((1.0 - alpha) * KD_BASE, alpha * KS, nu, nv)
 
 
-def dlp_target(a: float, b: float, ground: bool) -> MicrofacetTarget:
-    return MicrofacetTarget.isotropic("beckmann", ground_kd(ground), 0.85, beckmann_alpha(a, b))
+def dlp_target(a: float, b: float) -> MicrofacetTarget:
+    return MicrofacetTarget.isotropic("beckmann", KD_DLP, 0.85, beckmann_alpha(a, b))
 
 
 ENTRIES = [
@@ -102,8 +98,8 @@ ENTRIES = [
     ("polyjet_isotropic", iso_target(10.0, 0.9), {"m": 10.0, "alpha": 0.9}),
     ("polyjet_anisotropic", aniso_target(100.0, 30.0, 0.5), {"nu": 100.0, "nv": 30.0, "alpha": 0.5}),
     ("polyjet_anisotropic", aniso_target(30.0, 100.0, 0.7), {"nu": 30.0, "nv": 100.0, "alpha": 0.7}),
-    ("dlp_noise", dlp_target(3.0, 10.0, True), {"A": 3.0, "B": 10.0, "ground": True}),
-    ("dlp_noise", dlp_target(1.0, 50.0, False), {"A": 1.0, "B": 50.0, "ground": False}),
+    ("dlp_noise", dlp_target(3.0, 10.0), {"A": 3.0, "B": 10.0}),
+    ("dlp_noise", dlp_target(1.0, 50.0), {"A": 1.0, "B": 50.0}),
 ]
 
 
@@ -143,7 +139,7 @@ def test_alpha_between_sweep_points_is_solved(metric):
 def test_printer_filter():
     polyjet = iso_target(30.0, 0.5)
     assert all(m.printer == "dlp" for m in matcher().match(polyjet, printer="dlp", k=5))
-    dlp = dlp_target(3.0, 10.0, True)
+    dlp = dlp_target(3.0, 10.0)
     only = matcher().match(dlp, printer="polyjet", k=5)
     assert len(only) == 5 and all(m.printer == "polyjet" for m in only)
     assert only[0].error > 0.01  # the DLP entry is not reachable by the domes
@@ -191,8 +187,8 @@ def with_missing(gamut: Gamut) -> Gamut:
         if f.family == "polyjet_isotropic":
             t[1, 2] = np.nan  # m = 30, alpha = 0.5
         if f.family == "dlp_noise":
-            t[1, 0, 1] = np.nan  # A = 3, B = 10, ground
-            t[0, 0, 0, 1, 7] = np.nan  # one bin missing: the whole table counts as not computed
+            t[1, 0, 1] = np.nan  # A = 3, B = 10: one incidence missing
+            t[0, 0, 1, 7] = np.nan  # A = 1, B = 10: one bin missing: the whole table counts as not computed
         fams.append(dataclasses.replace(f, tables=t))
     return Gamut(tuple(fams), gamut.grid)
 
@@ -206,10 +202,10 @@ def test_missing_tables_are_never_returned():
     (best,) = m.match(iso_target(30.0, 0.5))
     assert best.params["m"] == 30.0 and best.params["alpha"] == pytest.approx(0.5, abs=1e-4)
     assert best.grid_neighbours == {"alpha": (0.3, 0.7)}
-    results = m.match(dlp_target(3.0, 10.0, True), printer="dlp", k=50)
+    results = m.match(dlp_target(3.0, 10.0), printer="dlp", k=50)
     assert len(results) == 6
-    keys = {(r.params["A"], r.params["B"], r.params["ground"]) for r in results}
-    assert (3.0, 10.0, True) not in keys and (1.0, 10.0, False) not in keys
+    keys = {(r.params["A"], r.params["B"]) for r in results}
+    assert (3.0, 10.0) not in keys and (1.0, 10.0) not in keys
     assert all(np.all(np.isfinite(r.table)) for r in results)
     assert results[0].error > 0.0
 
@@ -220,8 +216,8 @@ def test_a_printer_without_computed_tables_has_no_candidates():
                  for f in gamut.families)
     m = Matcher(Gamut(fams, GRID))
     with pytest.raises(NoCandidatesError, match="dlp"):
-        m.match(dlp_target(1.0, 10.0, False), printer="dlp")
-    assert m.match(dlp_target(1.0, 10.0, False))[0].printer == "polyjet"
+        m.match(dlp_target(1.0, 10.0), printer="dlp")
+    assert m.match(dlp_target(1.0, 10.0))[0].printer == "polyjet"
 
 
 def test_density_and_base_albedo_are_solved_together():
@@ -247,7 +243,8 @@ def test_summary_lists_families_axes_and_counts():
     assert fams["polyjet_anisotropic"]["n_wi"] == 5 and fams["dlp_noise"]["printer"] == "dlp"
     assert fams["polyjet_isotropic"]["axes"] == [{"name": "m", "size": 3, "min": 10.0, "max": 100.0},
                                                  {"name": "alpha", "size": 5, "min": 0.1, "max": 0.9}]
-    assert fams["dlp_noise"]["axes"][2] == {"name": "ground", "size": 2, "min": False, "max": True}
+    assert fams["dlp_noise"]["axes"] == [{"name": "A", "size": 2, "min": 1.0, "max": 3.0},
+                                         {"name": "B", "size": 4, "min": 10.0, "max": 70.0}]
     assert synthetic_gamut().printers == ("polyjet", "dlp")
 
 
@@ -268,6 +265,10 @@ def test_family_tables_validate_their_shapes():
         FamilyTables("polyjet_isotropic", "polyjet", "p", (("m", M), ("alpha", ALPHA[::-1])), t, WI)
     with pytest.raises(InvalidParameterError, match="tables"):
         FamilyTables("polyjet_isotropic", "polyjet", "p", axes, t + np.inf, WI)
+    # a boolean axis is a model switch (an ideal printer's missing ground noise), never a print setting to match
+    with pytest.raises(InvalidParameterError, match="model switch"):
+        FamilyTables("dlp_noise", "dlp", "dlp", (("A", A), ("ground", np.array([False, True]))),
+                     np.zeros((2, 2, 3, GRID.size)), WI)
     # Monte Carlo bins a little below zero (within their noise) are data, not errors
     FamilyTables("polyjet_isotropic", "polyjet", "p", axes, t - 1e-4, WI)
     fam = FamilyTables("polyjet_isotropic", "polyjet", "p", axes, t, WI)

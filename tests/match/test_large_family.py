@@ -1,6 +1,6 @@
 """A family above PCA_ABOVE tables is searched on its principal components and still ranks by the exact metric.
 
-The family is synthetic: 72 x 72 = 5,184 tables of ``dlp_noise[A, B]`` (one ``ground`` value), each a
+The family is synthetic: 72 x 72 = 5,184 tables of ``dlp_noise[A, B]``, each a
 smooth mixture of Beckmann lobes and a Lambertian floor on a 16 x 16 grid at 0, 30 and 60 degrees, so
 neighbouring settings are near one another as in a sweep.
 """
@@ -31,8 +31,7 @@ def large() -> Gamut:
     weights /= weights.sum(axis=-1, keepdims=True)
     floor = 0.02 + 0.01 * (B[None, :] / 60.0) * np.ones_like(pos)
     tables = np.einsum("abl,lij->abij", weights, lobes) + (floor / np.pi)[..., None, None]
-    fam = FamilyTables("dlp_noise", "dlp", "dlp", (("A", A), ("B", B), ("ground", np.array([False]))),
-                       tables[:, :, None], WI)
+    fam = FamilyTables("dlp_noise", "dlp", "dlp", (("A", A), ("B", B)), tables, WI)
     assert fam.n_tables > PCA_ABOVE
     return Gamut((fam,), GRID)
 
@@ -60,11 +59,11 @@ def test_the_projected_index_finds_what_the_full_features_find(large: Gamut, mon
     rng = np.random.default_rng(4)
     for _ in range(6):
         i, j = int(rng.integers(len(A))), int(rng.integers(len(B)))
-        table = fam.tables[i, j, 0]
+        table = fam.tables[i, j]
         noisy = table * np.exp(0.02 * rng.standard_normal(table.shape))  # Monte Carlo-like noise: not an entry
         for target, exact in ((entry_target(table), True), (entry_target(noisy), False)):
             a, b = projected.match(target, k=5), full.match(target, k=5)
             assert [m.params for m in a] == [m.params for m in b]
             np.testing.assert_allclose([m.error for m in a], [m.error for m in b], rtol=1e-12)
             if exact:  # an entry comes back as itself
-                assert a[0].params == {"A": float(A[i]), "B": float(B[j]), "ground": False} and a[0].error < 1e-9
+                assert a[0].params == {"A": float(A[i]), "B": float(B[j])} and a[0].error < 1e-9

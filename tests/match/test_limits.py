@@ -53,7 +53,7 @@ def test_a_bright_white_is_too_bright():
 
 
 @pytest.mark.parametrize(("target", "printer"), [(iso_target(30.0, 0.45), "any"), (iso_target(100.0, 0.9), "polyjet"),
-                                                 (dlp_target(3.0, 50.0, False), "dlp")])
+                                                 (dlp_target(3.0, 50.0), "dlp")])
 def test_an_in_gamut_target_has_no_reason(target, printer):
     (best,) = matcher().match(target, printer=printer)
     assert best.error < 1e-4

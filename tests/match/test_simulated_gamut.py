@@ -9,7 +9,8 @@ covers every family of both printers on a 16 x 16 grid at 0 and 40 degrees of in
 
 * ``polyjet_isotropic[m = 10, 300; alpha = 0.3, 0.6, 0.9069]`` and
   ``polyjet_anisotropic[nu = 5, 50; nv = 50; alpha = 0.3, 0.6, 0.9069]``,
-* ``dlp_noise[A = 0.5, 2; B = 32; ground]``, ``dlp_sinusoid[lambda_u, lambda_v = 60, 240 um]``,
+* ``dlp_noise[A = 0.5, 2; B = 16, 32]`` (every table with the printer's ground noise),
+  ``dlp_sinusoid[lambda_u, lambda_v = 60, 240 um]``,
   ``dlp_ridges[pitch = 40, 80 um; inclination = 5, 15 deg]``: 24 tables.
 
 What is tested, with both metrics:
@@ -61,7 +62,7 @@ SPEC = {
     "families": {
         "polyjet_isotropic": {"m": [10, 300], "alpha": [0.3, 0.6, 0.9069], "shard": {"alpha": 3}},
         "polyjet_anisotropic": {"nu": [5, 50], "nv": [50], "alpha": [0.3, 0.6, 0.9069], "shard": {"alpha": 3}},
-        "dlp_noise": {"A": [0.5, 2.0], "B": [32], "ground": [True, False], "shard": {"ground": 2}},
+        "dlp_noise": {"A": [0.5, 2.0], "B": [16, 32], "shard": {"B": 2}},
         "dlp_sinusoid": {"lambda_u_um": [60, 240], "lambda_v_um": [60, 240], "shard": {"lambda_v_um": 2}},
         "dlp_ridges": {"pitch_um": [40, 80], "inclination_deg": [5, 15], "shard": {"inclination_deg": 2}},
     },

@@ -11,7 +11,9 @@ from gamut.dlp import DLPPrinter, make_pattern, printed_surface
 from gamut.errors import InvalidParameterError
 from gamut.io.layerstack import read_sl1
 from gamut.io.png import read_png
+from gamut.profiles import load_profile
 from gamut.recipes import dlp_recipe, make_recipe
+from gamut.recipes.dlp import profile_printer
 
 SIZE = (0.6, 0.45)  # mm: 80 x 60 pixels at the 1x lens's 7.54 um
 
@@ -22,33 +24,59 @@ def _independent_sa_sq(heights):
     return np.abs(dev).sum() / z.size, math.sqrt((dev * dev).sum() / z.size)
 
 
-@pytest.mark.parametrize("ground", [True, False])
-def test_predicted_roughness_is_that_of_the_printed_surface(ground):
-    recipe = dlp_recipe("dlp_noise", {"A": 1.5, "B": 32.0, "ground": ground}, size_mm=SIZE)
-    field = printed_surface(make_pattern("noise", amplitude=1.5, frequency=32.0), DLPPrinter(), SIZE, ground=ground)
+def test_predicted_roughness_is_that_of_the_printed_surface():
+    recipe = dlp_recipe("dlp_noise", {"A": 1.5, "B": 32.0}, size_mm=SIZE)
+    assert recipe.printer == profile_printer("dlp")  # the default dlp profile, ground noise and all
+    field = printed_surface(make_pattern("noise", amplitude=1.5, frequency=32.0), recipe.printer, SIZE)
     sa, sq = _independent_sa_sq(field.heights_um)
     assert recipe.sa_um == pytest.approx(sa, rel=1e-12)
     assert recipe.sq_um == pytest.approx(sq, rel=1e-12)
-    assert 0.0 < recipe.sa_um <= recipe.sq_um <= 18.0 / 2  # Cauchy-Schwarz; heights lie in [0, tau]
+    assert 0.0 < recipe.sa_um <= recipe.sq_um  # Cauchy-Schwarz
     lo, hi = recipe.height_range_um
-    assert 0.0 <= lo < hi <= 18.0
-    assert recipe.to_dict()["predicted"]["sa_um"] == recipe.sa_um and recipe.ground is ground
+    assert lo < hi
+    assert recipe.to_dict()["predicted"]["sa_um"] == recipe.sa_um
 
 
-def test_ground_noise_roughens_the_print():
-    rough = dlp_recipe("dlp_sinusoid", {"lambda_u_um": 120.0, "lambda_v_um": 90.0}, size_mm=SIZE)
-    smooth = dlp_recipe("dlp_sinusoid", {"lambda_u_um": 120.0, "lambda_v_um": 90.0, "ground": False}, size_mm=SIZE)
-    assert rough.ground and not smooth.ground
-    assert rough.sq_um != smooth.sq_um
+def test_every_prediction_carries_the_printer_s_ground_noise():
+    """A print always has the printer's own roughness: the prediction is the surface with it, never without."""
+    recipe = dlp_recipe("dlp_sinusoid", {"lambda_u_um": 120.0, "lambda_v_um": 90.0}, size_mm=SIZE)
+    pattern = make_pattern("sinusoid", lambda_u_um=120.0, lambda_v_um=90.0)
+    with_ground = printed_surface(pattern, recipe.printer, SIZE).heights_um
+    ideal = printed_surface(pattern, recipe.printer, SIZE, ground=False).heights_um
+    assert recipe.sq_um == pytest.approx(_independent_sa_sq(with_ground)[1], rel=1e-12)
+    assert recipe.sq_um != pytest.approx(_independent_sa_sq(ideal)[1], rel=1e-3)
+    assert recipe.to_dict()["profile"]["ground_octaves"] == [list(o) for o in recipe.printer.ground_octaves]
+    assert "ground" not in recipe.to_dict()["params"]
 
 
-def test_flat_pattern_predicts_zero_roughness():
-    recipe = dlp_recipe("dlp_noise", {"A": 0.0, "B": 32.0, "ground": False}, size_mm=SIZE)
-    # A = 0: I = 1/2 everywhere, one grey level, one cured height
-    assert recipe.sa_um == pytest.approx(0.0, abs=1e-12)
-    assert recipe.sq_um == pytest.approx(0.0, abs=1e-12)
-    lo, hi = recipe.height_range_um
-    assert hi - lo < 1e-12 and lo == pytest.approx(9.0, abs=18.0 / 255)  # half a layer, within a grey step
+def test_a_flat_pattern_is_as_rough_as_the_printer_itself():
+    """A = 0 asks for one grey level everywhere; what remains is the printer's ground noise, its roughness floor."""
+    recipe = dlp_recipe("dlp_noise", {"A": 0.0, "B": 32.0}, size_mm=SIZE)
+    floor = printed_surface(make_pattern("noise", amplitude=0.0, frequency=32.0), recipe.printer, SIZE).heights_um
+    assert recipe.sa_um == pytest.approx(_independent_sa_sq(floor)[0], rel=1e-12) and recipe.sa_um > 0.1
+    rough = dlp_recipe("dlp_noise", {"A": 2.0, "B": 32.0}, size_mm=SIZE)
+    assert rough.sa_um > recipe.sa_um
+
+
+@pytest.mark.parametrize("ground", [True, False, "yes"])
+def test_ground_is_not_a_recipe_parameter(ground):
+    with pytest.raises(InvalidParameterError, match="profile") as err:
+        dlp_recipe("dlp_noise", {"A": 1.0, "B": 32.0, "ground": ground}, size_mm=SIZE)
+    assert err.value.name == "ground"
+
+
+def test_the_printer_of_a_profile():
+    """profile_printer reads the profile's dlp section: calibration, projector, grey depth, membrane, ground noise."""
+    prof = load_profile("dlp").dlp
+    printer = profile_printer("dlp", lens="2x")
+    assert (printer.alpha_um, printer.beta_um, printer.gamma, printer.tau_um) == (
+        prof["alpha_um"], prof["beta_um"], prof["gamma"], prof["tau_um"])
+    assert printer.lens == "2x" and printer.pitch_um == 15.08 and printer.name == "dlp"
+    assert printer.grey_levels == prof["grey_levels"] and list(printer.projector_px) == list(prof["projector"])
+    assert len(printer.ground_octaves) >= 1
+    with pytest.raises(InvalidParameterError, match="polyjet") as err:
+        profile_printer("polyjet-black")
+    assert err.value.name == "profile"
 
 
 def _wanted_bytes(printer, shape, relative):
@@ -122,11 +150,12 @@ def test_angles_are_degrees_in_params_and_radians_in_the_pattern():
     assert recipe.pattern.inclination == pytest.approx(math.radians(20.0))
     assert recipe.pattern.orientation == pytest.approx(math.pi / 2)
     assert recipe.pattern_params()["inclination_deg"] == pytest.approx(20.0)
-    # ridges of height (P/2) tan theta; a triangle wave's Sq is h / sqrt(12) without ground noise
-    flat = make_recipe("dlp", "dlp_ridges", {"pitch_um": 60.0, "inclination_deg": 20.0, "ground": False},
-                       size_mm=SIZE)
+    # the wanted relief: ridges of height (P/2) tan theta, a triangle wave whose Sq is h / sqrt(12)
+    ridges = make_recipe("dlp", "dlp_ridges", {"pitch_um": 60.0, "inclination_deg": 20.0}, size_mm=SIZE)
+    x = np.linspace(0.0, 600.0, 2401)
+    wanted = ridges.printer.tau_um * ridges.pattern.relative_height(x[None, :], x[:, None])
     h = 30.0 * math.tan(math.radians(20.0))
-    assert flat.sq_um == pytest.approx(h / math.sqrt(12.0), rel=0.05)  # 8 pixels per period, 8-bit grey
+    assert _independent_sa_sq(wanted)[1] == pytest.approx(h / math.sqrt(12.0), rel=0.01)
 
 
 def test_recipe_uses_the_printer_it_is_given():
@@ -145,7 +174,7 @@ def test_recipe_uses_the_printer_it_is_given():
     ("dlp_noise", {"A": -1.0, "B": 32.0}, {}, "A"),
     ("dlp_noise", {"A": 1.0}, {}, "B"),
     ("dlp_noise", {"A": True, "B": 32.0}, {}, "A"),
-    ("dlp_noise", {"A": 1.0, "B": 32.0, "ground": "yes"}, {}, "ground"),
+    ("dlp_noise", {"A": 1.0, "B": 32.0, "ground": True}, {}, "ground"),
     ("dlp_noise", {"A": 1.0, "B": 32.0, "pitch_um": 3.0}, {}, "pitch_um"),
     ("dlp_noise", {"A": 1.0, "B": 32.0}, {"size_mm": (30.0, 10.0)}, "size_mm"),
     ("dlp_noise", {"A": 1.0, "B": 32.0}, {"layers": 0}, "layers"),

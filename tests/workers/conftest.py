@@ -29,7 +29,7 @@ SPEC: dict[str, Any] = {
     "families": {
         "polyjet_isotropic": {"m": [10, 300], "alpha": [0.4, 0.9069], "shard": {"alpha": 2}},
         "polyjet_anisotropic": {"nu": [5, 50], "nv": [50], "alpha": [0.4, 0.9069], "shard": {"alpha": 2}},
-        "dlp_noise": {"A": [1.0], "B": [32], "ground": [True, False]},
+        "dlp_noise": {"A": [1.0], "B": [16, 32]},
         "dlp_ridges": {"pitch_um": [40, 80], "inclination_deg": [5, 10], "shard": {"inclination_deg": 2}},
     },
 }

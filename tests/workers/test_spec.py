@@ -71,8 +71,13 @@ def test_canonical_form_round_trips_with_the_same_hash() -> None:
     ({"families": _families(polyjet_isotropic={"m": [1], "alpha": [0.5], "n": [1]})}, "families.polyjet_isotropic.n"),
     ({"families": _families(polyjet_isotropic={"m": [1], "alpha": [0.5], "base_albedo": [0.5]})},
      "families.polyjet_isotropic.base_albedo"),
-    ({"families": _families(dlp_noise={"A": [1], "B": [32], "ground": [1]})}, "families.dlp_noise.ground[0]"),
-    ({"families": _families(dlp_noise={"A": [1], "B": ["x"], "ground": [True]})}, "families.dlp_noise.B[0]"),
+    ({"families": _families(dlp_noise={"A": [1], "B": [32], "ground": [True, False]})}, "families.dlp_noise.ground"),
+    ({"families": _families(dlp_noise={"A": [1], "B": [32], "ground": [True]})}, "families.dlp_noise.ground"),
+    ({"families": _families(dlp_noise={"A": [1], "B": ["x"]})}, "families.dlp_noise.B[0]"),
+    ({"compare": {"ideal_printer": 1}}, "compare.ideal_printer"),
+    ({"compare": {"no_membrane": True}}, "compare.no_membrane"),
+    ({"compare": True}, "compare"),
+    ({"dome": {"quantise": True}}, "dome.quantise"),
     # 100 um ridges at 20 degrees would be 18.2 um tall; a full exposure cures 17.8 um
     ({"families": _families(dlp_ridges={"pitch_um": [100], "inclination_deg": [10, 20]})},
      "families.dlp_ridges.inclination_deg[1]"),
@@ -114,18 +119,17 @@ def test_misaligned_tasks_are_refused_and_aligned_ones_accepted() -> None:
 @given(shape=st.lists(st.integers(1, 6), min_size=2, max_size=3), data=st.data())
 @settings(max_examples=60, deadline=None)
 def test_units_partition_the_array_and_own_whole_shards(shape: list[int], data: st.DataObject) -> None:
-    names = ["A", "B", "ground"][: len(shape)]
-    values: dict[str, Any] = {"A": [0.25 * (i + 1) for i in range(shape[0])], "B": [16.0 * (i + 1) for i in range(shape[1])]}
-    if len(shape) == 3:
-        shape[2] = min(shape[2], 2)
-        values["ground"] = [True, False][: shape[2]]
+    if len(shape) == 2:
+        family, names = "dlp_noise", ["A", "B"]
+        values: dict[str, Any] = {"A": [0.25 * (i + 1) for i in range(shape[0])],
+                                  "B": [16.0 * (i + 1) for i in range(shape[1])]}
     else:
-        values["ground"] = [True]
-        names.append("ground")
-        shape.append(1)
+        family, names = "polyjet_anisotropic", ["nu", "nv", "alpha"]
+        values = {"nu": [10.0 * (i + 1) for i in range(shape[0])], "nv": [10.0 * (i + 1) for i in range(shape[1])],
+                  "alpha": [0.1 * (i + 1) for i in range(shape[2])]}
     shard = {n: data.draw(st.integers(1, s)) for n, s in zip(names, shape, strict=True)}
     task = {n: shard[n] * data.draw(st.integers(1, 3)) for n in names}
-    s = parse_spec(_spec(families={"dlp_noise": {**values, "shard": shard, "task": task}}))
+    s = parse_spec(_spec(families={family: {**values, "shard": shard, "task": task}}))
     units = work_units(s)
     check_units_own_shards(s, units)
     seen = np.zeros(shape, int)
@@ -133,9 +137,9 @@ def test_units_partition_the_array_and_own_whole_shards(shape: list[int], data: 
         for pos in u.positions():
             seen[pos] += 1
     assert np.all(seen == 1)  # every table in exactly one unit
-    fam = s.family("dlp_noise")
+    fam = s.family(family)
     assert sum(u.tables for u in units) == fam.tables == math.prod(shape)
-    assert shard_shape(s, fam)[:3] == tuple(min(shard[n], k) for n, k in zip(names, shape, strict=True))
+    assert shard_shape(s, fam)[:len(shape)] == tuple(min(shard[n], k) for n, k in zip(names, shape, strict=True))
     # no two units touch one shard
     owner: dict[tuple[int, ...], int] = {}
     for u in units:
@@ -171,9 +175,48 @@ def test_presets_cover_the_papers_ranges() -> None:
     assert max(iso["alpha"]) == 0.9069  # hexagonal close packing pi / (2 sqrt 3)
     noise = dict(d.family("dlp_noise").axes)
     assert (min(noise["A"]), max(noise["A"]), min(noise["B"]), max(noise["B"])) == (0.25, 3.0, 16, 64)  # Luongo et al. 2020
-    assert set(noise["ground"]) == {True, False}
+    for spec in (d, load_preset("small")):  # only print settings are axes: ground noise is the profile's
+        assert all(name in {a.name for a in f.definition.axes} | {"base_albedo"}
+                   for f in spec.families for name, _ in f.axes)
+        assert "ground" not in dict(spec.family("dlp_noise").axes) and spec.compare == {"ideal_printer": False}
     assert {f.name for f in d.families} == {"polyjet_isotropic", "polyjet_anisotropic", "dlp_noise", "dlp_sinusoid", "dlp_ridges"}
     small = load_preset("small")
     assert {f.name for f in small.families} == {f.name for f in d.families} and small.tables < d.tables / 5
     for spec in (d, small):
         check_units_own_shards(spec, work_units(spec))
+
+
+def test_ground_is_refused_as_an_axis_and_the_message_says_what_to_do() -> None:
+    with pytest.raises(SpecError, match="part of the dlp profile") as info:
+        parse_spec(_spec(families={"dlp_noise": {"A": [1.0], "B": [32], "ground": [True, False]}}))
+    assert "compare: {ideal_printer: true}" in info.value.message
+
+
+def test_the_ideal_printer_comparison_gets_units_of_its_own() -> None:
+    """compare.ideal_printer: every DLP family once more, as reference/<family>, after the printable units."""
+    plain = parse_spec(_spec())
+    s = parse_spec(_spec(compare={"ideal_printer": True}))
+    assert s.spec_hash != plain.spec_hash and parse_spec(s.to_dict()) == s
+    assert [f.name for f in s.reference_families] == ["dlp_noise", "dlp_ridges"]  # DLP only: the domes have no ground noise
+    units, printable = work_units(s), work_units(plain)
+    assert units[: len(printable)] == printable
+    extra = units[len(printable):]
+    assert {u.family for u in extra} == {"reference/dlp_noise", "reference/dlp_ridges"}
+    for u in extra:
+        base = u.family.removeprefix("reference/")
+        assert s.family(u.family) == s.family(base)
+        assert (u.start, u.stop) in {(p.start, p.stop) for p in printable if p.family == base}
+    check_units_own_shards(s, units)
+    with pytest.raises(KeyError):
+        plain.family("reference/dlp_noise")  # no comparison asked for
+    with pytest.raises(KeyError):
+        s.family("reference/polyjet_isotropic")
+
+
+def test_stair_stepping_is_the_profile_s() -> None:
+    """dome.quantise comes from the polyjet profile; a spec may restate it, not change it."""
+    assert parse_spec(_spec()).dome["quantise"] is False
+    assert parse_spec(_spec(dome={"facets": 80, "quantise": False})).dome["quantise"] is False
+    with pytest.raises(SpecError, match="property of the printer") as info:
+        parse_spec(_spec(dome={"facets": 80, "quantise": True}))
+    assert info.value.name == "dome.quantise"

@@ -105,9 +105,11 @@ def test_store_is_labelled_and_holds_physical_tables(reference: dict[str, np.nda
     ds = xr.open_zarr(store)  # consolidated: no warning under filterwarnings=error
     assert ds["polyjet_isotropic"].dims == ("m", "alpha", "wi", "wo")
     assert ds["polyjet_anisotropic"].dims == ("nu", "nv", "alpha", "wi_aniso", "wo")
-    assert ds["dlp_noise"].dims == ("A", "B", "ground", "wi", "wo")
+    assert ds["dlp_noise"].dims == ("A", "B", "wi", "wo")
     assert ds["dlp_ridges"].dims == ("pitch_um", "inclination_deg", "wi_aniso", "wo")
-    assert ds["alpha"].values.tolist() == [0.4, 0.9069] and ds["ground"].values.tolist() == [True, False]
+    assert ds["alpha"].values.tolist() == [0.4, 0.9069] and ds["B"].values.tolist() == [16.0, 32.0]
+    assert "ground" not in ds and "reference" not in zarr.open_group(store, mode="r")  # no comparison asked for
+    assert all(ds[f].attrs["printable"] is True for f in FAMILIES)
     assert ds["B"].attrs["units"] == "1/mm" and ds["polyjet_isotropic"].attrs["units"] == "1/sr"
     # wi_aniso: normal incidence once, then 40 deg at azimuths 0 and 90
     assert ds["theta_i_aniso_deg"].values.tolist() == [0, 40, 40] and ds["phi_i_aniso_deg"].values.tolist() == [0, 0, 90]
@@ -297,6 +299,47 @@ def test_bad_input_exits_2_naming_the_field_and_writes_nothing(tmp_path: Path) -
     assert r.returncode == 2 and "no sweep 7" in r.stderr
     r = run_cli("sweep", "list", "--db", "nosuchdriver://x")
     assert r.returncode == 2 and "--db" in r.stderr
+
+
+def test_a_spec_sweeping_ground_is_refused_with_the_way_out(tmp_path: Path) -> None:
+    families = {"dlp_noise": {"A": [1.0], "B": [32], "ground": [True, False]}}
+    r, store, _ = _run(tmp_path, spec=write_spec(tmp_path / "old.yaml", families=families))
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and "families.dlp_noise.ground" in r.stderr
+    assert "profile" in r.stderr and "ideal_printer" in r.stderr
+    assert not Path(store).exists()
+
+
+def test_the_ideal_printer_is_simulated_apart_and_never_offered(tmp_path: Path) -> None:
+    """compare: {ideal_printer: true}: reference/<family> arrays, same seeds without ground noise; the reader skips them."""
+    import xarray as xr
+
+    from api.gamut_store import load_gamut
+
+    families = {"dlp_noise": SPEC["families"]["dlp_noise"], "dlp_ridges": SPEC["families"]["dlp_ridges"]}
+    spec = write_spec(tmp_path / "compare.yaml", families=families, compare={"ideal_printer": True})
+    r, store, db = _run(tmp_path, "--workers", "1", spec=spec)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert (out["status"], out["units_computed"], out["tables_computed"]) == ("completed", 8, 12)
+    c = catalog(db)
+    assert {s.family for s in c.shards(1)} == {"dlp_noise", "dlp_ridges", "reference/dlp_noise", "reference/dlp_ridges"}
+    c.dispose()
+    printable, ideal = xr.open_zarr(store), xr.open_zarr(store, group="reference")
+    for fam in families:
+        assert ideal[fam].dims == printable[fam].dims and ideal[fam].attrs["printable"] is False
+        assert printable[fam].attrs["printable"] is True
+        for axis in printable[fam].dims[:-2]:
+            assert ideal[axis].values.tolist() == printable[axis].values.tolist()
+        # a different surface: without the printer's ground noise the tables differ far beyond their noise
+        p, i = printable[fam].values, ideal[fam].values
+        se = np.hypot(printable[f"{fam}_stderr"].values, ideal[f"{fam}_stderr"].values)
+        z = np.abs(p - i) / np.maximum(se, 1e-12)
+        assert np.all(z.reshape(*z.shape[:-2], -1).max(axis=-1) > 5.0), fam
+    # the matcher's gamut is the printable arrays only: every entry is a table a printer makes
+    gamut = load_gamut(store)
+    assert [f.family for f in gamut.families] == ["dlp_noise", "dlp_ridges"]
+    for f in gamut.families:
+        np.testing.assert_array_equal(f.tables, printable[f.family].values)
 
 
 def _free_port() -> int:

@@ -25,11 +25,11 @@ families:
     alpha: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9069]
     shard: {alpha: 9}
   dlp_noise:
-    # noise amplitude A 0.25-3 and frequency B 16-64 cells/mm, with and without the printer's ground noise
+    # noise amplitude A 0.25-3 and frequency B 16-64 cells/mm; the printer's ground noise is the dlp profile's,
+    # in every table (an ideal printer without it: compare: {ideal_printer: true}, stored apart)
     A: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
     B: [16, 24, 32, 48, 64]
-    ground: [true, false]
-    shard: {ground: 2}
+    shard: {B: 5}
   dlp_sinusoid:
     # wavelengths from 50 um (about 7 pixels at the 1x lens) to 400 um
     lambda_u_um: [50, 100, 200, 400]

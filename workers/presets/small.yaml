@@ -22,10 +22,11 @@ families:
     alpha: [0.3, 0.6, 0.9069]
     shard: {alpha: 3}
   dlp_noise:
-    A: [0.5, 2.0]
+    # every table carries the dlp profile's ground noise (a print always does); A = 0.25 is the smoothest
+    # the printer makes here, 2.0 the roughest
+    A: [0.25, 0.75, 2.0]
     B: [16, 64]
-    ground: [true, false]
-    shard: {ground: 2}
+    shard: {B: 2}
   dlp_sinusoid:
     lambda_u_um: [60, 240]
     lambda_v_um: [60, 240]
