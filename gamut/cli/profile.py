@@ -187,6 +187,8 @@ def new_command(
             coat["rho"] = "$base_albedo"
             prov["base_albedo"] = {"measured": False, "source": f"chosen: --base-albedo {base_albedo:g} ({today})"}
             prov["materials.base"] = {"measured": False, "source": "Lambertian of the chosen base albedo"}
+        if coat.get("clear"):  # a traced clear body has no coat albedo: the base it sees is the profile's base
+            coat.pop("rho", None)
         d["materials"]["dome"] = coat
     d["provenance"] = prov
     d["measured"] = all(bool(prov.get(f"materials.{k}", {}).get("measured", False)) for k in d["materials"])

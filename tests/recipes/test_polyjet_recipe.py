@@ -171,7 +171,7 @@ def test_materials_carry_the_base_albedo_of_a_coloured_profile():
     recipe = make_recipe("polyjet", "polyjet_isotropic", {"m": 20.0, "alpha": 0.5, "base_albedo": 0.3},
                          profile="polyjet-clear", facets=24)
     assert recipe.base_albedo == 0.3
-    assert recipe.materials["base"].kd == 0.3 and recipe.materials["dome"].rho == 0.3
+    assert recipe.materials["base"].kd == 0.3 and recipe.materials["dome"].clear  # clear domes over the coloured base
     d = recipe.to_dict()
     assert d["materials"]["base"]["kd"] == 0.3 and d["base_albedo"] == 0.3 and d["profile"] == "polyjet-clear"
     default = polyjet_recipe("polyjet_isotropic", {"m": 20.0, "alpha": 0.5}, profile="polyjet-clear", facets=24)
