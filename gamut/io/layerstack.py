@@ -15,24 +15,36 @@ Layout of the zip (as PrusaSlicer writes it and UVtools reads it):
 
 * ``config.ini``: the job, ``key = value`` lines: ``action = print``,
   ``jobDir`` (the job name, also the layer file prefix), ``expTime`` and
-  ``expTimeFirst`` [s], ``layerHeight`` [mm], ``numFade`` (first layers at
+  ``expTimeFirst`` [s], ``expUserProfile = 0`` (the printer's own exposure
+  profile is not used), ``layerHeight`` [mm], ``numFade`` (first layers at
   ``expTimeFirst``), ``numFast`` (layer count), ``numSlow = 0``,
   ``printTime`` [s, exposure only], ``usedMaterial`` [ml, an upper bound:
   every lit pixel a full layer], ``materialName``, ``printerModel``,
   ``printerProfile``, ``printProfile``, ``printerVariant``,
   ``prusaSlicerVersion`` (here the writing program), ``fileCreationTimestamp``;
 * ``prusaslicer.ini``: the printer settings, ``printer_technology = SLA``,
-  ``display_width`` and ``display_height`` [mm], ``display_pixels_x`` and
-  ``display_pixels_y``, ``display_orientation`` (landscape when wider than
-  high), ``display_mirror_x = 0`` and ``display_mirror_y = 0``,
-  ``layer_height``, ``exposure_time``, ``initial_exposure_time``,
-  ``faded_layers``, ``printer_settings_id``, ``material_settings_id``, and
+  ``printer_model``, ``display_width`` and ``display_height`` [mm],
+  ``display_pixels_x`` and ``display_pixels_y``, ``display_orientation``
+  (landscape when wider than high), ``display_mirror_x = 0`` and
+  ``display_mirror_y = 0``, ``layer_height`` and ``initial_layer_height``
+  [mm] (PrusaSlicer's importer refuses an archive without any of the
+  display keys or these two: "Invalid SL1 file"), ``exposure_time``,
+  ``initial_exposure_time``, ``faded_layers``, ``printer_settings_id``,
+  ``sla_print_settings_id``, ``sla_material_settings_id``, and
   ``printer_notes`` carrying gamut's own keys (calibration, pitch) as
   ``key=value`` words;
 * ``<jobDir>00000.png``, ``<jobDir>00001.png``, ...: the layers, bottom first,
   each a full display frame (8-bit greyscale, :mod:`gamut.io.png`, with the
   pixel pitch in pHYs), stored uncompressed in the zip since PNG is already
   deflated.
+
+The display keys record the true raster: for the profile's projector
+2560 x 1600 pixels at 7.54 um (1x lens) or 15.08 um (2x), landscape.
+``printerModel`` names that raster (``gamut-dlp-2560x1600``), not a Prusa
+printer: a Prusa SL1/SL1S (1440 x 2560 portrait) checks the model and
+refuses the job, as it should, since its display differs. PrusaSlicer's
+importer (File > Import > Import SLA archive) and UVtools read the archive
+whatever the model; UVtools converts it to the vendors' formats.
 
 No thumbnails are written (the format's ``thumbnail/`` folder is optional).
 """
@@ -156,6 +168,8 @@ def write_sl1(
     if any(f.shape != (rows, cols) or f.dtype != np.uint8 for f in frames):
         raise InvalidParameterError("frames", f"all layers must be uint8 frames of {cols} x {rows} pixels")
     count = len(frames)
+    model = f"gamut-dlp-{cols}x{rows}"
+    print_profile = f"{_num(layer_height_um / 1000.0)} mm gamut"
     lit = sum(int(np.count_nonzero(f)) for f in frames)
     used_ml = lit * (pitch_um / 1000.0) ** 2 * (layer_height_um / 1000.0) / 1000.0
     config = {
@@ -163,6 +177,7 @@ def write_sl1(
         "jobDir": job_name,
         "expTime": _num(exposure_s),
         "expTimeFirst": _num(first_exposure_s),
+        "expUserProfile": 0,
         "fileCreationTimestamp": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d at %H:%M:%S UTC"),
         "hollow": 0,
         "layerHeight": _num(layer_height_um / 1000.0),
@@ -170,9 +185,9 @@ def write_sl1(
         "numFade": fade_layers,
         "numFast": count,
         "numSlow": 0,
-        "printProfile": f"{_num(layer_height_um / 1000.0)} gamut",
+        "printProfile": print_profile,
         "printTime": _num(fade_layers * first_exposure_s + (count - fade_layers) * exposure_s),
-        "printerModel": "SL1",
+        "printerModel": model,
         "printerProfile": printer_name,
         "printerVariant": "default",
         "prusaSlicerVersion": f"gamut-{__version__}",
@@ -181,8 +196,10 @@ def write_sl1(
     note_words = " ".join(f"{k}={v}" for k, v in {"gamut_pitch_um": _num(pitch_um), **(notes or {})}.items())
     settings = {
         "printer_technology": "SLA",
+        "printer_model": model,
         "printer_settings_id": printer_name,
-        "material_settings_id": material,
+        "sla_print_settings_id": print_profile,
+        "sla_material_settings_id": material,
         "display_width": _num(cols * pitch_um / 1000.0),
         "display_height": _num(rows * pitch_um / 1000.0),
         "display_pixels_x": cols,
@@ -191,6 +208,7 @@ def write_sl1(
         "display_mirror_x": 0,
         "display_mirror_y": 0,
         "layer_height": _num(layer_height_um / 1000.0),
+        "initial_layer_height": _num(layer_height_um / 1000.0),
         "exposure_time": _num(exposure_s),
         "initial_exposure_time": _num(first_exposure_s),
         "faded_layers": fade_layers,

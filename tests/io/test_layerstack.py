@@ -76,3 +76,36 @@ def test_reader_refuses_archives_that_are_not_sl1(tmp_path):
         zf.writestr("config.ini", "numFast = 1\n")
     with pytest.raises(LayerStackFormatError, match=r"prusaslicer\.ini"):
         read_sl1(path)
+
+
+# what PrusaSlicer's SL1 importer reads (src/libslic3r/Format/SL1.cpp: get_raster_params, get_slice_params): without any
+# of these it throws "Invalid SL1 file"
+IMPORTER_KEYS = ("display_pixels_x", "display_pixels_y", "display_width", "display_height", "display_mirror_x",
+                 "display_mirror_y", "display_orientation", "layer_height", "initial_layer_height")
+
+
+def test_prusaslicer_importer_keys_and_the_true_raster(tmp_path):
+    """A full 2560 x 1600 frame at the 1x pitch: the importer's keys are there and describe that raster, not a Prusa SL1's
+    1440 x 2560 portrait display; PrusaSlicer's own key names (sla_material_settings_id, expUserProfile)."""
+    frame = np.zeros((1600, 2560), dtype=np.uint8)
+    frame[700:900, 1200:1400] = 200
+    write_sl1(tmp_path / "job.sl1", [frame, frame], pitch_um=7.54, layer_height_um=18.0, material="resin X")
+    arc = read_sl1(tmp_path / "job.sl1")
+    c, s = arc.config, arc.settings
+    assert all(k in s for k in IMPORTER_KEYS)
+    assert (int(s["display_pixels_x"]), int(s["display_pixels_y"])) == (2560, 1600)
+    assert float(s["display_width"]) == pytest.approx(2560 * 7.54e-3, rel=1e-5)
+    assert float(s["display_height"]) == pytest.approx(1600 * 7.54e-3, rel=1e-5)
+    assert s["display_orientation"] == "landscape" and s["display_mirror_x"] == "0" and s["display_mirror_y"] == "0"
+    assert float(s["initial_layer_height"]) == float(s["layer_height"]) == 0.018
+    assert s["sla_material_settings_id"] == c["materialName"] == "resin X" and "material_settings_id" not in s
+    assert s["sla_print_settings_id"] == c["printProfile"] and s["printer_settings_id"] == c["printerProfile"]
+    assert c["expUserProfile"] == "0"
+    assert c["printerModel"] == s["printer_model"] == "gamut-dlp-2560x1600"  # not "SL1": not a Prusa display
+
+
+def test_two_x_lens_records_its_pitch(tmp_path):
+    frame = np.zeros((1600, 2560), dtype=np.uint8)
+    write_sl1(tmp_path / "job.sl1", [frame], pitch_um=15.08, layer_height_um=18.0)
+    s = read_sl1(tmp_path / "job.sl1").settings
+    assert float(s["display_width"]) == pytest.approx(2560 * 15.08e-3, rel=1e-5) and "gamut_pitch_um=15.08" in s["printer_notes"]
