@@ -167,6 +167,8 @@ def calibrate_material_command(
         wi, wo, value, how = read_samples(samples, channel)
         fit = fit_material(wi, wo, value, lobes)
     except InvalidParameterError as exc:
+        if exc.name in ("SAMPLES", "samples"):
+            fail("SAMPLES", exc.message)
         fail_invalid(exc)
     if how["format"] == "csv":
         how["channel"] = "as measured"
