@@ -21,14 +21,24 @@ Prints, in one run on this machine:
    lobe from repeated renders with different seeds; its time to the
    gonioreflectometer's noise is scaled by (error ratio)^2 and multiplied by
    the 4096 views of a table. The gonioreflectometer runs with the plain
-   binning estimator (splits=1), the default first-event splitting
-   (splits=16) and splits=64.
+   binning estimator (splits=1), the default first-event splitting with
+   visibility rays (splits=16) and splits=64; for each, the variance
+   reduction against splits=1 at equal paths (the median over the lobe bins
+   of the squared ratio of relative standard errors) and at equal time (that
+   times the ratio of the table times).
 
-Run: ``python benchmarks/simulate.py`` (about two minutes on 2 cores).
+Section 1 also runs the dome lattice at splits=16, where a path casts its
+visibility rays (any-hit queries, counted as segments) besides its own
+segments.
+
+Run: ``python benchmarks/simulate.py`` (about two minutes on 2 cores);
+``--paths`` sets the paths of a table in section 2, ``--rays`` the rays of
+section 1, ``--sections 1`` or ``--sections 2`` runs one section.
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
@@ -50,15 +60,15 @@ from gamut.simulate.mitsuba_bsdf import bsdf_dict
 from gamut.simulate.reference import random_cosine_heightfield
 
 
-def throughput(name, tile, wi, n=1 << 21, repeats=3):
+def throughput(name, tile, wi, n=1 << 21, repeats=3, splits=1):
     k = SceneKernel(tile)
-    k.trace(wi, 1 << 14, 1, 0, n)  # compile
+    k.trace(wi, 1 << 14, 1, 0, n, splits=splits)  # compile
     k.raycast_ceiling(wi, 1 << 14)
     k.raycast_ceiling(wi, 1 << 14, full=True)
     seg, pre, full = [], [], []
     for r in range(repeats):
         t0 = time.perf_counter()
-        b = k.trace(wi, n, r, 0, n)
+        b = k.trace(wi, n, r, 0, n, splits=splits)
         seg.append(b.segments / (time.perf_counter() - t0))
         pre.append(n / k.raycast_ceiling(wi, n, seed=r))
         full.append(n / k.raycast_ceiling(wi, n, seed=r, full=True))
@@ -143,6 +153,7 @@ def time_to_noise(name, tile, paths):
     renderer = PerViewRenderer(tile, wi[0])
     print(f"\n   {name}")
     lobe = None
+    plain = None
     for splits in (1, 16, 64):
         simulate_brdf(tile, wi, paths=10_000, grid=grid, splits=splits)  # compile
         t0 = time.perf_counter()
@@ -169,6 +180,10 @@ def time_to_noise(name, tile, paths):
                   f"relative stderr {r_base:.4f}; 1 spp: {t_floor * 1e3:.1f} ms (the floor of a view)")
             print(f"   check, per-view / gonioreflectometer on the sampled bins: {', '.join(f'{a:.3f}' for a in agree)}")
         rel_ours = float(np.median(table.brdf_stderr[0, lobe] / table.brdf[0, lobe]))
+        rel_bins = table.brdf_stderr[0, lobe] / np.maximum(table.brdf[0, lobe], 1e-300)
+        if plain is None:
+            plain = (rel_bins, t_ours)
+        reduction = float(np.median((plain[0] / np.where(rel_bins > 0, rel_bins, np.inf)) ** 2))
         t_view_at_noise = max(t_view * (r_base / rel_ours) ** 2, t_floor)  # a view never costs less than a 1-spp render
         t_base = t_view_at_noise * grid.size
         t_ours_at_base = t_ours * (rel_ours / r_base) ** 2  # the gonioreflectometer at the per-view renders' own noise
@@ -176,27 +191,40 @@ def time_to_noise(name, tile, paths):
               f"stderr {rel_ours:.4f} over the {len(lobe)} lobe bins (cos theta_o > 0.5)")
         print(f"     at its noise {rel_ours:.4f}: per-view {t_view_at_noise * 1e3:.1f} ms a view x {grid.size} views = "
               f"{t_base:.1f} s -> speed-up {t_base / t_ours:.1f}x")
+        print(f"     variance / splits=1's: {1 / reduction:.4f} at equal paths ({reduction:.1f}x less), "
+              f"{reduction * plain[1] / t_ours:.2f}x less at equal time")
         print(f"     at the per-view noise {r_base:.4f}: per-view {t_view * grid.size:.1f} s, "
               f"gonioreflectometer {t_ours_at_base:.1f} s -> speed-up {t_view * grid.size / t_ours_at_base:.1f}x")
 
 
 def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--paths", type=int, default=4_000_000, help="paths of a table in section 2 (default 4,000,000)")
+    parser.add_argument("--rays", type=int, default=1 << 21, help="paths and rays a measurement in section 1 (default 2^21)")
+    parser.add_argument("--sections", default="12", help="which sections to run: 1, 2 or 12 (default)")
+    args = parser.parse_args()
     print(f"Mitsuba {mi.__version__}, variant {mi.variant()}, {dr.thread_count()} threads")
-    print("\n1. path segments per second vs the ray-cast ceiling on the same mesh and rays (theta_i = 30 deg)")
-    print(f"{'mesh':<34} {'faces':>8} {'Mseg/s':>9} {'seg/p':>6} {'prelim M/s':>10} {'full M/s':>10} {'/prelim':>7} {'/full':>7}")
     wi = incidence_directions([30.0])[0]
-    throughput("Beckmann height field 512^2, mirror",
-               heightfield_tile(random_cosine_heightfield(0.3, seed=1), 1.0, mirror()), wi)
     prof = load_profile("polyjet-black").materials()
     dome = build_dome(make_ndf("blinn-phong", m=100.0), 1000, 2.0)
-    throughput("dome lattice a=0.7, polyjet-black", dome_lattice_tile(dome, 0.7, prof["dome"], prof["base"]), wi)
-    throughput("dome lattice a=0.7, mirror domes", dome_lattice_tile(dome, 0.7, mirror(), lambert(0.5)), wi)
-    print("\n2. one 64 x 64 table at equal noise, theta_i = 30 deg, against the per-view method on the same materials")
-    time_to_noise("PolyJet dome lattice a=0.7, m=100, polyjet-black materials (glossy lobes m=3000 and 150 on a matte base)",
-                  dome_lattice_tile(dome, 0.7, prof["dome"], prof["base"]), 4_000_000)
-    time_to_noise("Lambertian (0.8) random-cosine height field, 33k triangles",
-                  heightfield_tile(random_cosine_heightfield(0.3, n=128, k_min=4, k_max=10, seed=4), 1.0, lambert(0.8)),
-                  4_000_000)
+    if "1" in args.sections:
+        print("\n1. path segments per second vs the ray-cast ceiling on the same mesh and rays (theta_i = 30 deg)")
+        print(f"{'mesh':<34} {'faces':>8} {'Mseg/s':>9} {'seg/p':>6} {'prelim M/s':>10} {'full M/s':>10} {'/prelim':>7} "
+              f"{'/full':>7}")
+        n = args.rays
+        throughput("Beckmann height field 512^2, mirror",
+                   heightfield_tile(random_cosine_heightfield(0.3, seed=1), 1.0, mirror()), wi, n)
+        black = dome_lattice_tile(dome, 0.7, prof["dome"], prof["base"])
+        throughput("dome lattice a=0.7, polyjet-black", black, wi, n)
+        throughput("  the same at splits=16", black, wi, n, splits=16)
+        throughput("dome lattice a=0.7, mirror domes", dome_lattice_tile(dome, 0.7, mirror(), lambert(0.5)), wi, n)
+    if "2" in args.sections:
+        print("\n2. one 64 x 64 table at equal noise, theta_i = 30 deg, against the per-view method on the same materials")
+        time_to_noise("PolyJet dome lattice a=0.7, m=100, polyjet-black materials (glossy lobes m=3000 and 150 on a matte "
+                      "base)", dome_lattice_tile(dome, 0.7, prof["dome"], prof["base"]), args.paths)
+        time_to_noise("Lambertian (0.8) random-cosine height field, 33k triangles",
+                      heightfield_tile(random_cosine_heightfield(0.3, n=128, k_min=4, k_max=10, seed=4), 1.0, lambert(0.8)),
+                      args.paths)
 
 
 if __name__ == "__main__":
