@@ -27,18 +27,25 @@ counts that twice, as ``alpha`` does). A clipped dome is the convex polytope
 ``{n_j . x <= h_j, z >= 0}`` intersected with the plate's half-spaces, computed
 as a half-space intersection and triangulated by its convex hull.
 
-Mesh. One triangle mesh of separate closed shells: the plate, then each dome
-or dome piece, each watertight and outward-wound. The shells touch (the dome
-bases lie on the plate's top face) but are not merged: slicers take the union
-of overlapping closed shells, so the concatenation is the union.
+Mesh. One watertight solid: the plate and every dome or dome piece (each a
+closed, outward-wound polytope) are united by a robust mesh boolean
+(manifold3d [Smith2007]_, :func:`solid_union`). The dome bases lie on the
+plate's top face, so the union removes them and fuses each dome's rim into
+the plate; at the densest packing neighbouring footprints overlap slightly
+and are fused too. The result is a single body (one connected shell, Euler
+characteristic 2), which is what a slicer and a mesh checker expect of a
+printable part; the exposed part of the plate's top covers the fraction
+``1 - alpha`` of the plate.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
@@ -221,41 +228,68 @@ def clipped_dome(
 
 @dataclass(frozen=True)
 class TileMesh:
-    """The tile as one mesh of closed shells [mm].
+    """The tile as one watertight solid [mm].
 
     Attributes
     ----------
     vertices : (V, 3) float [mm]
         Plate bottom on z = 0.
     triangles : (T, 3) int
-        Outward-wound.
-    shell : (T,) int
-        Shell of each triangle: 0 the plate, k >= 1 the k-th dome of the layout.
+        Outward-wound, every edge shared by exactly two triangles.
     """
 
     vertices: FloatArray
     triangles: np.ndarray
-    shell: np.ndarray
+
+
+def solid_union(parts: Sequence[tuple[ArrayLike, ArrayLike]]) -> tuple[FloatArray, np.ndarray]:
+    """Unite closed, outward-wound triangle meshes into one solid with manifold3d's exact boolean [Smith2007]_.
+
+    Parameters
+    ----------
+    parts : sequence of (vertices (V, 3) [mm], triangles (T, 3) int)
+        Each a closed oriented 2-manifold (shared vertices, no open edge).
+
+    Returns
+    -------
+    vertices (V, 3) float [mm], triangles (T, 3) int
+        The union, a closed oriented 2-manifold; coplanar touching faces (a
+        dome's base on the plate) are fused away.
+
+    Raises
+    ------
+    GeometryError
+        If a part is not a closed oriented manifold, or the boolean fails.
+    """
+    import manifold3d
+
+    solids = []
+    for k, (v, t) in enumerate(parts):
+        verts = np.ascontiguousarray(v, dtype=np.float64)
+        tris = np.ascontiguousarray(t, dtype=np.uint64)
+        try:
+            solids.append(manifold3d.Manifold(manifold3d.Mesh64(vert_properties=verts, tri_verts=tris)))
+        except manifold3d.ManifoldError as exc:
+            raise GeometryError(f"part {k} of the union is not a closed oriented mesh: {exc}") from exc
+    union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
+    if union.status() != manifold3d.Error.NoError:
+        raise GeometryError(f"the mesh union failed: {union.status()}")
+    mesh = union.to_mesh64()
+    return np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3], np.asarray(mesh.tri_verts, dtype=np.int64)
 
 
 def tile_mesh(dome: Dome, layout: TileLayout) -> TileMesh:
-    """Build the tile's mesh: the plate and the domes of ``layout``, clipped at the plate's edges."""
+    """Build the tile as one solid: the plate united with the domes of ``layout``, clipped at the plate's edges."""
     w, h = layout.size_mm
     z = layout.plate_mm
     whole = (dome.vertices, dome.triangles)  # closed, base included
     planes = facet_planes(dome) if np.any(layout.clipped) else None
-    verts, tris, shells = [], [], []
-    count = 0
-    for k, (v, t) in enumerate([plate(w, h, z)] + [
-        clipped_dome(dome, (-cx, w - cx, -cy, h - cy), planes=planes) if cut else whole
-        for (cx, cy), cut in zip(layout.centres_mm, layout.clipped, strict=True)
-    ]):
-        shift = np.zeros(3) if k == 0 else np.array([*layout.centres_mm[k - 1], z])
-        verts.append(v + shift)
-        tris.append(t + count)
-        shells.append(np.full(len(t), k))
-        count += len(v)
-    return TileMesh(np.concatenate(verts), np.concatenate(tris), np.concatenate(shells))
+    parts = [plate(w, h, z)]
+    for (cx, cy), cut in zip(layout.centres_mm, layout.clipped, strict=True):
+        v, t = clipped_dome(dome, (-cx, w - cx, -cy, h - cy), planes=planes) if cut else whole
+        parts.append((v + np.array([cx, cy, z]), t))
+    vertices, triangles = solid_union(parts)
+    return TileMesh(vertices, triangles)
 
 
-__all__ = ["TileLayout", "TileMesh", "check_tile", "clipped_dome", "plate", "tile_layout", "tile_mesh"]
+__all__ = ["TileLayout", "TileMesh", "check_tile", "clipped_dome", "plate", "solid_union", "tile_layout", "tile_mesh"]

@@ -114,15 +114,16 @@ def _tile_checks(recipe, path):
     top = 1.0 + recipe.dome.height_mm
     np.testing.assert_allclose(mesh.bounds, [[0.0, 0.0, 0.0], [w, h, top]], atol=1e-5)
     assert b"mm" in path.read_bytes()[:80]
-    bodies = mesh.split(only_watertight=False)
-    assert len(bodies) == 1 + len(layout.centres_mm)
-    assert all(b.is_watertight and b.volume > 0 for b in bodies)
-    # covered fraction: the dome bases (downward faces on the plate's top) over the plate; the pieces clipped at the
-    # edges add up to whole domes (one period of the lattice), so it is alpha itself, up to float32 coordinates
-    base = (mesh.face_normals[:, 2] < -1.0 + 1e-9) & (mesh.triangles_center[:, 2] > 0.5)
-    covered = mesh.area_faces[base].sum() / (w * h)
+    _one_solid(mesh)
+    # covered fraction: the plate's top face left exposed between the domes is 1 - alpha of the plate; the pieces clipped
+    # at the edges add up to whole domes (one period of the lattice), so the covered part is alpha itself (float32 STL)
+    exposed = (mesh.face_normals[:, 2] > 1.0 - 1e-9) & (np.abs(mesh.triangles_center[:, 2] - 1.0) < 1e-5)
+    covered = 1.0 - mesh.area_faces[exposed].sum() / (w * h)
     built = min(recipe.alpha, ALPHA_MAX)
     assert covered == pytest.approx(built, rel=1e-5)
+    # the union adds the domes' volume to the plate's: pieces clipped at the edges add up to whole domes
+    dome_volume = trimesh.Trimesh(recipe.dome.vertices, recipe.dome.triangles).volume
+    assert mesh.volume == pytest.approx(w * h * 1.0 + 2 * nx * ny * dome_volume, rel=1e-5)
     # the whole domes alone cover less: alpha minus the clipped edge pieces (2 nx ny dome equivalents in all)
     whole = int(np.count_nonzero(~layout.clipped))
     assert whole * recipe.dome.footprint_area_mm2 / (w * h) == pytest.approx(built * whole / (2 * nx * ny), rel=1e-12)
@@ -140,10 +141,17 @@ def test_tile_at_the_densest_packing(tmp_path):
     layout = recipe.tile
     w, h = layout.size_mm
     assert abs(w - 10.0) <= recipe.cell_mm[0] / 2 and abs(h - 10.0) <= recipe.cell_mm[1] / 2
-    bodies = mesh.split(only_watertight=False)
-    assert len(bodies) == 1 + len(layout.centres_mm) and all(b.is_watertight for b in bodies)
-    base = (mesh.face_normals[:, 2] < -1.0 + 1e-9) & (mesh.triangles_center[:, 2] > 0.5)
-    assert mesh.area_faces[base].sum() / (w * h) == pytest.approx(ALPHA_MAX, rel=1e-5)
+    _one_solid(mesh)
+    # neighbouring footprints overlap by about 3e-4 of the cell at the densest packing: the union fuses them
+    exposed = (mesh.face_normals[:, 2] > 1.0 - 1e-9) & (np.abs(mesh.triangles_center[:, 2] - 1.0) < 1e-5)
+    assert 1.0 - mesh.area_faces[exposed].sum() / (w * h) == pytest.approx(ALPHA_MAX, abs=1e-3)
+
+
+def _one_solid(mesh):
+    """One printable body: a single connected, watertight, consistently wound shell of positive volume, genus 0."""
+    assert len(mesh.split(only_watertight=False)) == 1
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.is_volume and mesh.volume > 0
+    assert mesh.euler_number == 2
 
 
 def test_dome_files_parse_in_millimetres(iso, iso_files):
