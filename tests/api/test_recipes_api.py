@@ -72,6 +72,9 @@ def test_a_dlp_recipe(served):
     m = best(client, dlp_entry(3.0, 50.0), printer="dlp")
     recipe = client.get(f"/v1/recipes/{m['recipe_id']}").json()
     assert (recipe["printer"], recipe["family"], recipe["params"]) == ("dlp", "dlp_noise", {"A": 3.0, "B": 50.0})
+    # printed by the sweep's dlp profile, whose ground noise every prediction includes
+    assert recipe["profile"]["name"] == "dlp" and recipe["profile"]["ground_octaves"]
+    assert "ground" not in recipe["params"]
     assert recipe["size_mm"] == pytest.approx(SPEC.get("dlp", {}).get("size_mm", [2.0, 2.0]), abs=0.05)
     png = client.get(f"/v1/recipes/{m['recipe_id']}/files/layer.png")
     assert png.headers["content-type"] == "image/png" and png.content.startswith(PNG_SIGNATURE)
@@ -116,3 +119,23 @@ def test_an_internal_error_has_the_error_body_without_internals(served):
     (broken / "request.json").write_text('{"printer": "polyjet", "family"')  # a torn write by an earlier version
     err = assert_error(client.get(f"/v1/recipes/{broken.name}"), 500)
     assert err["code"] == "internal_error" and "JSONDecodeError" not in err["message"] and str(tmp) not in err["message"]
+
+
+def test_a_recorded_ideal_printer_request_is_refused_and_a_printable_one_built(served):
+    """Requests recorded while ground was a sweep axis: ground = false (an ideal printer) is never a recipe."""
+    client, tmp = served
+    catalog = Catalog(f"sqlite:///{tmp / 'catalog.db'}")  # the served app's, as an older worker recorded them
+    older = RecipeStore(tmp / "older", catalog=lambda: catalog)
+    try:
+        ideal = older.issue("dlp", "dlp_noise", {"A": 1.0, "B": 10.0, "ground": False}, {"size_mm": [0.5, 0.5]})
+        printable = older.issue("dlp", "dlp_noise", {"A": 1.0, "B": 10.0, "ground": True}, {"size_mm": [0.5, 0.5]})
+        assert older.flush()
+    finally:
+        older.close()
+        catalog.dispose()
+    err = assert_error(client.get(f"/v1/recipes/{ideal}"), 422, "params.ground")
+    assert err["code"] == "not_printable" and "no printer makes" in err["message"]
+    assert client.get(f"/v1/recipes/{ideal}/files/layer.png").status_code == 422
+    recipe = client.get(f"/v1/recipes/{printable}")
+    assert recipe.status_code == 200, recipe.text
+    assert recipe.json()["params"] == {"A": 1.0, "B": 10.0}

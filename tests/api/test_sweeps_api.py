@@ -9,13 +9,17 @@ from api.settings import Settings
 from tests.api.gamut_fixture import assert_error, gamut_client
 
 TINY = {"name": "tiny", "seed": 3, "incidence_deg": [0], "paths": 2000, "bins": 8, "dome": {"facets": 40},
-        "dlp": {"size_mm": [0.3, 0.3]}, "families": {"dlp_noise": {"A": [1.0], "B": [32], "ground": [True, False]}}}
+        "dlp": {"size_mm": [0.3, 0.3]}, "families": {"dlp_noise": {"A": [1.0, 2.0], "B": [32]}}}
 
 
 def test_a_bad_spec_names_its_field(tmp_path):
     with gamut_client(None, tmp_path) as client:
-        bad = {**TINY, "families": {"dlp_noise": {"A": [1.0], "B": [32]}}}
-        assert_error(client.post("/v1/sweeps", json={"spec": bad}), 422, "spec.families.dlp_noise.ground")
+        bad = {**TINY, "families": {"dlp_noise": {"A": [1.0]}}}
+        assert_error(client.post("/v1/sweeps", json={"spec": bad}), 422, "spec.families.dlp_noise.B")
+        # ground noise is the profile's: a spec that still sweeps it is told so
+        old = {**TINY, "families": {"dlp_noise": {"A": [1.0], "B": [32], "ground": [True, False]}}}
+        err = assert_error(client.post("/v1/sweeps", json={"spec": old}), 422, "spec.families.dlp_noise.ground")
+        assert "profile" in err["message"]
         assert_error(client.post("/v1/sweeps", json={"spec": {**TINY, "paths": -5}}), 422, "spec.paths")
         assert_error(client.post("/v1/sweeps", json={"preset": "nope"}), 422, "preset")
         assert_error(client.post("/v1/sweeps", json={}), 422, "preset")
