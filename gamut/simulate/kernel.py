@@ -23,6 +23,17 @@ mixture of all non-delta parts.
 
 Self-intersection is avoided by offsetting each bounce along the face
 normal by ``2^-16 (1 + |p|_inf)`` tile units (about 500 float32 ulps).
+
+Splitting (``splits = K > 1``, :meth:`SceneKernel.trace`): the loop records
+each path's first scattering event (point, normal, local ``wi``, material,
+and whether it hit at all); afterwards ``K - 1`` more directions are sampled
+there and each gets a visibility ray (:func:`_escapes`: the same walk
+through the periodic cell with ``scene.ray_test``, an any-hit query, from
+the same offset origin as the path's next segment). A sample is binned with
+``w_k / K`` where its ray reaches the top plane, with 0 otherwise (below the
+face's horizon, into a body, counts as occluded); a path that itself
+escapes right after its first event is binned with ``w / K``. The
+estimator and its unbiasedness are in :mod:`gamut.simulate.gonio`.
 """
 
 from __future__ import annotations
