@@ -10,11 +10,12 @@ For a clear profile (``--from polyjet-clear``) the dome is a smooth
 dielectric over the base's colour: its index is ``--dome-eta`` (chosen) or
 fitted to measured specular reflectance against angle (``--dome-specular
 R.csv``, columns ``theta_deg,reflectance``, through the Fresnel equations).
-The base is either measured (``--base M2.json``: the base between domes is
-that material and the body under the clear domes is a Lambertian of its
-``kd``; the profile then has no coloured-base axis) or a chosen albedo
+The base is either measured (``--base M2.json``: the base is that material,
+between the domes and under them, where light refracted through a clear
+dome lands; the profile then has no coloured-base axis) or a chosen albedo
 (``--base-albedo 0.4``: the default of the ``base_albedo`` axis, which stays
-a print setting).
+a print setting). A base profile whose clear dome is the older coat model
+(``rho``) gets the base's ``kd`` as the coat's body albedo.
 
 ``gamut profile show PROFILE`` prints a profile (name or path) with its
 content hash and which materials are measured.
@@ -176,15 +177,18 @@ def new_command(
             coat["eta"] = float(dome_eta)
             coat["note"] = "index chosen, not measured"
             prov["materials.dome"] = {"measured": False, "source": f"index {dome_eta:g} given on the command line ({today})"}
-        if base is not None:  # one measured base colour: the body under the clear domes is its diffuse part
-            coat["rho"] = float(d["materials"]["base"]["kd"])
+        coated = not coat.get("clear", False)  # a coat model has its body's albedo; a clear dome shows the base itself
+        if base is not None:  # one measured base colour: no coloured-base axis
+            if coated:
+                coat["rho"] = float(d["materials"]["base"]["kd"])
             d["base_albedo"] = None
             prov["base_albedo"] = {"measured": prov["materials.base"]["measured"],
                                    "source": "the measured base's kd (the base is measured: no coloured-base axis)"}
         elif base_albedo is not None:
             d["base_albedo"] = float(base_albedo)
             d["materials"]["base"] = {"name": "coloured-base", "kd": "$base_albedo", "note": "chosen albedo, not measured"}
-            coat["rho"] = "$base_albedo"
+            if coated:
+                coat["rho"] = "$base_albedo"
             prov["base_albedo"] = {"measured": False, "source": f"chosen: --base-albedo {base_albedo:g} ({today})"}
             prov["materials.base"] = {"measured": False, "source": "Lambertian of the chosen base albedo"}
         if coat.get("clear"):  # a traced clear body has no coat albedo: the base it sees is the profile's base
