@@ -65,7 +65,8 @@ def test_content_hash_ignores_layout_and_follows_every_number(black, tmp_path):
 
 def test_clear_profile_with_an_index_fitted_to_specular_reflectance(tmp_path):
     theta = np.arange(0.0, 80.0, 10.0)
-    rows = ["theta_deg,reflectance"] + [f"{float(t)!r},{float(r)!r}" for t, r in zip(theta, fresnel_dielectric(np.cos(np.radians(theta)), 1.52))]
+    reflectance = fresnel_dielectric(np.cos(np.radians(theta)), 1.52)
+    rows = ["theta_deg,reflectance"] + [f"{float(t)!r},{float(r)!r}" for t, r in zip(theta, reflectance, strict=True)]
     spec = tmp_path / "specular.csv"
     spec.write_text("\n".join(rows) + "\n")
     out = tmp_path / "clear.json"
