@@ -40,7 +40,7 @@ from __future__ import annotations
 import gc
 import logging
 import threading
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from datetime import datetime
 from functools import lru_cache
@@ -55,7 +55,7 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from api.catalog import Catalog, CatalogError, NotFoundError, ShardRecord, SweepRecord
+from api.catalog import Catalog, CatalogError, NotFoundError, ProfileRecord, ShardRecord, SweepRecord
 from api.catalog.models import utc_now
 from api.connections import RecycleConnections
 from api.errors import ApiError, install_error_handlers
@@ -70,10 +70,12 @@ from api.schemas import (
     MatchOut,
     MatchRequest,
     MatchResponse,
+    MaterialProvenance,
     MicrofacetSpec,
     Predicted,
     PrinterInfo,
     PrintersResponse,
+    ProfileProvenance,
     RecipeOut,
     UploadedTarget,
 )
@@ -81,6 +83,7 @@ from api.settings import Settings, get_settings
 from api.svbrdf import JobStore, SVJobOut, SVRegionOut, form_parts, make_job, parse_request
 from api.sweeps import SweepRequest, SweepStarted, start_sweep
 from gamut import __version__
+from gamut.errors import InvalidParameterError
 from gamut.match.gamut import Gamut, Match
 from gamut.match.targets import Target
 from gamut.simulate.bins import HemisphereGrid
@@ -228,13 +231,57 @@ _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
     "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}}
 
 
-def _printers(gamut: Gamut) -> PrintersResponse:
+def _printers(gamut: Gamut, profiles: list[ProfileProvenance] | None = None) -> PrintersResponse:
     out = []
     for printer in gamut.printers:
         fams = [f for f in gamut.families if f.printer == printer]
         out.append(PrinterInfo(printer=printer, profiles=list(dict.fromkeys(f.profile for f in fams)),
                                families=[FamilyInfo(family=f.family, profile=f.profile, axes=list(f.axis_names)) for f in fams]))
-    return PrintersResponse(printers=out)
+    return PrintersResponse(printers=out, profiles=profiles or [])
+
+
+def _profile_provenance(gamut: Gamut, service: MatchService, catalog: Callable[[], Catalog]) -> list[ProfileProvenance]:
+    """Return the provenance of the gamut's profiles: as its sweep recorded them in the catalog, else from the profiles.
+
+    The sweep is the one named by the store's ``sweep_id`` attribute; a catalog that cannot be reached or does not
+    know it leaves the profiles themselves (a shipped name, or a file checked against its content hash) to answer.
+    A profile that neither knows is left out.
+    """
+    from gamut.profiles import load_profile
+    from workers.store import StoreError, store_attrs
+
+    references: dict[str, str] = {}
+    for fam in gamut.families:
+        references.setdefault(fam.printer, fam.profile)
+    recorded: dict[str, ProfileRecord] = {}
+    try:
+        sweep_id = (store_attrs(service.store) or {}).get("sweep_id") if service.store else None
+        if isinstance(sweep_id, int) and not isinstance(sweep_id, bool):
+            recorded = {r.printer: r for r in catalog().sweep_profiles(sweep_id)}
+    except (CatalogError, StoreError) as exc:  # NotFoundError is a CatalogError
+        logger.info("profile provenance from the profiles themselves: %s", exc)
+    out = []
+    for printer, reference in references.items():
+        rec = recorded.get(printer)
+        if rec is not None and rec.content_hash is not None:
+            prov = rec.provenance or {}
+            out.append(ProfileProvenance(
+                name=rec.name, printer=printer, reference=reference, content_hash=rec.content_hash, measured=rec.measured,
+                materials={k: MaterialProvenance(measured=v, source=prov.get(f"materials.{k}", {}).get("source"))
+                           for k, v in rec.materials_measured().items()},
+                source=rec.source, recorded_in="catalog"))
+            continue
+        try:
+            p = load_profile(reference)
+        except InvalidParameterError as exc:
+            logger.warning("profile %s of the gamut cannot be read: %s", reference, exc)
+            continue
+        out.append(ProfileProvenance(
+            name=p.name, printer=printer, reference=reference, content_hash=p.content_hash, measured=p.measured,
+            materials={k: MaterialProvenance(measured=v, source=p.section_provenance(f"materials.{k}").get("source"))
+                       for k, v in p.materials_measured().items()},
+            source=p.path or p.source, recorded_in="profile"))
+    return out
 
 
 def _match_out(match: Match, gamut: Gamut, recipe_id: str) -> MatchOut:
@@ -374,10 +421,20 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
             return HealthV1(status="degraded", version=__version__, gamut=None, reason=exc.message)
         return HealthV1(status="ok", version=__version__, gamut=summary, reason=None)
 
+    profile_provenance: dict[int, list[ProfileProvenance]] = {}  # per gamut object: what its profiles were
+
     @app.get("/v1/printers", response_model=PrintersResponse, responses={503: _ERRORS[503]})
     def printers() -> PrintersResponse:
-        """List the printers of the gamut with their profiles and families."""
-        return _printers(service.gamut())
+        """List the printers of the gamut with their profiles and families, and the profiles' provenance."""
+        gamut = service.gamut()
+        key = id(gamut)
+        if key not in profile_provenance:
+            found = _profile_provenance(gamut, service, lazy.get)
+            if len(found) < len(gamut.printers):  # something did not answer: ask again next time
+                return _printers(gamut, found)
+            profile_provenance.clear()
+            profile_provenance[key] = found
+        return _printers(gamut, profile_provenance[key])
 
     @app.get("/v1/gamut", responses={503: _ERRORS[503]})
     def gamut_summary() -> dict[str, Any]:

@@ -182,10 +182,33 @@ class PrinterInfo(BaseModel):
     families: list[FamilyInfo]
 
 
+class MaterialProvenance(BaseModel):
+    """Whether a profile's material is measured, and where its numbers come from."""
+
+    measured: bool = Field(description="true: fitted to a lab's measurements; false: illustrative or chosen")
+    source: str | None = Field(description="where the numbers come from (a measured file and its sha256, a fit, a default)")
+
+
+class ProfileProvenance(BaseModel):
+    """A printer profile the gamut was simulated with, and the provenance of its numbers."""
+
+    name: str
+    printer: str
+    reference: str = Field(description="how the sweep named it: a shipped profile's name, or <path>@sha256:<content hash>")
+    content_hash: str | None = Field(description="SHA-256 of the profile's canonical JSON (null: recorded before hashes)")
+    measured: bool = Field(description="whether all of its material numbers are measured")
+    materials: dict[str, MaterialProvenance] = Field(description="per material (base, dome, resin...)")
+    source: str | None = Field(description="where the profile comes from (a file's path, or the package)")
+    recorded_in: Literal["catalog", "profile"] = Field(
+        description="catalog: as the sweep recorded it; profile: read from the profile itself (the catalog does not know "
+                    "the sweep)")
+
+
 class PrintersResponse(BaseModel):
-    """The printers of the gamut."""
+    """The printers of the gamut, and the profiles it was simulated with."""
 
     printers: list[PrinterInfo]
+    profiles: list[ProfileProvenance] = Field(default_factory=list, description="one per printer whose profile is known")
 
 
 class HealthV1(BaseModel):
