@@ -24,12 +24,23 @@ Relative heights ("in layers") are heights divided by tau, so 1 is a full
 layer. Grey levels are fractions of full exposure in [0, 1]; in an 8-bit
 image grey level k / (L - 1) of an L-level printer is written as the byte
 round(255 k / (L - 1)).
+
+Printed-surface parameters (:mod:`gamut.dlp.surface`): ``ground_scale`` s
+scales the published ground noise and ``step_gain`` k is the over-shoot of the
+relief at the scale of a projector pixel. The class defaults, ``step_gain =
+0`` and ``ground_scale = 1``, are the published model of DESIGN section 5 (and
+what a profile written before these parameters existed means); the shipped
+``dlp`` profile carries their least-squares fit to the roughness measured by
+[Luongo2020]_ (Table 1), so ``DLPPrinter.from_profile(load_profile("dlp").dlp)``
+is the calibrated printer (:mod:`gamut.dlp.calibrate`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,6 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 from gamut.errors import InvalidParameterError
 
 FloatArray = NDArray[np.float64]
+
 
 LENS_PITCH_UM = {"1x": 7.54, "2x": 15.08}
 """Projector pixel pitch [um] on the build plate, by lens [Luongo2020]_."""
@@ -125,6 +137,13 @@ class DLPPrinter:
         flattens peaks), lo < hi.
     ground_octaves : tuple of (weight, cell size [um])
         The printer's own roughness, :data:`GROUND_OCTAVES`.
+    ground_scale : float
+        s >= 0, the factor on the ground noise (1: the published model; the
+        shipped profile's is fitted).
+    step_gain : float
+        k >= 0, the over-shoot of the relief at pixel scale
+        (:func:`gamut.dlp.surface.step_overshoot`; 0: none, the published
+        model; the shipped profile's is fitted).
     """
 
     alpha_um: float = 17.71
@@ -136,16 +155,21 @@ class DLPPrinter:
     grey_levels: int = 256
     membrane: tuple[float, float] = (0.0, 1.0)
     ground_octaves: tuple[tuple[float, float], ...] = field(default=GROUND_OCTAVES)
+    ground_scale: float = 1.0
+    step_gain: float = 0.0
     name: str = "dlp"
 
     def __post_init__(self) -> None:
         if self.lens not in LENS_PITCH_UM:
             raise InvalidParameterError("lens", f"unknown lens {self.lens!r}; choose one of {', '.join(LENS_PITCH_UM)}")
-        for key in ("alpha_um", "beta_um", "gamma", "tau_um"):
+        for key in ("alpha_um", "beta_um", "gamma", "tau_um", "ground_scale", "step_gain"):
             if not math.isfinite(getattr(self, key)):
                 raise InvalidParameterError(key, f"must be finite, got {getattr(self, key)}")
         if not self.beta_um > 0.0:
             raise InvalidParameterError("beta_um", f"must be > 0, got {self.beta_um:g}")
+        for key in ("ground_scale", "step_gain"):
+            if getattr(self, key) < 0.0:
+                raise InvalidParameterError(key, f"must be >= 0, got {getattr(self, key):g}")
         if not self.tau_um > 0.0:
             raise InvalidParameterError("tau_um", f"must be > 0, got {self.tau_um:g}")
         if not (isinstance(self.grey_levels, int) and 2 <= self.grey_levels <= 256):
@@ -241,9 +265,51 @@ class DLPPrinter:
             "grey_levels": self.grey_levels,
             "membrane": list(self.membrane),
             "ground_octaves": [list(o) for o in self.ground_octaves],
+            "ground_scale": self.ground_scale,
+            "step_gain": self.step_gain,
             "threshold": self.threshold,
             "reachable_height_um": self.reachable_height_um,
         }
+
+
+    @classmethod
+    def from_profile(cls, dlp: Mapping[str, Any], *, lens: str = "1x", name: str = "dlp") -> DLPPrinter:
+        """Return the printer a profile's ``dlp`` section describes (``gamut/profiles/data/dlp.json``).
+
+        Keys: ``alpha_um``, ``beta_um``, ``gamma``, ``tau_um``, ``projector``
+        [px], ``grey_levels``, ``membrane_clamp``, ``ground_octaves`` and
+        ``surface`` (``{"ground_scale", "step_gain"}``); a missing key takes
+        the class default, so profiles written before a parameter existed
+        still load.
+
+        Raises
+        ------
+        InvalidParameterError
+            ``profile.dlp.<key>`` for a value of the wrong kind; the field for
+            a value out of range.
+        """
+        kwargs: dict[str, Any] = {"lens": lens, "name": name}
+        surface = dlp.get("surface", {})
+        if not isinstance(surface, Mapping):
+            raise InvalidParameterError("profile.dlp.surface", f"must be a mapping, got {surface!r}")
+        try:
+            for key in ("alpha_um", "beta_um", "gamma", "tau_um"):
+                if key in dlp:
+                    kwargs[key] = float(dlp[key])
+            for key in ("ground_scale", "step_gain"):
+                if key in surface:
+                    kwargs[key] = float(surface[key])
+            if "projector" in dlp:
+                kwargs["projector_px"] = (int(dlp["projector"][0]), int(dlp["projector"][1]))
+            if "grey_levels" in dlp:
+                kwargs["grey_levels"] = int(dlp["grey_levels"])
+            if "membrane_clamp" in dlp:
+                kwargs["membrane"] = (float(dlp["membrane_clamp"][0]), float(dlp["membrane_clamp"][1]))
+            if "ground_octaves" in dlp:
+                kwargs["ground_octaves"] = tuple((float(w), float(c)) for w, c in dlp["ground_octaves"])
+        except (TypeError, ValueError, IndexError, KeyError) as exc:
+            raise InvalidParameterError("profile.dlp", f"not a DLP printer section: {exc}") from exc
+        return cls(**kwargs)
 
 
 def grey_to_bytes(grey: ArrayLike) -> NDArray[np.uint8]:

@@ -7,12 +7,54 @@ f(g), and adds roughness of its own (membrane, cleaning), the ground noise
 
     ground(x) = 2/3 noise(x / 50) + 1/9 noise(x / 25) + 1/12 noise(x / 2),   x in um,
 
-in the same relative units. The printed surface is
+in the same relative units, scaled by the profile's ``ground_scale`` s. The
+membrane clamps what cures within the layer gap,
 
-    height(x) = tau clamp(f(g(x)) + ground(x), lo, hi)   [um],
+    c(x) = clamp(f(g(x)) + s ground(x), lo, hi)   [layers],
 
-the clamp [lo, hi] (default [0, 1]) standing for the membrane flattening
-peaks. Heights are measured from the top of the previous (full) layer.
+(default [0, 1]) and the printed relief over-shoots at the steps between
+projector pixels by the profile's ``step_gain`` k (:func:`step_overshoot`):
+
+    height(x) = tau (c(x) + k (c(x) - (G_p * c)(x)))   [um],
+
+G_p a Gaussian of standard deviation one pixel pitch p. Heights are measured
+from the top of the previous (full) layer; with k > 0 they leave [tau lo,
+tau hi], the relief reaching beyond one layer.
+
+The class defaults of :class:`DLPPrinter` (k = 0, s = 1) are the published
+model; the shipped ``dlp`` profile carries the fitted k and s.
+
+Why the step term (Notes). [Luongo2020]_ Table 1 (2 x 2 mm samples, 1x lens)
+measures Sa and Sq that rise with the noise frequency B at a fixed amplitude
+A (by 31-44 % from B = 16 to 32/mm) and, at (A, B) = (3, 32), an Sq of
+10.1 um, more than the 9 um any relief within one 18 um layer can have. The
+model of DESIGN section 5 alone cannot do either: B only rescales x there, so
+its Sa and Sq do not depend on B, and it is bounded by one layer. Lateral
+blur of the exposure (light bleeding) makes roughness fall with B, the
+opposite. What grows with B at a fixed A is the slope of the relief, and
+with it the height of the steps between neighbouring projector pixels, each
+exposed at its own grey level (the step is about A B p times the noise's
+gradient), and the relief's departure from its mean over the neighbouring
+pixels (about A B^2 p^2 times its curvature). The data ask for a relief that
+over-shoots where it changes on the scale of a pixel: the unsharp-mask form
+above, one free parameter k, with the width fixed to the pitch (fitting the
+width too drives it to the smallest width at an unbounded gain, the same
+one-parameter family). With the ground noise's factor s that is two free
+parameters. The physical cause is not separated by these data; candidates
+are self-focusing of the exposure in the curing resin (cured resin has the
+higher index and draws light into the columns already brighter than their
+neighbours) and the membrane's peel pulling at the pixel walls. A relief
+gain without the lateral term leaves Sa independent of B, and the membrane
+clamp applied after the over-shoot caps Sq at 9 um: both fit worse
+(``docs/dlp-calibration.md``). The fit, its residuals and the prediction for
+the cell of Table 1 not fitted are in the shipped profile,
+``gamut/profiles/data/dlp.json`` and :mod:`gamut.dlp.calibrate`.
+
+The same term acts on every pattern: a sinusoid of wavelength L prints with
+its amplitude times 1 + k (1 - exp(-2 pi^2 p^2 / L^2)), 1.91 at L = 50 um and
+1.12 at 150 um with the shipped k = 2.51 (1x lens), and the facets of 100 um
+ridges steepen. Table 1 measures noise only, so for sinusoids and ridges
+this is the model's prediction, not checked against a print.
 
 Sampling. Samples sit at the centres of the projector pixels, spacing the
 pitch (7.54 um with the 1x lens), or ``supersample`` times finer (sample
@@ -37,6 +79,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
 from gamut.dlp.noise import noise_plane
 from gamut.dlp.patterns import Pattern
@@ -125,6 +168,53 @@ class HeightField:
         return (self.shape[1] * self.spacing_um / 1000.0, self.shape[0] * self.spacing_um / 1000.0)
 
 
+def step_overshoot(relative: ArrayLike, gain: float, sigma_samples: float) -> FloatArray:
+    """Return c + k (c - G * c): the relief over-shooting at its pixel-scale steps (module notes).
+
+    Parameters
+    ----------
+    relative : array_like (n_y, n_x) [layers]
+        The clamped relief c on a regular grid.
+    gain : float
+        k >= 0; 0 returns c unchanged.
+    sigma_samples : float
+        Standard deviation of the Gaussian G in samples (one pixel pitch: the
+        supersampling factor). The patch edges are extended by their nearest
+        value (the field is not periodic).
+
+    Returns
+    -------
+    ndarray
+        Same shape; its mean equals c's up to the edge treatment.
+    """
+    c = np.asarray(relative, dtype=np.float64)
+    if gain == 0.0:
+        return c.copy()
+    return c + gain * (c - ndimage.gaussian_filter(c, sigma_samples, mode="nearest"))
+
+
+def surface_heights(cured: ArrayLike, ground: ArrayLike | None, printer: DLPPrinter, supersample: int = 1) -> FloatArray:
+    """Return the printed heights [um] from the cured relief and the ground noise (module equations).
+
+    Parameters
+    ----------
+    cured : array_like (n_y, n_x) [layers]
+        f(g), what the exposed grey levels cure (:meth:`DLPPrinter.printed_height`).
+    ground : array_like (n_y, n_x) or None [layers]
+        The published ground noise (:func:`ground_noise`), before the
+        profile's ``ground_scale``; None for none.
+    printer : DLPPrinter
+        Membrane clamp, ``ground_scale``, ``step_gain``, tau.
+    supersample : int
+        Samples per pixel pitch (the step term's width is one pitch).
+    """
+    relative = np.asarray(cured, dtype=np.float64)
+    if ground is not None:
+        relative = relative + printer.ground_scale * np.asarray(ground, dtype=np.float64)
+    lo, hi = printer.membrane
+    return printer.tau_um * step_overshoot(np.clip(relative, lo, hi), printer.step_gain, float(supersample))
+
+
 def sample_positions(
     printer: DLPPrinter, size_mm: tuple[float, float], *, origin_mm: tuple[float, float] = (0.0, 0.0), supersample: int = 1
 ) -> tuple[FloatArray, FloatArray]:
@@ -179,17 +269,15 @@ def printed_surface(
     Returns
     -------
     HeightField
-        Heights tau clamp(f(g) + ground, lo, hi) [um], in [tau lo, tau hi];
-        not periodic (see the module notes).
+        Heights [um] (:func:`surface_heights`); within [tau lo, tau hi] only
+        for ``step_gain = 0``; not periodic (see the module notes).
     """
     printer = printer or DLPPrinter()
     x, y = sample_positions(printer, size_mm, origin_mm=origin_mm, supersample=supersample)
     wanted = pattern.relative_height(x[None, :], y[:, None], threads=threads)
-    relative = printer.printed_height(wanted)
-    if ground:
-        relative += ground_noise(x[None, :], y[:, None], printer.ground_octaves, threads=threads)
-    lo, hi = printer.membrane
-    heights = printer.tau_um * np.clip(relative, lo, hi)
+    cured = printer.printed_height(wanted)
+    noise = ground_noise(x[None, :], y[:, None], printer.ground_octaves, threads=threads) if ground else None
+    heights = surface_heights(cured, noise, printer, supersample)
     log.info("printed surface: %s %s, %d x %d samples at %.4g um", pattern.name, pattern.params(), len(x), len(y),
              printer.pitch_um / supersample)
     return HeightField(
@@ -200,4 +288,4 @@ def printed_surface(
     )
 
 
-__all__ = ["HeightField", "ground_noise", "printed_surface", "sample_positions"]
+__all__ = ["HeightField", "ground_noise", "printed_surface", "sample_positions", "step_overshoot", "surface_heights"]

@@ -4,12 +4,16 @@ import math
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from gamut.dlp import DLPPrinter, ground_noise, make_pattern, printed_surface, sa_um, sq_um
 from gamut.dlp.noise import noise_plane
+from gamut.dlp.surface import step_overshoot
 from gamut.errors import InvalidParameterError
+from gamut.profiles import load_profile
 
-P = DLPPrinter()
+P0 = DLPPrinter()  # the published model of DESIGN section 5: no over-shoot, the published ground noise
+P = DLPPrinter.from_profile(load_profile("dlp").dlp)  # calibrated to Luongo et al. 2020 Table 1
 
 
 def noise_field(amplitude, ground, size=(1.0, 1.0)):
@@ -18,7 +22,7 @@ def noise_field(amplitude, ground, size=(1.0, 1.0)):
 
 def test_model_is_tau_times_clamped_printed_height_plus_ground():
     pat = make_pattern("noise", amplitude=0.625, frequency=32.0)
-    hf = printed_surface(pat, P, (0.5, 0.4), origin_mm=(1.0, -2.0))
+    hf = printed_surface(pat, P0, (0.5, 0.4), origin_mm=(1.0, -2.0))
     x, y = hf.x_um, hf.y_um
     assert hf.shape == (round(400 / 7.54), round(500 / 7.54)) and hf.spacing_um == 7.54 and not hf.periodic
     assert x[0] == pytest.approx(1000.0 + 3.77) and y[0] == pytest.approx(-2000.0 + 3.77)
@@ -31,15 +35,15 @@ def test_model_is_tau_times_clamped_printed_height_plus_ground():
 
 
 def test_membrane_clamp_bounds_the_heights():
-    hf = noise_field(5.0, True)
+    hf = printed_surface(make_pattern("noise", amplitude=5.0, frequency=32.0), P0, (1.0, 1.0))
     assert hf.heights_um.min() == 0.0 and hf.heights_um.max() == 18.0  # clamped both ways at this amplitude
-    low = DLPPrinter(membrane=(0.2, 0.7))
+    low = DLPPrinter(membrane=(0.2, 0.7), step_gain=0.0)
     h = printed_surface(make_pattern("noise", amplitude=5.0, frequency=32.0), low, (1.0, 1.0)).heights_um
     assert h.min() == pytest.approx(0.2 * 18) and h.max() == pytest.approx(0.7 * 18)
 
 
 def test_without_ground_the_heights_are_the_cured_grey_levels():
-    hf = noise_field(0.8, False)
+    hf = printed_surface(make_pattern("noise", amplitude=0.8, frequency=32.0), P0, (1.0, 1.0), ground=False)
     levels = np.unique(hf.heights_um / 18.0)
     assert np.allclose(levels, P.cure_height(P.exposure(levels)))  # each height is f of a grey level k / 255
     assert hf.heights_um.max() <= P.reachable_height_um + 1e-12  # a full exposure is the most it grows
@@ -84,7 +88,7 @@ def test_sinusoid_height_field_has_the_asked_wavelengths(lu, lv):
 def test_ridges_have_the_asked_pitch_and_slope(orientation_deg):
     pitch, incl = 100.0, 10.0
     pat = make_pattern("ridges", pitch_um=pitch, inclination=math.radians(incl), orientation=math.radians(orientation_deg))
-    hf = printed_surface(pat, P, (1.2, 1.2), supersample=2, ground=False)
+    hf = printed_surface(pat, P0, (1.2, 1.2), supersample=2, ground=False)
     h = hf.heights_um if orientation_deg == 0.0 else hf.heights_um.T  # profile along axis 1
     w = hf.x_um if orientation_deg == 0.0 else hf.y_um
     assert np.ptp(h, axis=0).max() < 1e-9  # constant along the ridges
@@ -102,8 +106,8 @@ def test_ridges_have_the_asked_pitch_and_slope(orientation_deg):
 
 def test_supersampling_refines_the_grid_and_keeps_the_pixel_centres():
     pat = make_pattern("noise", amplitude=0.625, frequency=32.0)
-    coarse = printed_surface(pat, P, (0.3, 0.3))
-    fine = printed_surface(pat, P, (0.3, 0.3), supersample=3)
+    coarse = printed_surface(pat, P0, (0.3, 0.3))
+    fine = printed_surface(pat, P0, (0.3, 0.3), supersample=3)
     assert fine.shape == (3 * coarse.shape[0], 3 * coarse.shape[1]) and fine.spacing_um == pytest.approx(7.54 / 3)
     assert fine.size_mm == pytest.approx(coarse.size_mm)
     assert np.max(np.abs(fine.heights_um[1::3, 1::3] - coarse.heights_um)) < 1e-9  # the middle sample of 3 is the centre
@@ -116,3 +120,42 @@ def test_bad_sampling_is_refused():
         with pytest.raises(InvalidParameterError) as exc:
             printed_surface(pat, P, **{"size_mm": (1.0, 1.0), **kwargs})
         assert exc.value.name == name
+
+
+def test_calibrated_model_is_the_clamped_relief_over_shooting_at_pixel_scale():
+    """height = tau (c + k (c - G_p * c)), c = clamp(f(g) + s ground, lo, hi) (gamut.dlp.surface)."""
+    pat = make_pattern("noise", amplitude=2.0, frequency=32.0)
+    hf = printed_surface(pat, P, (0.6, 0.5))
+    x, y = hf.x_um, hf.y_um
+    c = np.clip(P.cure_height(P.exposure(pat.relative_height(x[None, :], y[:, None])))
+                + P.ground_scale * ground_noise(x[None, :], y[:, None]), 0.0, 1.0)
+    expected = 18.0 * (c + P.step_gain * (c - ndimage.gaussian_filter(c, 1.0, mode="nearest")))
+    assert np.max(np.abs(hf.heights_um - expected)) < 1e-9
+    assert P.step_gain > 0 and (hf.heights_um.min() < 0.0 or hf.heights_um.max() > 18.0)  # relief beyond one layer
+
+
+@pytest.mark.parametrize("wavelength_um", [40.0, 80.0, 300.0])
+def test_step_overshoot_amplifies_a_sinusoid_by_the_unsharp_mask_transfer_function(wavelength_um):
+    """A Gaussian of std sigma passes exp(-2 pi^2 sigma^2 / L^2) of a sinusoid; c + k (c - G c) has gain 1 + k (1 - that)."""
+    k, sigma_um, dx = 2.0, 7.54, 7.54 / 8
+    x = (np.arange(4096) + 0.5) * dx
+    c = np.tile(0.5 + 0.2 * np.sin(2 * np.pi * x / wavelength_um), (3, 1))
+    out = step_overshoot(c, k, sigma_um / dx)[1, 600:-600]  # away from the edges
+    gain = 1 + k * (1 - math.exp(-2 * math.pi**2 * sigma_um**2 / wavelength_um**2))
+    assert np.ptp(out) / np.ptp(c[1, 600:-600]) == pytest.approx(gain, rel=2e-3)
+    assert out.mean() == pytest.approx(0.5, abs=2e-3)  # the mean height is kept
+
+
+def test_step_overshoot_leaves_planes_and_ramps_alone():
+    k, i = np.indices((40, 60), dtype=float)
+    ramp = 0.01 * i + 0.005 * k + 0.2
+    assert np.allclose(step_overshoot(ramp, 3.0, 1.5)[8:-8, 8:-8], ramp[8:-8, 8:-8], atol=1e-12)
+    assert np.array_equal(step_overshoot(ramp, 0.0, 1.0), ramp)
+
+
+def test_calibrated_roughness_does_not_depend_on_the_sampling():
+    pat = make_pattern("noise", amplitude=3.0, frequency=32.0)
+    one = printed_surface(pat, P, (0.8, 0.8)).heights_um
+    two = printed_surface(pat, P, (0.8, 0.8), supersample=2).heights_um
+    assert sq_um(two, "plane") == pytest.approx(sq_um(one, "plane"), rel=0.03)
+    assert sa_um(two, "plane") == pytest.approx(sa_um(one, "plane"), rel=0.03)
