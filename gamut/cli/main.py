@@ -18,6 +18,7 @@ from importlib.metadata import entry_points
 import typer
 
 from gamut import __version__
+from gamut.cli.calibrate import calibrate_app
 from gamut.cli.demo import demo_command
 from gamut.cli.dlp import dlp_app
 from gamut.cli.dome import dome_command
@@ -37,6 +38,7 @@ app.command("dome")(dome_command)
 app.command("demo")(demo_command)
 app.add_typer(dlp_app, name="dlp")
 app.add_typer(simulate_app, name="simulate")
+app.add_typer(calibrate_app, name="calibrate")
 app.add_typer(profile_app, name="profile")
 app.command("fit")(fit_command)
 app.command("match")(match_command)
