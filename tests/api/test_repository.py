@@ -72,6 +72,33 @@ def test_profiles_and_printers_are_upserted_by_name(catalog, raw):
     assert catalog.get_sweep(second).profiles == ["vero-tango"]
 
 
+def test_profiles_with_a_content_hash_get_a_row_per_content_and_each_sweep_keeps_its_own(catalog, raw):
+    from gamut.profiles import load_profile
+
+    black = load_profile("polyjet-black")
+    edited = black.to_dict()
+    edited["layer_um"] = 14.0
+
+    def info(data, content_hash, measured=False):
+        return ProfileInfo(name="lab", printer="polyjet", measured=measured, data=data, content_hash=content_hash,
+                           source="/lab/lab.json", provenance={"materials.dome": {"measured": measured, "source": "x.csv"}})
+
+    first = new_sweep(catalog, "first", profiles=[info(black.to_dict(), black.content_hash)])
+    second = new_sweep(catalog, "second", profiles=[info(edited, "e" * 64, measured=True)])
+    again = new_sweep(catalog, "again", profiles=[info(black.to_dict(), black.content_hash)])
+    assert row_counts(raw)["profiles"] == 2  # two contents of one name; "again" reuses the first row
+    (a,), (b,), (c,) = (catalog.sweep_profiles(s) for s in (first, second, again))
+    assert (a.content_hash, a.data["layer_um"], a.measured) == (black.content_hash, 16.0, False)
+    assert (b.content_hash, b.data["layer_um"], b.measured) == ("e" * 64, 14.0, True)
+    assert c == a and a.source == "/lab/lab.json" and a.printer == "polyjet"
+    assert a.materials_measured() == {"base": False, "dome": False} and b.materials_measured() == {"base": True, "dome": True}
+    assert [catalog.get_sweep(s).profiles for s in (first, second)] == [["lab"], ["lab"]]
+    with pytest.raises(CatalogError, match="content_hash"):
+        new_sweep(catalog, "bad", profiles=[info({}, "not-a-hash")])
+    with pytest.raises(NotFoundError):
+        catalog.sweep_profiles(10_000)
+
+
 def test_list_sweeps_newest_first(catalog):
     ids = [new_sweep(catalog, f"s{i}") for i in range(3)]
     listed = catalog.list_sweeps()
