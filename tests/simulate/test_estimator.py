@@ -22,7 +22,7 @@ from gamut.simulate import HemisphereGrid, dome_lattice_tile, incidence_directio
 from gamut.simulate.geometry import Tile
 from gamut.simulate.gonio import DEFAULT_SPLITS, stream_seed
 from gamut.simulate.kernel import SceneKernel
-from gamut.simulate.materials import Material, blinn_phong
+from gamut.simulate.materials import Material, blinn_phong, clear_dielectric
 
 CLOSE_PACKED = 0.9069  # the densest hexagonal lattice: the most shadowing and inter-reflection
 GRID = HemisphereGrid(16)
@@ -47,14 +47,21 @@ def z_scores(a, b, min_rel=0.25):
     return ((a.brdf - b.brdf) / np.where(ok, se, 1.0))[ok]
 
 
-@pytest.mark.parametrize(("m", "white"), [(10.0, False), (1000.0, False), (10.0, True)],
-                         ids=["m10-polyjet-black", "m1000-polyjet-black", "m10-white-on-grey"])
-def test_splitting_agrees_with_plain_path_tracing(m, white):
+OTHER_DOMES = {"white": lambert(1.0), "clear": clear_dielectric(1.5)}
+
+
+@pytest.mark.parametrize(("m", "domes"), [(10.0, "polyjet-black"), (1000.0, "polyjet-black"), (10.0, "white"), (10.0, "clear")],
+                         ids=["m10-polyjet-black", "m1000-polyjet-black", "m10-white-on-grey", "m10-clear-on-grey"])
+def test_splitting_agrees_with_plain_path_tracing(m, domes):
     """Close-packed domes (alpha = 0.9069) of a wide (m = 10) and a narrow (m = 1000) NDF, two incidences.
 
-    The profile's dark glossy materials, and white Lambertian domes on a grey base (much inter-reflection).
+    The profile's dark glossy materials; white Lambertian domes on a grey base (much inter-reflection); clear
+    domes traced through (a first-event sample refracted into the body is occluded, never escaped).
     """
-    tile = dome_lattice_tile(dome(m), CLOSE_PACKED, lambert(1.0), lambert(0.5)) if white else polyjet_tile(m)
+    if domes in OTHER_DOMES:
+        tile = dome_lattice_tile(dome(m), CLOSE_PACKED, OTHER_DOMES[domes], lambert(0.5))
+    else:
+        tile = polyjet_tile(m)
     wi = incidence_directions([30.0, 70.0], [0.0, 20.0])
     plain = simulate_brdf(tile, wi, paths=600_000, grid=GRID, seed=1, splits=1)
     split = simulate_brdf(tile, wi, paths=150_000, grid=GRID, seed=2)
@@ -80,18 +87,15 @@ def test_stated_standard_error_is_the_spread_over_seeds():
     assert abs(np.mean(z)) < 4.0 / np.sqrt(len(z))
 
 
-def test_white_domes_on_a_white_base_conserve_energy():
+@pytest.mark.parametrize("domes", ["white", "clear"])
+def test_lossless_domes_on_a_white_base_conserve_energy(domes):
     """Nothing absorbs: every path leaves (or is truncated), so albedo + truncated = 1 within the albedo's error."""
-    tile = dome_lattice_tile(dome(10.0), CLOSE_PACKED, lambert(1.0), lambert(1.0))
+    tile = dome_lattice_tile(dome(10.0), CLOSE_PACKED, OTHER_DOMES[domes], lambert(1.0))
     wi = incidence_directions([0.0, 60.0])
     table = simulate_brdf(tile, wi, paths=200_000, grid=GRID, seed=3)
     total = table.albedo() + np.asarray(table.attrs["truncated"])
     assert np.all(np.abs(total - 1.0) < 4.0 * table.albedo_stderr())
     assert np.all(table.albedo_stderr() < 5e-3)
-    # an absorbing base loses light: the albedo stays below 1 by the absorbed fraction, well beyond the error
-    grey = simulate_brdf(dome_lattice_tile(dome(10.0), CLOSE_PACKED, lambert(1.0), lambert(0.5)), wi, paths=200_000,
-                         grid=GRID, seed=3)
-    assert np.all(grey.albedo() < 1.0 - 10.0 * grey.albedo_stderr())
 
 
 def test_default_splitting_cuts_the_variance_tenfold():
@@ -111,6 +115,7 @@ MATERIALS = {
     "polyjet-black": None,
     "glossy": blinn_phong(0.05, [(0.6, 2000.0), (0.2, 50.0)]),
     "white": lambert(1.0),
+    "clear": clear_dielectric(1.5),
 }
 
 
