@@ -67,6 +67,23 @@ def test_merl_file_in_the_database_layout_gives_back_its_material(tmp_path):
     assert m["rms_log_error"] < 0.05 and m["samples"] > 2000
 
 
+def test_rgl_file_gives_back_its_material(tmp_path):
+    from gamut.io.rgl import write_rgl_bsdf
+
+    mat = blinn_phong(0.1, [(0.2, 100.0), (0.05, 8.0)])
+    path = write_rgl_bsdf(tmp_path / "plastic.bsdf", lambda wi, wo: np.repeat(mat.eval(wi, wo)[:, None], 3, axis=1),
+                          alpha=0.2, resolution=64)
+    out = tmp_path / "m.json"
+    r = run("calibrate", "material", str(path), "--out", str(out), "--channel", "green")
+    assert r.returncode == 0, r.stderr
+    m = json.loads(out.read_text())
+    assert m["provenance"]["format"] == "rgl" and m["provenance"]["channel"] == "green"
+    # the file's bilinear interpolation on its warped grid is the error: a few per cent, most on the broad lobe
+    assert m["kd"] == pytest.approx(0.1, rel=0.05)
+    assert m["lobes"][0] == pytest.approx([0.2, 100.0], rel=0.03)
+    assert m["lobes"][1] == pytest.approx([0.05, 8.0], rel=0.15)
+
+
 def test_one_lobe_fit_of_one_lobe_data(tmp_path):
     samples, out = tmp_path / "s.csv", tmp_path / "m.json"
     write_csv(samples, blinn_phong(0.2, [(0.3, 60.0)]), noise=0.0)
