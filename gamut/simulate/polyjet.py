@@ -30,20 +30,31 @@ sum_k f_sim Omega_perp_k``. Measured on a noisy ``f_sim`` this contains the
 noise: ``E|d + e| > |d|`` for a bin difference ``d`` and noise ``e`` (pure
 noise alone gives ``sqrt(2 / pi) sum_k sigma_k Omega_perp_k / sum_k f_sim
 Omega_perp_k``, :attr:`ModelDifference.noise`), so it falls as paths grow.
-The model difference is estimated with the noise removed by the bootstrap
+The model difference is estimated with the noise removed by bootstrap
 bias correction [Efron1993]_ of each bin's ``|x|`` (``x = f_sim - f_eq1``,
-``sigma`` its standard error, Gaussian):
-``|d| ~ 2 |x| - G(x, sigma)``, ``G(x, sigma) = E|x + sigma z| =
-|x| (1 - 2 Phi(-|x| / sigma)) + 2 sigma phi(x / sigma)``.
+``sigma`` its standard error, the noise taken Gaussian). With
+``G_s(x) = E|x + s z| = |x| (1 - 2 Phi(-|x| / s)) + 2 s phi(x / s)``, the
+first correction is ``h_1 = 2 |x| - G_sigma(x)`` and the second (the
+correction applied to ``h_1``) ``h_2 = 4 |x| - 4 G_sigma(x) + G_{sqrt2 sigma}(x)``;
+their biases have opposite signs over most of the range, and their mean
+
+``|d| ~ 3 |x| - 2.5 G_sigma(x) + 0.5 G_{sqrt2 sigma}(x)``
+
+is what :func:`model_difference` sums.
 
 Notes
 -----
 The corrected estimate is not exactly unbiased (no estimator of ``|d|``
-from one Gaussian observation is): its bias per bin lies between ``-0.09
-sigma`` (``|d|`` near ``1.5 sigma``) and ``+0.47 sigma`` (``d = 0``), against
-``0 .. +0.80 sigma`` for the plain ``|x|``; :attr:`ModelDifference.bias_bound`
-reports the largest, ``0.47 sum_k sigma_k Omega_perp_k / sum_k f_sim
-Omega_perp_k``, beside the statistical standard error.
+from one Gaussian observation is): its bias per bin lies between ``-0.20
+sigma`` (``|d|`` near ``sigma``) and ``+0.26 sigma`` (``d = 0``), against
+``0 .. +0.80 sigma`` for the plain ``|x|`` (``h_1``: ``-0.09 .. +0.47``,
+``h_2``: ``-0.32 .. +0.06``), and its spread is at most ``1.2 sigma``
+(both computed by simulation of the Gaussian). :attr:`ModelDifference.bias_bound`
+reports ``0.26 sum_k sigma_k Omega_perp_k / sum_k f_sim Omega_perp_k``
+beside the statistical standard error. On mirror domes (m = 10, 300 facets)
+at alpha = 0.9 over a Lambertian base of albedo 0.5, 32 x 32 bins, the plain
+L1 was 0.120 and 0.104 at 1e5 and 1e6 paths (normal incidence), the
+corrected one 0.098 and 0.095 (standard errors 0.003 and 0.001).
 
 References
 ----------
@@ -69,7 +80,9 @@ from gamut.simulate.reference import analytic_table
 from gamut.simulate.table import BRDFTable, relative_l1
 
 #: the largest bias of the corrected |x| per bin, in units of sigma (at d = 0; module notes)
-BIAS_PER_SIGMA = 0.47
+BIAS_PER_SIGMA = 0.26
+#: the largest spread of the corrected |x| per bin, in units of sigma (module notes)
+SPREAD_PER_SIGMA = 1.2
 
 
 @dataclass(frozen=True)
@@ -83,7 +96,8 @@ class ModelDifference:
     corrected : (n_wi,) float
         The same with the noise removed (bootstrap bias correction per bin; module notes).
     stderr : (n_wi,) float
-        Statistical standard error of ``corrected``: ``sqrt(sum_k (sigma_k Omega_perp_k)^2) / sum_k f_sim Omega_perp_k``.
+        Statistical standard error of ``corrected``:
+        ``1.2 sqrt(sum_k (sigma_k Omega_perp_k)^2) / sum_k f_sim Omega_perp_k`` (:data:`SPREAD_PER_SIGMA`).
     noise : (n_wi,) float
         The expected relative L1 of pure noise, ``sqrt(2 / pi) sum_k sigma_k Omega_perp_k / sum_k f_sim Omega_perp_k``.
     bias_bound : (n_wi,) float
@@ -100,10 +114,11 @@ class ModelDifference:
 def _expected_abs(x: FloatArray, sigma: FloatArray) -> FloatArray:
     """``E|x + sigma z|`` for standard normal ``z`` (``|x|`` where ``sigma = 0``)."""
     a = np.abs(x)
-    s = np.maximum(sigma, 1e-300)
-    u = a / s
-    g = a * (1.0 - erfc(u / np.sqrt(2.0))) + 2.0 * s * np.exp(-0.5 * u * u) / np.sqrt(2.0 * np.pi)
-    return np.asarray(np.where(sigma > 0.0, g, a))
+    noisy = sigma > 0.0
+    s = np.where(noisy, sigma, 1.0)
+    u = np.where(noisy, a / s, 0.0)
+    g = a * (1.0 - erfc(u / np.sqrt(2.0))) + 2.0 * s * np.exp(-0.5 * np.minimum(u * u, 1400.0)) / np.sqrt(2.0 * np.pi)
+    return np.asarray(np.where(noisy, g, a))
 
 
 def model_difference(sim: BRDFTable, ref: BRDFTable) -> ModelDifference:
@@ -116,9 +131,10 @@ def model_difference(sim: BRDFTable, ref: BRDFTable) -> ModelDifference:
     sigma = np.hypot(sim.brdf_stderr, np.nan_to_num(ref.brdf_stderr))
     norm = np.sum(sim.brdf * w, axis=1)
     raw = np.sum(np.abs(x) * w, axis=1) / norm
-    corrected = np.sum((2.0 * np.abs(x) - _expected_abs(x, sigma)) * w, axis=1) / norm
+    h = 3.0 * np.abs(x) - 2.5 * _expected_abs(x, sigma) + 0.5 * _expected_abs(x, np.sqrt(2.0) * sigma)
+    corrected = np.sum(h * w, axis=1) / norm
     noise_sum = np.sum(sigma * w, axis=1) / norm
-    stderr = np.sqrt(np.sum((sigma * w) ** 2, axis=1)) / norm
+    stderr = SPREAD_PER_SIGMA * np.sqrt(np.sum((sigma * w) ** 2, axis=1)) / norm
     return ModelDifference(raw, corrected, stderr, np.sqrt(2.0 / np.pi) * noise_sum, BIAS_PER_SIGMA * noise_sum)
 
 

@@ -118,3 +118,31 @@ def test_terraced_dome_geometry(domes):
     assert np.all(np.diff(areas) < 0)
     assert areas[0] == pytest.approx(dome.footprint_area_mm2, rel=0.05)
     assert section(normals, offsets, dome.height_mm * 1.01) is None
+
+
+def test_eq1_model_difference_converges_once_the_noise_is_removed(domes):
+    """Eq. 1 is integrated without sampling; the measured L1 falls with paths (noise), the corrected one stays put.
+
+    Mirror domes at alpha = 0.9 over a Lambertian base, where Eq. 1 is off by about 10 % (shadowed base,
+    light between domes): at 1e5 and 1e6 paths the corrected differences agree within their errors while the
+    plain ones differ by several standard errors.
+    """
+    from gamut.simulate.polyjet import eq1_table
+
+    dome = domes[10.0]
+    grid = HemisphereGrid(32)
+    wi = incidence_directions([0.0, 40.0])
+    few = simulate_domes(dome.ndf, 0.9, mirror(), lambert(0.5), wi, paths=100_000, grid=grid, dome=dome, seed=2)
+    many = simulate_domes(dome.ndf, 0.9, mirror(), lambert(0.5), wi, paths=1_000_000, grid=grid, dome=dome, seed=2)
+    a, b = few.eq1_model, many.eq1_model
+    assert np.array_equal(few.eq1.brdf, many.eq1.brdf) and not np.any(few.eq1.brdf_stderr)  # no noise in Eq. 1
+    se = np.hypot(a.stderr, b.stderr)
+    assert np.all(a.raw - b.raw > 3 * se)  # the plain L1 carries the noise
+    assert np.all(np.abs(a.corrected - b.corrected) < 2 * se + a.bias_bound)
+    assert np.all(np.abs(a.corrected - b.corrected) < 0.5 * (a.raw - b.raw))
+    assert np.all(b.noise < a.noise / 2.5)  # the pure-noise L1 falls as 1 / sqrt(paths)
+    assert np.all((b.corrected > 0.05) & (b.corrected < 0.2))
+    # the bin quadrature has converged: 8 x 8 sub-cells change the table by far less than the model difference
+    fine = eq1_table(dome, 0.9, mirror(), lambert(0.5), wi, grid=grid, sub=8)
+    w = grid.projected_solid_angle
+    assert np.all(np.sum(np.abs(fine.brdf - few.eq1.brdf) * w, axis=1) < 0.1 * b.corrected)
