@@ -8,8 +8,11 @@
 3. asks it, through the SDK (:class:`gamut.client.Client`), for the best match of each example target of
    :data:`EXAMPLES` -- glossy and satin plastics for the PolyJet printer, glossy and matte resins for DLP,
    and an anisotropic target on either -- and downloads each match's recipe and files into
-   ``out/<example>/``, with ``lobes.png``: the target (black) against the match (orange), f cos theta_o in
-   the plane of each incidence (:func:`gamut.plot.lobe_plot`);
+   ``out/<example>/``, with two figures of the target (black) against the match (orange, dashed):
+   ``lobes.png``, the BRDF [1/sr] along the in-plane and cross-plane slices of every incidence on one
+   logarithmic scale (:func:`gamut.plot.lobe_figure`), and ``lobes_polar.png``, both over the exit
+   hemisphere on one colour scale (:func:`gamut.plot.polar_figure`); the caption states the match's
+   error and limits;
 4. writes ``out/matches.json``, prints a table of the matches, and stops the service and the cluster: nothing
    is left running.
 
@@ -22,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import socket
+import textwrap
 import threading
 import time
 from collections.abc import Iterator
@@ -79,22 +83,24 @@ def _target_object(target: dict[str, Any]) -> Any:
     return MicrofacetTarget.isotropic(target["model"], p["kd"], p["ks"], p["alpha"])
 
 
-def _plot(folder: Path, target: dict[str, Any], match: Any, bins: int) -> Path:
-    from gamut.io.png import write_png
+def _plot(folder: Path, target: dict[str, Any], match: Any, bins: int) -> list[Path]:
     from gamut.match import target_table
-    from gamut.plot import lobe_plot
+    from gamut.plot import lobe_figure, polar_figure
     from gamut.simulate.bins import HemisphereGrid
 
     grid = HemisphereGrid(bins)
     wi = np.asarray(match.predicted.wi, float)
     predicted = np.asarray(match.predicted.brdf, float)
     wanted = target_table(_target_object(target), wi, grid)
-    path = folder / "lobes.png"
-    theta = np.degrees(np.arccos(np.clip(wi[:, 2], -1, 1))).round(1).tolist()
-    write_png(path, lobe_plot(grid, wi, [wanted, predicted]),
-              text={"legend": "black: target, orange: match; f cos theta_o in the plane of incidence",
-                    "theta_i_deg": json.dumps(theta)})
-    return path
+    params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in match.params.items())
+    limits = "; ".join(match.limits) or "none (inside the gamut)"
+    caption = (f"match: {match.printer} {match.family} ({params}); error {match.error:.4f} ({match.metric} metric, "
+               f"0 = identical); limits: {limits}")
+    paths = [folder / "lobes.png", folder / "lobes_polar.png"]
+    for path, figure in zip(paths, (lobe_figure, polar_figure), strict=True):
+        fig = figure(grid, wi, [wanted, predicted], labels=("target", "match"), caption=textwrap.fill(caption, 150))
+        fig.savefig(path, dpi=100)
+    return paths
 
 
 def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -> list[dict[str, Any]]:
@@ -132,7 +138,7 @@ def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -
             for fname in recipe.get("files", []):
                 (folder / fname).write_bytes(client.recipe_file(match.recipe_id or "", fname))
                 files.append(fname)
-            files.append(_plot(folder, target, match, spec.bins).name)
+            files.extend(p.name for p in _plot(folder, target, match, spec.bins))
             rows.append({"example": name, "printer": match.printer, "family": match.family, "params": match.params,
                          "error": match.error, "metric": match.metric, "recipe_id": match.recipe_id, "limits": match.limits,
                          "target": target, "files": [str(folder / f) for f in files]})

@@ -146,7 +146,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     # one task per worker slot, none queued behind it: a worker that dies then takes no innocent task's "suspicious"
     # count with it (Dask's default saturation 1.1 queues a second task on a one-slot worker)
     with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, scheduler_kwargs={"dashboard": False},
+        # loopback only, and no fixed port: the scheduler's HTTP server (dashboard, /health) would bind 0.0.0.0:8787
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
                                silence_logs=logging.ERROR)
     client = Client(cluster)
     try:

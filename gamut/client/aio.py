@@ -53,7 +53,7 @@ class AsyncClient:
                                   transport=transport)
         self._sleep = asyncio.sleep
 
-    async def _request(self, method: str, path: str, **kwargs: Any) -> Any:
+    async def _request(self, method: str, path: str, *, raw: bool = False, **kwargs: Any) -> Any:
         attempt = 0
         while True:
             response: httpx.Response | None
@@ -64,7 +64,7 @@ class AsyncClient:
                 if attempt >= self.retry.retries:
                     raise TransportError(f"{method} {self._http.base_url.join(path)}: {exc}") from exc
             if response is not None and (not retryable(response) or attempt >= self.retry.retries):
-                return decode(response)
+                return decode(response, raw=raw)
             await self._sleep(wait_for(self.retry, attempt, response))
             attempt += 1
 
@@ -100,8 +100,7 @@ class AsyncClient:
 
     async def recipe_file(self, recipe_id: str, name: str) -> bytes:
         """``GET /v1/recipes/{id}/files/{name}``: the file's bytes (``dome.stl``, ``layer.png``...)."""
-        out = await self._request("GET", f"/v1/recipes/{recipe_id}/files/{name}")
-        return out if isinstance(out, bytes) else str(out).encode()
+        return bytes(await self._request("GET", f"/v1/recipes/{recipe_id}/files/{name}", raw=True))
 
     async def sweep(self, sweep_id: int) -> dict[str, Any]:
         """``GET /v1/sweeps/{id}``: a sweep's progress."""

@@ -75,10 +75,10 @@ def wait_for(policy: RetryPolicy, attempt: int, response: httpx.Response | None)
     return policy.delay(attempt, retry_after_seconds(response.headers) if response is not None else None)
 
 
-def decode(response: httpx.Response) -> Any:
-    """Return the JSON of a 2xx response; raise the typed error of any other."""
+def decode(response: httpx.Response, *, raw: bool = False) -> Any:
+    """Return the JSON of a 2xx response (its bytes exactly as sent when ``raw``); raise the typed error of any other."""
     if response.is_success:
-        if response.headers.get("content-type", "").startswith("application/json"):
+        if not raw and response.headers.get("content-type", "").startswith("application/json"):
             return response.json()
         return response.content
     try:

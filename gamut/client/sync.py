@@ -54,7 +54,7 @@ class Client:
                                   transport=transport)
         self._sleep = time.sleep
 
-    def _request(self, method: str, path: str, **kwargs: Any) -> Any:
+    def _request(self, method: str, path: str, *, raw: bool = False, **kwargs: Any) -> Any:
         attempt = 0
         while True:
             response: httpx.Response | None
@@ -65,7 +65,7 @@ class Client:
                 if attempt >= self.retry.retries:
                     raise TransportError(f"{method} {self._http.base_url.join(path)}: {exc}") from exc
             if response is not None and (not retryable(response) or attempt >= self.retry.retries):
-                return decode(response)
+                return decode(response, raw=raw)
             self._sleep(wait_for(self.retry, attempt, response))
             attempt += 1
 
@@ -100,8 +100,7 @@ class Client:
 
     def recipe_file(self, recipe_id: str, name: str) -> bytes:
         """``GET /v1/recipes/{id}/files/{name}``: the file's bytes (``dome.stl``, ``layer.png``...)."""
-        out = self._request("GET", f"/v1/recipes/{recipe_id}/files/{name}")
-        return out if isinstance(out, bytes) else str(out).encode()
+        return bytes(self._request("GET", f"/v1/recipes/{recipe_id}/files/{name}", raw=True))
 
     def sweep(self, sweep_id: int) -> dict[str, Any]:
         """``GET /v1/sweeps/{id}``: a sweep's progress."""

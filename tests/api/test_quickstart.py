@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import threading
 from pathlib import Path
 
@@ -19,14 +20,25 @@ def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: P
     spec = parse_spec({**SPEC, "name": "qs", "families": {k: v for k, v in SPEC["families"].items()
                                                           if k in ("polyjet_isotropic", "dlp_noise")}})
     before = {t.ident for t in threading.enumerate()}
-    rows = run_quickstart(tmp_path, workers=1, spec=spec)
+    # the embedded cluster listens on loopback only, on free ports: another program holding the dashboard's usual
+    # port 8787 changes nothing (it used to make distributed warn, an error under -W error)
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:
+        pass  # something else holds it already: the same situation
+    try:
+        rows = run_quickstart(tmp_path, workers=1, spec=spec)
+    finally:
+        holder.close()
     assert [r["example"] for r in rows] == [name for name, _, _ in EXAMPLES]
     assert {r["printer"] for r in rows} == {"polyjet", "dlp"}
     for r, (_, printer, _) in zip(rows, EXAMPLES, strict=True):
         assert printer in ("any", r["printer"])
         names = {Path(f).name for f in r["files"]}
         expected = {"dome.stl", "dome.3mf", "tile.stl"} if r["printer"] == "polyjet" else {"layer.png", "stack.zip"}
-        assert expected | {"recipe.json", "lobes.png"} <= names
+        assert expected | {"recipe.json", "lobes.png", "lobes_polar.png"} <= names
         for f in r["files"]:
             assert Path(f).stat().st_size > 0
         assert Path(r["files"][-1]).read_bytes()[:8] == SIGNATURE

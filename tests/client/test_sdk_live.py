@@ -3,18 +3,24 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import httpx
 import pytest
+import trimesh
 
 from api.app import create_app
+from api.quickstart import running_service
 from api.settings import Settings
 from gamut.client import AsyncClient, Client, NotFoundError, RetryPolicy, ValidationError
-from tests.api.gamut_fixture import ALPHA_SPACING, free_port, polyjet_entry, stop, write_store
+from gamut.io.layerstack import read_sl1
+from gamut.io.png import decode_png
+from tests.api.gamut_fixture import ALPHA_SPACING, dlp_entry, free_port, polyjet_entry, stop, write_store
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +47,45 @@ def test_async_client_in_process_finds_a_gamut_entry(store: str, tmp_path: Path)
 
     asyncio.run(run())
 
+
+
+def _check_file(name: str, data: bytes, recipe: dict, path: Path) -> None:
+    """Each file type opens in the tool people use for it, byte for byte as the service sent it."""
+    path.write_bytes(data)
+    if name.endswith(".json"):
+        assert json.loads(data) == {k: v for k, v in recipe.items() if k != "recipe_id"}  # JSON, not a Python repr
+    elif name.endswith(".stl"):
+        mesh = trimesh.load(path, file_type="stl")
+        assert mesh.is_watertight and mesh.volume > 0
+    elif name.endswith(".3mf"):
+        with zipfile.ZipFile(path) as zf:
+            assert "3D/3dmodel.model" in zf.namelist()
+    elif name.endswith(".png"):
+        assert decode_png(data).values.size > 0
+    elif name.endswith(".zip"):
+        assert read_sl1(path).layers
+    else:
+        raise AssertionError(f"no check for {name}")
+
+
+@pytest.mark.parametrize("printer", ["polyjet", "dlp"])
+def test_every_recipe_file_through_both_clients_opens_as_its_type(store: str, tmp_path: Path, printer: str) -> None:
+    app = create_app(Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}"), store=store, recipes_dir=tmp_path / "r", rate=None)
+    target = polyjet_entry(30.0, 0.4) if printer == "polyjet" else dlp_entry(1.0, 32.0)
+    with running_service(app) as url:  # real HTTP on loopback
+        with Client(url) as c:
+            best = c.match(target, printer=printer, k=1)[0]
+            recipe = c.recipe(best.recipe_id or "")
+            assert recipe["files"]
+            for name in recipe["files"]:
+                _check_file(name, c.recipe_file(best.recipe_id or "", name), recipe, tmp_path / f"sync-{name}")
+
+        async def run() -> None:
+            async with AsyncClient(url) as c:
+                for name in recipe["files"]:
+                    _check_file(name, await c.recipe_file(best.recipe_id or "", name), recipe, tmp_path / f"async-{name}")
+
+        asyncio.run(run())
 
 
 def test_sync_client_against_a_live_gamut_serve(store: str, tmp_path: Path) -> None:
