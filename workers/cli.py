@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -60,24 +61,58 @@ def _require_workers_extra() -> None:
         logging.getLogger("distributed").setLevel(logging.WARNING)
 
 
-def _open_catalog(url: str) -> Any:
+def _sqlite_path(url: str) -> Path | None:
+    """Return the file of a ``sqlite:///`` catalog URL (None for an in-memory or non-SQLite one)."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        parsed = make_url(url)
+    except ArgumentError:
+        return None
+    if parsed.get_backend_name() != "sqlite" or not parsed.database or parsed.database == ":memory:":
+        return None
+    return Path(parsed.database)
+
+
+def _open_catalog(url: str, *, existing: bool = False) -> Any:
+    """Open the catalog at ``url``; with ``existing``, refuse (exit 2) a SQLite file that does not exist yet.
+
+    Reading commands (list, status, resume) pass ``existing``: opening would create an empty ``gamut.db``
+    wherever they run.
+    """
     from api.catalog import Catalog, CatalogError
 
+    path = _sqlite_path(url) if existing else None
+    if path is not None and not path.exists():
+        _fail("--db", f"no catalog at {path.resolve()} ({url}); give the --db of the sweeps (or set GAMUT_DB_URL), "
+                      "or start one with `gamut sweep run`")
     try:
         return Catalog(url)
     except CatalogError as exc:
         _fail("--db", str(exc))
 
 
+PLAIN_PROGRESS_SECONDS = 5.0
+"""How often a progress line is printed when stderr is not a terminal (a log file, CI)."""
+
+
 def with_progress(label: str, work: Callable[[Any], Any]) -> Any:
-    """Run ``work(progress)`` under a rich progress bar of units on stderr; return its result."""
+    """Run ``work(progress)`` with progress on stderr; return its result.
+
+    On a terminal: a rich progress bar of units. Otherwise (a log file, a pipe, CI) one plain line
+    ``label: done/total units, elapsed, ~remaining`` every :data:`PLAIN_PROGRESS_SECONDS` and at the end,
+    so that a log of a long sweep shows it advancing.
+    """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     console = Console(stderr=True)
+    if not console.is_terminal:
+        return work(_plain_progress(label))
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("units"), TimeElapsedColumn(),
                TimeRemainingColumn())
-    with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
+    with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task(label, total=None)
 
         def progress(done: int, total: int) -> None:
@@ -86,7 +121,38 @@ def with_progress(label: str, work: Callable[[Any], Any]) -> Any:
         return work(progress)
 
 
-def _run_and_report(work: Callable[[Any], Any], label: str) -> None:
+def _plain_progress(label: str, every: float | None = None) -> Callable[[int, int], None]:
+    """Return a progress callback printing a plain line to stderr at most every ``every`` seconds, and at completion."""
+    import sys
+    import time
+
+    start = time.monotonic()
+    last = [-math.inf]
+    period = PLAIN_PROGRESS_SECONDS if every is None else every
+
+    def progress(done: int, total: int) -> None:
+        now = time.monotonic()
+        if now - last[0] < period and done < total:
+            return
+        last[0] = now
+        elapsed = now - start
+        left = f", ~{_duration(elapsed * (total - done) / done)} left" if 0 < done < total else ""
+        print(f"{label}: {done}/{total} units, {_duration(elapsed)} elapsed{left}", file=sys.stderr, flush=True)
+
+    return progress
+
+
+def _duration(seconds: float) -> str:
+    minutes, secs = divmod(round(seconds), 60)
+    return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
+
+
+def _db_flag(url: str) -> str:
+    """`` --db URL`` for a hint, unless ``url`` is what a bare command would use anyway."""
+    return "" if url == _db(None) else f" --db {url}"
+
+
+def _run_and_report(work: Callable[[Any], Any], label: str, db_url: str) -> None:
     from api.catalog import CatalogError, NotFoundError
     from workers.driver import SweepError
     from workers.spec import SpecError
@@ -95,8 +161,9 @@ def _run_and_report(work: Callable[[Any], Any], label: str) -> None:
     try:
         outcome = with_progress(label, work)
     except KeyboardInterrupt:
-        typer.echo("interrupted: the units done so far are recorded; `gamut sweep list` shows the sweep, "
-                   "`gamut sweep resume ID` finishes it", err=True)
+        flag = _db_flag(db_url)
+        typer.echo(f"interrupted: the units done so far are recorded; `gamut sweep list{flag}` shows the sweep, "
+                   f"`gamut sweep resume ID{flag}` finishes it", err=True)
         raise typer.Exit(130) from None
     except SpecError as exc:
         _fail(exc.name, exc.message)
@@ -110,8 +177,9 @@ def _run_and_report(work: Callable[[Any], Any], label: str) -> None:
         _fail("sweep", str(exc), 1)
     typer.echo(json.dumps(outcome.summary(), indent=2))
     if outcome.failed:
-        typer.echo(f"{len(outcome.failed)} units failed: `gamut sweep status {outcome.sweep_id}` shows their errors, "
-                   f"`gamut sweep resume {outcome.sweep_id}` retries them", err=True)
+        flag = _db_flag(db_url)
+        typer.echo(f"{len(outcome.failed)} units failed: `gamut sweep status {outcome.sweep_id}{flag}` shows their "
+                   f"errors, `gamut sweep resume {outcome.sweep_id}{flag}` retries them", err=True)
         raise typer.Exit(1)
 
 
@@ -142,7 +210,7 @@ def run_command(
     url = _db(db)
     _open_catalog(url).dispose()  # a bad URL is refused before anything is written
     _run_and_report(lambda progress: run_sweep(spec, store=location, db_url=url, scheduler=scheduler, workers=workers,
-                                               progress=progress), f"sweep {spec.name}")
+                                               progress=progress), f"sweep {spec.name}", url)
 
 
 @sweep_app.command("resume")
@@ -159,9 +227,9 @@ def resume_command(
     if workers is not None and workers < 1:
         _fail("--workers", f"must be >= 1, got {workers}")
     url = _db(db)
-    _open_catalog(url).dispose()
+    _open_catalog(url, existing=True).dispose()
     _run_and_report(lambda progress: resume_sweep(sweep_id, db_url=url, scheduler=scheduler, workers=workers,
-                                                  progress=progress), f"resume {sweep_id}")
+                                                  progress=progress), f"resume {sweep_id}", url)
 
 
 def _record_dict(r: Any, shards: list[Any] | None = None) -> dict[str, Any]:
@@ -191,7 +259,8 @@ def status_command(
 
     from api.catalog import NotFoundError
 
-    catalog = _open_catalog(_db(db))
+    url = _db(db)
+    catalog = _open_catalog(url, existing=True)
     try:
         try:
             record = catalog.get_sweep(sweep_id)
@@ -207,7 +276,7 @@ def status_command(
 
     on_this_host = bool(record.driver) and record.driver.rpartition(":")[0] == socket.gethostname()
     if record.status == "running" and on_this_host and not driver_alive(record.driver):
-        d["note"] = f"its driver {record.driver} is gone: `gamut sweep resume {record.id}` finishes it"
+        d["note"] = f"its driver {record.driver} is gone: `gamut sweep resume {record.id}{_db_flag(url)}` finishes it"
     if as_json:
         typer.echo(json.dumps(d, indent=2))
         return
@@ -233,7 +302,7 @@ def list_command(db: DbOpt = None, as_json: JsonOpt = False) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    catalog = _open_catalog(_db(db))
+    catalog = _open_catalog(_db(db), existing=True)
     try:
         records = [_record_dict(r) for r in catalog.list_sweeps()]
     finally:
