@@ -217,7 +217,7 @@ def calibrate_dlp_command(
                 fit = fit_surface(rough["A"], rough["B"], rough["sa_um"], rough["sq_um"], printer)
             except InvalidParameterError as exc:
                 fail("--roughness", f"{roughness.name}: {exc.name}: {exc.message}")
-        dlp["surface"] = {"step_gain": fit.step_gain, "ground_scale": fit.ground_scale}
+        dlp.update(step_gain=fit.step_gain, ground_scale=fit.ground_scale)
         provenance["dlp.surface"] = surface_provenance(fit, roughness.name, file_sha256(roughness))
         summary["surface"] = {"step_gain": fit.step_gain, "ground_scale": fit.ground_scale, "stderr": fit.stderr,
                               "ci95": fit.ci95, "rms_relative": fit.rms_relative, "residuals": fit.rows()}

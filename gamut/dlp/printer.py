@@ -277,10 +277,10 @@ class DLPPrinter:
         """Return the printer a profile's ``dlp`` section describes (``gamut/profiles/data/dlp.json``).
 
         Keys: ``alpha_um``, ``beta_um``, ``gamma``, ``tau_um``, ``projector``
-        [px], ``grey_levels``, ``membrane_clamp``, ``ground_octaves`` and
-        ``surface`` (``{"ground_scale", "step_gain"}``); a missing key takes
-        the class default, so profiles written before a parameter existed
-        still load.
+        [px], ``grey_levels``, ``membrane_clamp``, ``ground_octaves``,
+        ``ground_scale`` and ``step_gain``; a missing key takes the class
+        default, so profiles written before a parameter existed still load
+        (and mean the published model).
 
         Raises
         ------
@@ -289,16 +289,10 @@ class DLPPrinter:
             a value out of range.
         """
         kwargs: dict[str, Any] = {"lens": lens, "name": name}
-        surface = dlp.get("surface", {})
-        if not isinstance(surface, Mapping):
-            raise InvalidParameterError("profile.dlp.surface", f"must be a mapping, got {surface!r}")
         try:
-            for key in ("alpha_um", "beta_um", "gamma", "tau_um"):
+            for key in ("alpha_um", "beta_um", "gamma", "tau_um", "ground_scale", "step_gain"):
                 if key in dlp:
                     kwargs[key] = float(dlp[key])
-            for key in ("ground_scale", "step_gain"):
-                if key in surface:
-                    kwargs[key] = float(surface[key])
             if "projector" in dlp:
                 kwargs["projector_px"] = (int(dlp["projector"][0]), int(dlp["projector"][1]))
             if "grey_levels" in dlp:

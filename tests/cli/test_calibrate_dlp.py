@@ -44,7 +44,8 @@ def test_gradient_fit_writes_a_loadable_profile_whose_intervals_cover_the_truth(
     assert prov["measured"] is True and len(prov["residuals"]) == 26 and len(prov["sha256"]) == 64
     # the rest of the base profile is kept
     shipped = load_profile("dlp")
-    assert profile.dlp["surface"] == shipped.dlp["surface"] and profile.raw_materials == shipped.raw_materials
+    assert (profile.dlp["step_gain"], profile.dlp["ground_scale"]) == (shipped.dlp["step_gain"], shipped.dlp["ground_scale"])
+    assert profile.raw_materials == shipped.raw_materials
 
 
 def test_roughness_and_gradient_together(tmp_path):
@@ -58,8 +59,8 @@ def test_roughness_and_gradient_together(tmp_path):
     surface = profile.section_provenance("dlp.surface")
     assert [row["A"] for row in surface["residuals"]] == [c[0] for c in LUONGO2020_TABLE1]
     assert all(abs(row["residual_sq"]) < 0.2 for row in surface["residuals"])
-    k, s = profile.dlp["surface"]["step_gain"], profile.dlp["surface"]["ground_scale"]
-    shipped = load_profile("dlp").dlp["surface"]
+    k, s = profile.dlp["step_gain"], profile.dlp["ground_scale"]
+    shipped = load_profile("dlp").dlp
     assert k == pytest.approx(shipped["step_gain"], abs=3 * surface["stderr"]["step_gain"])
     assert s == pytest.approx(shipped["ground_scale"], abs=3 * surface["stderr"]["ground_scale"])
     assert json.loads(r.stdout)["surface"]["step_gain"] == k

@@ -108,3 +108,22 @@ def test_regions_outside_the_projector_are_refused(size):
     with pytest.raises(InvalidParameterError) as exc:
         P.region_px(size)
     assert exc.value.name == "size_mm"
+
+
+def test_profile_section_gives_the_printer_and_old_sections_mean_the_published_model():
+    from gamut.profiles import load_profile
+
+    shipped = DLPPrinter.from_profile(load_profile("dlp").dlp)
+    assert (shipped.alpha_um, shipped.beta_um, shipped.gamma, shipped.tau_um) == (17.71, 10.24, -0.01, 18.0)
+    assert shipped.step_gain > 0 and shipped.ground_scale > 0 and shipped.membrane == (0.0, 1.0)
+    old = {"alpha_um": 17.71, "beta_um": 10.24, "gamma": -0.01, "tau_um": 18.0, "projector": [2560, 1600],
+           "pitch_um": {"1x": 7.54, "2x": 15.08}, "grey_levels": 256, "membrane_clamp": [0.0, 1.0]}
+    assert DLPPrinter.from_profile(old) == DLPPrinter()  # written before the surface fit: the published model
+    assert DLPPrinter.from_profile({}, lens="2x").pitch_um == 15.08
+    with pytest.raises(InvalidParameterError) as exc:
+        DLPPrinter.from_profile({"membrane_clamp": "flat"})
+    assert exc.value.name == "profile.dlp"
+    for key in ("step_gain", "ground_scale"):
+        with pytest.raises(InvalidParameterError) as exc:
+            DLPPrinter(**{key: -0.1})
+        assert exc.value.name == key
