@@ -31,7 +31,7 @@ from typing import Annotated, Any
 
 import typer
 
-from gamut.cli.errors import check_writable, fail, fail_invalid
+from gamut.cli.errors import check_writable, fail
 from gamut.errors import InvalidParameterError
 
 profile_app = typer.Typer(help="Make printer profiles from a lab's measured materials.", no_args_is_help=True)
@@ -57,7 +57,7 @@ def _read_material(option: str, path: Path) -> tuple[dict[str, Any], dict[str, A
         fail(option, f"{path.name}: {exc.name}: {exc.message}")
     except (TypeError, ValueError) as exc:
         fail(option, f"{path.name}: not a material definition: {exc}")
-    prov = d.get("provenance") if isinstance(d.get("provenance"), dict) else {}
+    prov: dict[str, Any] = d["provenance"] if isinstance(d.get("provenance"), dict) else {}
     measured = bool(prov.get("measured", False))
     material["note"] = d.get("note") or ("measured" if measured else "given, not measured")
     entry: dict[str, Any] = {
@@ -203,7 +203,10 @@ def new_command(
     try:
         profile = profile_from_dict(d, out.name, str(out.resolve()))
     except InvalidParameterError as exc:
-        fail_invalid(exc)
+        if exc.name == "profile.name":
+            fail("--name", exc.message if name is not None else f"{exc.message}; the default is the --out file's stem: "
+                                                                 "give --name")
+        fail("--from", f"{exc.name}: {exc.message}")
     from gamut.io.atomic import atomic_write
 
     with atomic_write(out) as fh:

@@ -61,6 +61,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares, minimize_scalar
 
 from gamut.errors import InvalidParameterError
@@ -258,7 +259,7 @@ def sample_directions(theta_i_deg: tuple[float, ...] = (5.0, 15.0, 25.0, 35.0, 4
     return wi[keep], wo[keep] / np.linalg.norm(wo[keep], axis=1, keepdims=True)
 
 
-def fit_dielectric_eta(theta_deg: FloatArray, reflectance: FloatArray) -> tuple[float, float]:
+def fit_dielectric_eta(theta_deg: ArrayLike, reflectance: ArrayLike) -> tuple[float, float]:
     """Fit the index of refraction of a smooth dielectric to its specular reflectance against angle.
 
     Minimises ``sum (F(cos theta, eta) - R)^2`` over ``eta`` in [1.01, 4],

@@ -102,6 +102,7 @@ def test_clear_profile_over_a_measured_base_has_no_colour_axis(tmp_path):
     (("--from", "polyjet-clear", "--dome-eta", "0.9"), "--dome-eta"),
     (("--from", "polyjet-clear", "--dome-eta", "1.5", "--base-albedo", "1.2"), "--base-albedo"),
     (("--from", "polyjet-black", "--dome", "DOME", "--layer-um", "0"), "--layer-um"),
+    (("--from", "polyjet-black", "--dome", "DOME", "--name", "my profile"), "--name"),
 ])
 def test_bad_input_exits_2_naming_the_option(tmp_path, args, option):
     files = {"DOME": material_file(tmp_path / "d.json", "d", 0.01, [[0.04, 3000.0]]),
