@@ -37,7 +37,15 @@ from typing import Any
 from gamut.errors import GamutError
 from workers.layout import WorkUnit, check_units_own_shards, work_units
 from workers.spec import SweepSpec, parse_spec
-from workers.store import FORMAT, check_new_store, consolidate_store, create_gamut, remove_partials, store_attrs
+from workers.store import (
+    FORMAT,
+    absolute_location,
+    check_new_store,
+    consolidate_store,
+    create_gamut,
+    remove_partials,
+    store_attrs,
+)
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
@@ -196,6 +204,7 @@ def run_sweep(spec: SweepSpec, *, store: str, db_url: str, scheduler: str | None
     """
     from api.catalog import ShardPlan
 
+    store = absolute_location(store)  # the catalog records where the store is, whatever folder a later command runs in
     units = work_units(spec)
     check_units_own_shards(spec, units)
     existing = _same_sweep(spec, store, db_url)

@@ -85,6 +85,15 @@ def local_path(location: str) -> Path:
     return Path(location.removeprefix("file://"))
 
 
+def absolute_location(location: str) -> str:
+    """Return ``location`` as the catalog records it: a URL unchanged, a local path made absolute.
+
+    A relative path would name another folder for a command run elsewhere (``gamut sweep status`` from
+    another directory would report the store gone).
+    """
+    return location if is_url(location) else str(local_path(location).expanduser().resolve())
+
+
 def storage_options() -> dict[str, Any]:
     """Return the fsspec options for object stores: the S3 endpoint from ``GAMUT_S3_ENDPOINT_URL``."""
     endpoint = os.environ.get("GAMUT_S3_ENDPOINT_URL")

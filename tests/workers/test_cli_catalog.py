@@ -53,3 +53,33 @@ def test_with_progress_off_a_terminal_writes_plain_lines(capsys: pytest.CaptureF
     assert cli.with_progress("sweep x", work) == "ok"
     err = capsys.readouterr().err
     assert "sweep x: 0/3 units" in err and "sweep x: 3/3 units" in err and "\x1b[" not in err  # no terminal escapes
+
+
+def test_a_relative_store_is_recorded_absolute_and_found_from_another_folder(tmp_path: Path) -> None:
+    """Run from one folder with ``--store g.zarr``; `gamut sweep status` from another finds the store (no "is gone")."""
+    import json
+
+    from tests.workers.conftest import write_spec
+
+    here, elsewhere = tmp_path / "here", tmp_path / "elsewhere"
+    here.mkdir()
+    elsewhere.mkdir()
+    spec = write_spec(here / "one.yaml", families={"dlp_noise": {"A": [1.0], "B": [16]}})
+    db = f"sqlite:///{tmp_path / 'c.db'}"
+    r = run_cli("sweep", "run", str(spec), "--store", "g.zarr", "--db", db, "--workers", "1", cwd=here)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["store"] == str(here / "g.zarr")
+    st = run_cli("sweep", "status", "1", "--db", db, "--json", cwd=elsewhere)
+    record = json.loads(st.stdout)
+    assert record["store"] == str(here / "g.zarr") and record["status"] == "completed" and "note" not in record
+    again = run_cli("sweep", "resume", "1", "--db", db, "--workers", "1", cwd=elsewhere)  # nothing lost, nothing to do
+    assert again.returncode == 0 and json.loads(again.stdout)["units_computed"] == 0
+
+
+def test_absolute_location_leaves_urls_alone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from workers.store import absolute_location
+
+    monkeypatch.chdir(tmp_path)
+    assert absolute_location("s3://bucket/g.zarr") == "s3://bucket/g.zarr"
+    assert absolute_location("g.zarr") == str(tmp_path / "g.zarr")
+    assert absolute_location("file://g.zarr") == str(tmp_path / "g.zarr")
