@@ -14,11 +14,12 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
+import yaml
 
 from api.gamut_store import load_gamut
 from gamut.match.gamut import Gamut
 from tests.api.gamut_fixture import gamut_client
-from tests.workers.conftest import run_cli, write_spec
+from tests.workers.conftest import run_cli
 
 pytestmark = pytest.mark.timeout(900)
 
@@ -47,8 +48,8 @@ SELF_ERROR = 1e-6
 @pytest.fixture(scope="module")
 def store(tmp_path_factory: pytest.TempPathFactory) -> str:
     d = tmp_path_factory.mktemp("sweep")
-    spec = write_spec(d / "spec.yaml")
-    spec.write_text(__import__("yaml").safe_dump(SPEC), encoding="utf-8")
+    spec = d / "spec.yaml"
+    spec.write_text(yaml.safe_dump(SPEC), encoding="utf-8")
     r = run_cli("sweep", "run", str(spec), "--store", str(d / "g.zarr"), "--db", f"sqlite:///{d / 'cat.db'}",
                 "--workers", "1", timeout=800)
     assert r.returncode == 0, r.stderr
