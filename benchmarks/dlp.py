@@ -8,10 +8,14 @@ the noise's own worker threads default to every CPU this process may use):
 * the one-off build of the plane table of the noise fast path (once per process),
 * a full 2560 x 1600 layer at the 1x lens (19.3 x 12.1 mm): the pattern noise
   alone, the three ground-noise octaves, and the printed-surface height field
-  with ground noise (pattern + ground + calibration + clamp), which is the goal
+  with ground noise (pattern + ground + calibration + clamp + the pixel-scale
+  over-shoot of the shipped, calibrated ``dlp`` profile), which is the goal
   (<= 2 s on 2 cores);
 * the same height field on one thread;
 * a 10 x 10 mm height field (1326 x 1326 pixels) with ground noise;
+* a 2 x 2 mm height field, the size of a roughness sample of Luongo et al. 2020
+  Table 1 (what ``gamut calibrate dlp --roughness`` evaluates per sample and
+  iteration);
 * the full-frame greyscale layer image (pattern only, quantised).
 """
 
@@ -30,6 +34,7 @@ import numpy as np  # noqa: E402
 
 from gamut.dlp import DLPPrinter, ground_noise, layer_image, make_pattern, printed_surface  # noqa: E402
 from gamut.dlp.noise import default_threads, noise_plane, plane_table  # noqa: E402
+from gamut.profiles import load_profile  # noqa: E402
 
 
 def best(fn: Callable[[], object], repeat: int) -> float:
@@ -47,7 +52,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="noise worker threads (default: all CPUs)")
     args = ap.parse_args()
     threads = args.threads or default_threads()
-    printer = DLPPrinter()
+    printer = DLPPrinter.from_profile(load_profile("dlp").dlp)  # the calibrated surface model
     pattern = make_pattern("noise", amplitude=0.625, frequency=32.0)
     full = (printer.projector_px[0] * printer.pitch_um / 1000.0, printer.projector_px[1] * printer.pitch_um / 1000.0)
     x = (np.arange(printer.projector_px[0]) + 0.5) * printer.pitch_um
@@ -62,6 +67,7 @@ def main() -> None:
         ("full layer: height field with ground", lambda: printed_surface(pattern, printer, full, threads=threads)),
         ("full layer: height field, 1 thread", lambda: printed_surface(pattern, printer, full, threads=1)),
         ("10 x 10 mm height field with ground", lambda: printed_surface(pattern, printer, (10.0, 10.0), threads=threads)),
+        ("2 x 2 mm height field (a Table 1 sample)", lambda: printed_surface(pattern, printer, (2.0, 2.0), threads=threads)),
         ("full layer: greyscale layer image", lambda: layer_image(pattern, printer, full, threads=threads)),
     ]
     rows = [("plane table (once per process)", t_table)] + [(name, best(fn, args.repeat)) for name, fn in cases]

@@ -2,7 +2,10 @@
 
 ``gamut dlp pattern`` writes the printed-surface height field of a pattern
 (``.npy``, um on the pitch grid), its greyscale top-layer image (PNG at the
-projector pitch) and a JSON report with Sa and Sq. ``gamut dlp stack`` writes
+projector pitch) and a JSON report with Sa and Sq, as the printer of
+``--profile`` prints it (default the shipped ``dlp`` profile, whose surface
+model is calibrated to [Luongo2020]_ Table 1; a lab's own profile from
+``gamut calibrate dlp`` is given by its path). ``gamut dlp stack`` writes
 the layer stack of a planar sample as an SL1 archive (:mod:`gamut.io.layerstack`).
 Every option is checked before any work; bad input prints
 ``error: --option: message`` and exits with status 2, writing nothing.
@@ -10,6 +13,7 @@ Every option is checked before any work; bad input prints
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -31,6 +35,7 @@ from gamut.errors import InvalidParameterError
 from gamut.io.atomic import atomic_write
 from gamut.io.layerstack import write_sl1
 from gamut.io.png import write_png
+from gamut.profiles import load_profile
 
 dlp_app = typer.Typer(help="DLP greyscale microstructure: patterns, height fields, layer images.", no_args_is_help=True)
 
@@ -66,6 +71,7 @@ OrientationOpt = Annotated[
 LensOpt = Annotated[str, typer.Option("--lens", help=f"Projector lens: {', '.join(LENS_PITCH_UM)}.")]
 GreyOpt = Annotated[int, typer.Option("--grey-levels", help="Grey depth: 256 (8 bit) or fewer, e.g. 16.")]
 OriginOpt = Annotated[str, typer.Option("--origin-mm", help="Corner XxY of the region in pattern coordinates [mm].")]
+ProfileOpt = Annotated[str, typer.Option("--profile", help="The dlp profile that prints: a shipped name or a profile file.")]
 
 
 def _fail_param(exc: InvalidParameterError) -> NoReturn:
@@ -88,9 +94,22 @@ def parse_pair_mm(option: str, text: str, *, positive: bool) -> tuple[float, flo
     return values[0], values[1]
 
 
-def _printer(lens: str, grey_levels: int) -> DLPPrinter:
+def _printer(lens: str, grey_levels: int, profile: str = "dlp") -> DLPPrinter:
+    """Return the printer of a dlp profile (a shipped name or a file) with ``lens`` and ``grey_levels``."""
     try:
-        return DLPPrinter(lens=lens, grey_levels=grey_levels)
+        prof = load_profile(profile)
+    except InvalidParameterError as exc:
+        fail("--profile", exc.message)
+    if prof.printer != "dlp":
+        fail("--profile", f"{profile} is a {prof.printer} profile; DLP patterns need a dlp profile")
+    try:
+        printer = DLPPrinter.from_profile(prof.dlp, lens=lens, name=prof.name)
+    except InvalidParameterError as exc:
+        if exc.name == "lens":
+            _fail_param(exc)
+        fail("--profile", f"{profile}: {exc.name}: {exc.message}")
+    try:
+        return dataclasses.replace(printer, grey_levels=grey_levels)
     except InvalidParameterError as exc:
         _fail_param(exc)
 
@@ -125,14 +144,16 @@ def _pattern(
 
 
 def pattern_from_options(
-    pattern: str, lens: str, grey_levels: int, size_mm: str, origin_mm: str, **params: float | None,
+    pattern: str, lens: str, grey_levels: int, size_mm: str, origin_mm: str, *, profile: str = "dlp", **params: float | None,
 ) -> tuple[DLPPrinter, Pattern, tuple[float, float], tuple[float, float], tuple[int, int]]:
     """Check the printer, pattern and region options: (printer, pattern, size [mm], origin [mm], pixels (x, y)).
 
     ``params`` are the pattern options by their keyword names (``amplitude``,
-    ..., ``inclination_deg``, ``orientation_deg``); exits 2 naming the option.
+    ..., ``inclination_deg``, ``orientation_deg``); ``profile`` is the dlp
+    profile whose printer prints (default the shipped ``dlp``, calibrated to
+    [Luongo2020]_ Table 1); exits 2 naming the option.
     """
-    printer = _printer(lens, grey_levels)
+    printer = _printer(lens, grey_levels, profile)
     pat = _pattern(pattern, printer, **params)
     size = parse_pair_mm("--size-mm", size_mm, positive=True)
     origin = parse_pair_mm("--origin-mm", origin_mm, positive=False)
@@ -172,6 +193,7 @@ def pattern_command(
     origin_mm: OriginOpt = "0x0",
     lens: LensOpt = "1x",
     grey_levels: GreyOpt = 256,
+    profile: ProfileOpt = "dlp",
     supersample: Annotated[int, typer.Option("--supersample", help="Height samples per pixel pitch (>= 1).")] = 1,
     ground: Annotated[bool, typer.Option("--ground/--no-ground", help="Add the printer's ground noise.")] = True,
     out_heights: Annotated[Path | None, typer.Option("--out-heights", help="Height field [um] as .npy.")] = None,
@@ -181,8 +203,9 @@ def pattern_command(
     """Model the printed surface of a pattern: height field, layer image, Sa and Sq."""
     # every check before any work, so that bad input writes nothing
     printer, pat, size, origin, (nx, ny) = pattern_from_options(
-        pattern, lens, grey_levels, size_mm, origin_mm, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
-        lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
+        pattern, lens, grey_levels, size_mm, origin_mm, profile=profile, amplitude=amplitude, frequency=frequency,
+        lambda_u_um=lambda_u_um, lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg,
+        orientation_deg=orientation_deg)
     if supersample < 1:
         fail("--supersample", f"must be >= 1, got {supersample}")
     _check_suffix("--out-heights", out_heights, (".npy",))
@@ -199,6 +222,9 @@ def pattern_command(
     rep = {
         "pattern": pat.name,
         "params": _pattern_report(pat),
+        "profile": printer.name,
+        "step_gain": printer.step_gain,
+        "ground_scale": printer.ground_scale,
         "lens": printer.lens,
         "pitch_um": printer.pitch_um,
         "sample_um": field.spacing_um,
@@ -264,6 +290,7 @@ def stack_command(
     layers: Annotated[int, typer.Option("--layers", help="Layers (>= 1): full layers, then the greyscale top.")] = 10,
     lens: LensOpt = "1x",
     grey_levels: GreyOpt = 256,
+    profile: ProfileOpt = "dlp",
     exposure_s: Annotated[float, typer.Option("--exposure-s", help="Layer exposure [s] the calibration was made with.")] = 6.0,
     first_exposure_s: Annotated[float, typer.Option("--first-exposure-s", help="Exposure of the first layers [s].")] = 25.0,
     fade_layers: Annotated[int, typer.Option("--fade-layers", help="First layers at --first-exposure-s.")] = 0,
@@ -271,8 +298,9 @@ def stack_command(
 ) -> None:
     """Write the layer stack of a planar sample with the pattern on its top layer."""
     printer, pat, size, origin, (nx, ny) = pattern_from_options(
-        pattern, lens, grey_levels, size_mm, origin_mm, amplitude=amplitude, frequency=frequency, lambda_u_um=lambda_u_um,
-        lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg, orientation_deg=orientation_deg)
+        pattern, lens, grey_levels, size_mm, origin_mm, profile=profile, amplitude=amplitude, frequency=frequency,
+        lambda_u_um=lambda_u_um, lambda_v_um=lambda_v_um, pitch_um=pitch_um, inclination_deg=inclination_deg,
+        orientation_deg=orientation_deg)
     if layers < 1:
         fail("--layers", f"must be >= 1, got {layers}")
     for option, value in (("--exposure-s", exposure_s), ("--first-exposure-s", first_exposure_s)):

@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gamut.dlp import DLPPrinter, make_pattern, printed_surface
 from gamut.dlp.roughness import sa_um, sq_um
 from gamut.io.layerstack import read_sl1
 from gamut.io.png import read_png
+from gamut.profiles import load_profile
 
 GAMUT = shutil.which("gamut") or str(Path(sys.executable).with_name("gamut"))
 
@@ -36,7 +38,11 @@ def test_noise_pattern_writes_heights_layer_image_and_report(tmp_path):
     assert report["pitch_um"] == 7.54 and report["pattern"] == "noise" and report["ground"] is True
     assert list(heights.shape) == report["shape"] == [265, 265]  # round(2000 / 7.54)
     assert report["sa_um"] == pytest.approx(sa_um(heights)) and report["sq_um"] == pytest.approx(sq_um(heights))
-    assert 0.0 <= heights.min() and heights.max() <= 18.0  # the membrane clamp, tau [0, 1]
+    # the printer of the shipped dlp profile (calibrated to Luongo et al. 2020 Table 1) printed it
+    calibrated = DLPPrinter.from_profile(load_profile("dlp").dlp)
+    assert report["profile"] == "dlp" and report["step_gain"] == calibrated.step_gain > 0
+    expected = printed_surface(make_pattern("noise", amplitude=0.625, frequency=32.0), calibrated, (2.0, 2.0)).heights_um
+    assert np.allclose(heights, expected, atol=1e-9)
     image = read_png(png)
     assert image.values.shape == (265, 265) and image.pitch_um == 7.54
     assert float(image.text["width_mm"]) == pytest.approx(265 * 7.54e-3) and image.text["pattern"] == "noise"
@@ -52,10 +58,21 @@ def test_no_ground_is_smoother_and_2x_lens_doubles_the_pitch(tmp_path):
     assert reports["lens2"]["pitch_um"] == 15.08 and reports["lens2"]["shape"] == [66, 66]
 
 
+def published_profile(tmp_path):
+    """A profile file with the published surface model (no over-shoot, the published ground noise)."""
+    data = load_profile("dlp").to_dict()
+    data["name"] = "dlp-published"
+    data["dlp"].update(step_gain=0.0, ground_scale=1.0)
+    path = tmp_path / "dlp-published.json"
+    path.write_text(json.dumps(data))
+    return str(path)
+
+
 def test_sinusoid_and_ridges(tmp_path):
     hf = tmp_path / "s.npy"
+    published = published_profile(tmp_path)
     r = run("pattern", "--pattern", "sinusoid", "--lambda-u-um", "150", "--lambda-v-um", "50", "--size-mm", "1.5x1.5",
-            "--no-ground", "--out-heights", str(hf))
+            "--no-ground", "--out-heights", str(hf), "--profile", published)
     assert r.returncode == 0, r.stderr
     h = np.load(hf)
     spec = np.abs(np.fft.rfft2(h - h.mean()))
@@ -63,9 +80,10 @@ def test_sinusoid_and_ridges(tmp_path):
     assert abs(np.fft.rfftfreq(h.shape[1], 7.54)[kx] - 1 / 150) < 1 / (h.shape[1] * 7.54)
     assert abs(abs(np.fft.fftfreq(h.shape[0], 7.54)[ky]) - 1 / 50) < 1 / (h.shape[0] * 7.54)
     r = run("pattern", "--pattern", "ridges", "--pitch-um", "100", "--inclination-deg", "10", "--orientation-deg", "0",
-            "--size-mm", "1x1", "--no-ground", "--supersample", "2")
+            "--size-mm", "1x1", "--no-ground", "--supersample", "2", "--profile", published)
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
+    assert rep["profile"] == "dlp-published" and rep["step_gain"] == 0.0
     assert rep["params"] == {"pitch_um": 100.0, "inclination_deg": pytest.approx(10.0), "orientation_deg": 0.0}
     assert rep["sample_um"] == pytest.approx(3.77) and rep["max_um"] - rep["min_um"] == pytest.approx(
         50 * math.tan(math.radians(10)), rel=0.05)
@@ -105,6 +123,8 @@ BAD = [
     (["stack", *NOISE, "--layers", "0", "--out", "{tmp}/s.zip"], "--layers"),
     (["stack", *NOISE, "--size-mm", "10x13", "--out", "{tmp}/s.zip"], "--size-mm"),
     (["stack", *NOISE, "--out", "{tmp}/s.stl"], "--out"),
+    (["pattern", *NOISE, "--profile", "polyjet-black"], "--profile"),
+    (["pattern", *NOISE, "--profile", "{tmp}/missing.json"], "--profile"),
 ]
 
 
