@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gamut.errors import InvalidParameterError
 from gamut.simulate import HemisphereGrid, blinn_phong, incidence_directions
@@ -136,3 +138,19 @@ def test_dielectric_index_comes_back_from_its_fresnel_reflectance():
         fit_dielectric_eta([0.0, 95.0], [0.04, 0.5])
     with pytest.raises(InvalidParameterError, match="reflectance"):
         fit_dielectric_eta([0.0, 10.0], [0.04, 1.5])
+
+
+@settings(max_examples=12, deadline=None)
+@given(kd=st.floats(0.005, 0.5), ks1=st.floats(0.01, 0.3), m1=st.floats(80.0, 5000.0), ks2=st.floats(0.005, 0.2),
+       ratio=st.floats(8.0, 100.0))
+def test_any_two_lobe_material_comes_back_from_its_samples(kd, ks1, m1, ks2, ratio):
+    from gamut.simulate.material_fit import fit_material, sample_directions
+    from gamut.simulate.materials import blinn_phong_albedo
+
+    m2 = m1 / ratio
+    total = kd + ks1 * blinn_phong_albedo(m1) + ks2 * blinn_phong_albedo(m2)
+    kd, ks1, ks2 = (x / max(total, 1.0) for x in (kd, ks1, ks2))  # an energy-conserving material
+    wi, wo = sample_directions()
+    fit = fit_material(wi, wo, blinn_phong(kd, [(ks1, m1), (ks2, m2)]).eval(wi, wo), lobes=2)
+    assert fit.kd == pytest.approx(kd, rel=1e-2, abs=1e-4)
+    assert [v for lobe in fit.lobes for v in lobe] == pytest.approx([ks1, m1, ks2, m2], rel=1e-2)
