@@ -19,10 +19,17 @@ Fresnel reflectance ``F(cos theta_i)`` and its diffuse albedo; delta parts
 reflect with weight ``C`` (the sum of the estimates), the others draw
 ``wo`` from the cosine lobe or from the Blinn-Phong half-vector density
 ``(m + 1) / (2 pi) (n.h)^m`` and are weighted by ``f cos / pdf`` of the
-mixture of all non-delta parts.
+mixture of all non-delta parts (``"schlick"`` lobes: chosen in proportion to
+``ks_l`` times their Fresnel factor at ``cos theta_i``, same half vectors).
+A clear interface is hit from either side: a path that hits a face from
+behind is inside its clear body (``wi.z < 0`` locally); it is reflected with
+the Fresnel probability (1 under total internal reflection) or refracted by
+Snell's law, with weight 1, so no path state besides its position and
+direction is needed.
 
 Self-intersection is avoided by offsetting each bounce along the face
-normal by ``2^-16 (1 + |p|_inf)`` tile units (about 500 float32 ulps).
+normal by ``2^-16 (1 + |p|_inf)`` tile units (about 500 float32 ulps), to
+the side the new direction leaves to (below the face for a refracted path).
 
 Splitting (``splits = K > 1``, :meth:`SceneKernel.trace`): the loop records
 each path's first scattering event (point, normal, local ``wi``, material,
