@@ -109,12 +109,16 @@ class Predicted:
 
 @dataclass(frozen=True)
 class Match:
-    """One ranked answer of ``match``: where in the gamut, how close, the recipe, and what limits it."""
+    """One ranked answer of ``match``: where in the gamut, how close, the recipe, and what limits it.
+
+    ``params`` holds the print settings of the entry (sweep axis names, floats); every answer is an entry the printer
+    makes, its own roughness (the DLP ground noise) included.
+    """
 
     rank: int
     printer: str
     family: str
-    params: dict[str, Any]
+    params: dict[str, float]
     error: float
     recipe_id: str | None
     limits: list[str]

@@ -203,32 +203,15 @@ def profile_printer(profile: str | None = None, *, lens: str = "1x") -> DLPPrint
 
     Notes
     -----
-    The profile's ``dlp`` section gives every field of :class:`~gamut.dlp.DLPPrinter` it names (``projector`` and
-    ``membrane_clamp`` are the file's names of ``projector_px`` and ``membrane``; lists become tuples); a field it
-    leaves out keeps the printer's default, the published values of Luongo et al. 2020, ground noise included.
+    The profile's ``dlp`` section is read by :meth:`~gamut.dlp.DLPPrinter.from_profile`: a key it leaves out keeps
+    the printer's default, the published model of Luongo et al. 2020 (ground noise included).
     """
-    import dataclasses
-
     from gamut.profiles import load_profile
 
     prof = load_profile(profile or "dlp")
     if prof.printer != "dlp":
         raise InvalidParameterError("profile", f"{prof.name} is a {prof.printer} profile, not a dlp one")
-    aliases = {"projector": "projector_px", "membrane_clamp": "membrane"}
-    names = {f.name for f in dataclasses.fields(DLPPrinter)} - {"lens", "name"}
-    kwargs: dict[str, Any] = {}
-    for key, value in prof.dlp.items():
-        name = aliases.get(key, key)
-        if name in names:
-            kwargs[name] = _tuples(value)
-    try:
-        return DLPPrinter(lens=lens, name=prof.name, **kwargs)
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameterError("profile", f"{prof.name}: its dlp section does not make a printer: {exc}") from exc
-
-
-def _tuples(value: Any) -> Any:
-    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+    return DLPPrinter.from_profile(prof.dlp, lens=lens, name=prof.name)
 
 
 def dlp_recipe(
