@@ -120,7 +120,8 @@ def _summary(table: Any, out: Path) -> dict[str, Any]:
         "paths": table.attrs["paths"],
         "segments_per_second": table.attrs["segments_per_second"],
         "seconds": table.attrs["seconds"],
-        **{k: table.attrs[k] for k in ("eq1_relative_l1", "eq1_albedo") if k in table.attrs},
+        **{k: table.attrs[k] for k in ("eq1_relative_l1", "eq1_model_l1", "eq1_model_l1_stderr", "eq1_model_l1_bias_bound",
+                                       "eq1_noise_l1", "eq1_albedo") if k in table.attrs},
     }
 
 
