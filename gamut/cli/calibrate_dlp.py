@@ -221,8 +221,10 @@ def calibrate_dlp_command(
         provenance["dlp.surface"] = surface_provenance(fit, roughness.name, file_sha256(roughness))
         summary["surface"] = {"step_gain": fit.step_gain, "ground_scale": fit.ground_scale, "stderr": fit.stderr,
                               "ci95": fit.ci95, "rms_relative": fit.rms_relative, "residuals": fit.rows()}
+    description = str(data.get("description", ""))
+    mark = "Calibrated with gamut calibrate dlp."
     data.update(name=profile_name, dlp=dlp, provenance=provenance,
-                description=f"{data.get('description', '')} Calibrated with gamut calibrate dlp.".strip(),
+                description=description if mark in description else f"{description} {mark}".strip(),
                 source=f"gamut calibrate dlp from {profile.reference}")
     try:
         profile_from_dict(data, str(out))
