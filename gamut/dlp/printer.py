@@ -49,7 +49,6 @@ from gamut.errors import InvalidParameterError
 
 FloatArray = NDArray[np.float64]
 
-
 LENS_PITCH_UM = {"1x": 7.54, "2x": 15.08}
 """Projector pixel pitch [um] on the build plate, by lens [Luongo2020]_."""
 
