@@ -15,7 +15,7 @@ same answers (hnswlib's multi-threaded insertion order is not
 deterministic; ``threads`` > 1 trades that for build speed).
 
 Registered as ``"hnsw"`` in :data:`gamut.match.index.APPROXIMATE_INDEXES`
-when hnswlib is installed (``pip install 'gamut[server]'``).
+when hnswlib is installed (``pip install 'gamut[ann]'``, which needs a C++ compiler).
 """
 
 from __future__ import annotations
