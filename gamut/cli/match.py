@@ -9,7 +9,7 @@ limits). A target that does not parse, or a request the service refuses
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -48,18 +48,44 @@ def match_command(
         with Client(url) as client:
             matches = client.match(body, printer=printer, k=k, metric=metric)
     except ValidationError as exc:
-        fail(f"--{(exc.field or 'target').split('.')[0]}", f"{exc.field}: {exc.message}" if exc.field else exc.message)
+        named = exc.field and not exc.message.startswith(f"{exc.field}:")
+        fail(f"--{(exc.field or 'target').split('.')[0]}", f"{exc.field}: {exc.message}" if named else exc.message)
     except (TransportError, APIError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1) from exc
     if as_json:
         typer.echo(json.dumps([{k_: v for k_, v in asdict(m).items() if k_ != "predicted"} for m in matches], indent=2))
         return
+    _print_matches(matches)
+
+
+def _print_matches(matches: list[Any]) -> None:
+    """Print the matches as a borderless table that fits 80 columns, each match's limits on lines of their own.
+
+    Recipe ids are never cut (they are what ``GET /v1/recipes/{id}`` takes); the limits, which are sentences, follow
+    the table, wrapped to the terminal.
+    """
+    from rich import box
     from rich.console import Console
     from rich.table import Table
 
-    table = Table("rank", "printer", "family", "parameters", "error", "recipe", "limits")
+    console = Console()
+    table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("#", justify="right", no_wrap=True)
+    table.add_column("printer", no_wrap=True)
+    table.add_column("family", no_wrap=True)
+    table.add_column("parameters", overflow="fold")
+    table.add_column("error", justify="right", no_wrap=True)
+    table.add_column("recipe", no_wrap=True, min_width=max([len(m.recipe_id or "") for m in matches] + [6]))
     for m in matches:
         params = ", ".join(f"{n}={v:.4g}" if isinstance(v, float) else f"{n}={v}" for n, v in m.params.items())
-        table.add_row(str(m.rank), m.printer, m.family, params, f"{m.error:.4g}", m.recipe_id or "", "; ".join(m.limits))
-    Console().print(table)
+        family = m.family.removeprefix(f"{m.printer}_")
+        table.add_row(str(m.rank), m.printer, family, params, f"{m.error:.4g}", m.recipe_id or "-")
+    console.print(table)
+    groups: dict[tuple[str, ...], list[str]] = {}  # matches with the same limits share their lines
+    for m in matches:
+        if m.limits:
+            groups.setdefault(tuple(m.limits), []).append(str(m.rank))
+    for reasons, ranks in groups.items():
+        for reason in reasons:
+            console.print(f"{', '.join(ranks)}: {reason}", markup=False, highlight=False)
