@@ -505,6 +505,13 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         path, media_type = recipes.file(recipe_id, name)
         return FileResponse(path, media_type=media_type, filename=name)
 
+    @app.head("/v1/recipes/{recipe_id}/files/{name}", response_class=FileResponse,
+              responses={404: {"description": "unknown recipe or file"}})
+    def head_recipe_file(recipe_id: str, name: str) -> FileResponse:
+        """Return the headers of a recipe file's download (type, length) without its body."""
+        path, media_type = recipes.file(recipe_id, name)
+        return FileResponse(path, media_type=media_type, filename=name)
+
     @app.post("/v1/sweeps", response_model=SweepStarted, status_code=202,
               responses={422: _ERRORS[422], 409: {"description": "the store already exists"}})
     def post_sweep(query: SweepRequest) -> SweepStarted:
@@ -530,6 +537,13 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
              responses={404: {"description": "unknown job or file"}})
     def get_job_file(job_id: str, name: str) -> FileResponse:
         """Download one file of a spatially varying job (PNG, layer archive, STL, JSON)."""
+        path, media_type = jobs.file(job_id, name)
+        return FileResponse(path, media_type=media_type, filename=name)
+
+    @app.head("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse,
+              responses={404: {"description": "unknown job or file"}})
+    def head_job_file(job_id: str, name: str) -> FileResponse:
+        """Return the headers of a job file's download (type, length) without its body."""
         path, media_type = jobs.file(job_id, name)
         return FileResponse(path, media_type=media_type, filename=name)
 

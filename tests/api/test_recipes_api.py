@@ -58,6 +58,9 @@ def test_a_polyjet_recipe_is_the_swept_dome(served):
     for name, media_type in types.items():
         f = client.get(f"/v1/recipes/{m['recipe_id']}/files/{name}")
         assert f.status_code == 200 and f.headers["content-type"].split(";")[0] == media_type
+        head = client.head(f"/v1/recipes/{m['recipe_id']}/files/{name}")  # what a download manager asks first
+        assert head.status_code == 200 and head.content == b"" and head.headers["content-type"] == f.headers["content-type"]
+        assert int(head.headers["content-length"]) == len(f.content)
         if name.endswith(".stl"):
             check_stl(f.content)
         elif name.endswith(".3mf"):
@@ -108,6 +111,7 @@ def test_unknown_recipes_and_files_are_404_naming_them(served):
     assert_error(client.get("/v1/recipes/..%2F..%2Fetc"), 404)
     m = best(client, polyjet_entry(10.0, 0.3))
     err = assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/layer.png"), 404)
+    assert client.head(f"/v1/recipes/{m['recipe_id']}/files/layer.png").status_code == 404
     assert "layer.png" in err["message"] and "dome.stl" in err["message"]
     assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/..%2Frequest.json"), 404)
 
