@@ -36,8 +36,10 @@ of the direction, so ``E[(1/K) sum_k V_k s_k] = E[V s]`` and
 times an indicator, so ``Z_n >= 0`` in every bin and every table value is
 ``>= 0``. The directly escaping light is averaged over ``K`` samples; only
 occluded and multiply scattered paths keep the plain estimator's noise. The
-price is one any-hit ray per extra sample. (The estimator before this one
-binned the extra samples as if nothing occluded them and subtracted
+price is one any-hit ray per extra sample, except for a direction steeper
+than every face of the tile, which clears the height field and needs none
+(:func:`gamut.simulate.kernel.escape_slope`). (The estimator before this
+one binned the extra samples as if nothing occluded them and subtracted
 ``s_0``, a control variate without visibility rays that was unbiased too
 but left negative values in sparsely hit bins.) The standard error comes
 from the spread of 64 group means (paths ``n = g mod 64``): the ``Z_n`` are

@@ -140,3 +140,32 @@ def test_no_contribution_and_no_bin_is_ever_negative(m, alpha, material, theta, 
         assert np.all(np.isfinite(v)) and np.all(v >= 0.0)
     table = simulate_brdf(tile, wi, paths=4000, grid=GRID, seed=seed, splits=splits)
     assert np.all(table.brdf >= 0.0) and np.all(np.isfinite(table.brdf_stderr)) and np.all(table.brdf_stderr >= 0.0)
+
+
+@pytest.mark.parametrize("surface", ["domes-m10", "domes-m1000", "clear-domes", "heightfield"])
+def test_the_escape_slope_shortcut_gives_the_rays_answer(surface):
+    """A sample steeper than every face skips its visibility ray: the table is that of tracing every ray.
+
+    Only a ray that grazes the surface within float32 rounding may be answered differently (1 in 3e6 seen).
+    """
+    from gamut.simulate import heightfield_tile
+    from gamut.simulate.reference import random_cosine_heightfield
+
+    mats = load_profile("polyjet-black").materials()
+    tile = {
+        "domes-m10": lambda: dome_lattice_tile(dome(10.0), CLOSE_PACKED, lambert(1.0), mats["base"]),
+        "domes-m1000": lambda: polyjet_tile(1000.0),
+        "clear-domes": lambda: dome_lattice_tile(dome(10.0), CLOSE_PACKED, clear_dielectric(1.5), lambert(0.5)),
+        "heightfield": lambda: heightfield_tile(random_cosine_heightfield(0.3, n=128, k_min=4, k_max=10, seed=4), 1.0,
+                                                lambert(0.8)),
+    }[surface]()
+    kernel = SceneKernel(tile)
+    assert 0.0 < kernel.escape_slope < np.inf
+    wi = incidence_directions([50.0], [30.0])[0]
+    fast = kernel.trace(wi, 100_000, 7, 0, 100_000, bins=GRID.n, splits=16)
+    kernel.escape_slope = np.inf  # every sample's ray traced
+    slow = kernel.trace(wi, 100_000, 7, 0, 100_000, bins=GRID.n, splits=16)
+    assert fast.visibility_segments < slow.visibility_segments
+    differ = sum(int(np.sum(a != b)) for a, b in zip(fast.split_value, slow.split_value, strict=True))
+    assert differ <= 2
+    assert all(np.array_equal(a, b) for a, b in zip(fast.split_key, slow.split_key, strict=True))
