@@ -515,17 +515,46 @@ def load_spec(path: str | Path) -> SweepSpec:
     SpecError
         ``spec`` for a file that cannot be read or is not YAML; otherwise the field's path.
     """
-    import yaml
-
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise SpecError("spec", f"cannot read {path}: {exc.strerror or exc}") from exc
+    return parse_spec(_read_yaml(text, str(path)))
+
+
+def _read_yaml(text: str, source: str) -> Any:
+    """Parse a spec's YAML, refusing a key given twice in one mapping (YAML would silently keep the last one).
+
+    Raises
+    ------
+    SpecError
+        ``spec`` for text that is not YAML; the repeated key's path (``families.dlp_noise.A``) for a duplicate.
+    """
+    import yaml
+
     try:
-        raw = yaml.safe_load(text)
+        _refuse_duplicate_keys(yaml.compose(text, Loader=yaml.SafeLoader))
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise SpecError("spec", f"{path} is not valid YAML: {exc}") from exc
-    return parse_spec(raw)
+        raise SpecError("spec", f"{source} is not valid YAML: {exc}") from exc
+
+
+def _refuse_duplicate_keys(node: Any, path: str = "") -> None:
+    import yaml
+
+    if isinstance(node, yaml.MappingNode):
+        seen: dict[str, int] = {}
+        for key_node, value_node in node.value:
+            key = str(key_node.value) if isinstance(key_node, yaml.ScalarNode) else "?"
+            field = f"{path}.{key}" if path else key
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                raise SpecError(field, f"is given twice (lines {seen[key]} and {line}); give each key once")
+            seen[key] = line
+            _refuse_duplicate_keys(value_node, field)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _refuse_duplicate_keys(item, f"{path}[{i}]")
 
 
 def preset_names() -> list[str]:
@@ -535,8 +564,7 @@ def preset_names() -> list[str]:
 
 def load_preset(name: str) -> SweepSpec:
     """Load a shipped preset by name (``default``: the papers' ranges; ``small``: a few minutes on 2 cores)."""
-    import yaml
-
     if name not in preset_names():
         raise SpecError("preset", f"unknown preset {name!r}; known: {', '.join(preset_names())}")
-    return parse_spec(yaml.safe_load(resources.files("workers").joinpath("presets", f"{name}.yaml").read_text(encoding="utf-8")))
+    text = resources.files("workers").joinpath("presets", f"{name}.yaml").read_text(encoding="utf-8")
+    return parse_spec(_read_yaml(text, f"preset {name}"))

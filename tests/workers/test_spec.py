@@ -22,7 +22,7 @@ from workers.layout import (
     table_seed,
     work_units,
 )
-from workers.spec import SpecError, load_preset, parse_spec, preset_names
+from workers.spec import SpecError, load_preset, load_spec, parse_spec, preset_names
 
 
 def _spec(**changes: Any) -> dict[str, Any]:
@@ -220,3 +220,23 @@ def test_stair_stepping_is_the_profile_s() -> None:
     with pytest.raises(SpecError, match="property of the printer") as info:
         parse_spec(_spec(dome={"facets": 80, "quantise": True}))
     assert info.value.name == "dome.quantise"
+
+
+@pytest.mark.parametrize("text, field", [
+    ("name: a\nseed: 1\nname: b\n", "name"),
+    ("name: a\nfamilies:\n  dlp_noise: {A: [1.0], B: [16]}\n  dlp_noise: {A: [2.0], B: [32]}\n", "families.dlp_noise"),
+    ("name: a\nfamilies:\n  dlp_noise:\n    A: [1.0]\n    B: [16]\n    A: [3.0]\n", "families.dlp_noise.A"),
+    ("name: a\npaths: 1000\npaths: 2000\n", "paths"),
+])
+def test_a_key_given_twice_is_refused_naming_it(tmp_path, text, field):
+    """YAML keeps the last of two equal keys: a dropped family or axis would be swept silently; refuse it."""
+    path = tmp_path / "dup.yaml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(SpecError) as info:
+        load_spec(path)
+    assert info.value.name == field and "twice" in info.value.message
+
+
+def test_the_presets_have_no_duplicate_keys():
+    for name in preset_names():
+        assert load_preset(name).name == name
