@@ -123,9 +123,11 @@ def test_store_is_labelled_and_holds_physical_tables(reference: dict[str, np.nda
         assert np.all(np.isfinite(v)) and np.all(v >= -5.0 * se), fam
         albedo = (v * omega).sum(axis=-1)
         assert albedo.max() < 1.0 and albedo.min() > 0.0, fam
-    # the dark polyjet-black domes reflect a few percent; the resin's Fresnel reflection ~4 % at normal incidence
+    # the dark polyjet-black domes reflect a few percent; the resin's Fresnel reflection is ~4 % at normal incidence on
+    # a flat, a little more on tilted facets, and less where the steeper relief (B = 32) sends it back into the resin
     a = (ds["dlp_noise"].values * omega).sum(-1)[..., 0]
-    assert np.all((a > 0.03) & (a < 0.06)), a
+    assert np.all((a > 0.02) & (a < 0.06)), a
+    assert a[0, 1] < a[0, 0]  # twice the frequency, twice the slopes: more of the reflection is masked
 
 
 def test_table_in_store_is_the_library_table_at_its_coordinates(reference: dict[str, np.ndarray]) -> None:
