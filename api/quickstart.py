@@ -18,6 +18,8 @@
 
 The examples are chosen near the `small` gamut of the illustrative ``polyjet-black`` and ``dlp`` profiles
 (dark plastics and resins with a few per cent of specular reflection); their limits say where they are not.
+Every answer is an entry the printer makes: the DLP ones carry the dlp profile's ground noise (there is no
+ideal-printer entry to match, DESIGN section 7), so a glossy resin may be limited as too specular.
 """
 
 from __future__ import annotations

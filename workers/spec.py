@@ -62,8 +62,9 @@ ideal printer (no ground noise)            model switch         ``compare.ideal_
 ``dlp.lens``                               print setting        spec option (the lens fitted for the job);
                                                                 the recipe carries it
 ``dlp.size_mm``, ``dlp.supersample``       simulation setting   spec option (patch and height sampling)
-``paths``, ``splits``, ``bins``, ``seed``,  simulation setting   spec option (estimator and exit grid)
-``incidence_deg``, ``azimuth_deg``
+estimator, exit grid, incidences          simulation setting   spec options ``paths``, ``splits``,
+                                                                ``bins``, ``seed``, ``incidence_deg``,
+                                                                ``azimuth_deg``
 =========================================  ===================  ==========================================
 
 A spec that still sweeps ``ground`` is refused with a message saying so

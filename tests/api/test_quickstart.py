@@ -43,6 +43,7 @@ def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: P
             assert Path(f).stat().st_size > 0
         assert Path(r["files"][-1]).read_bytes()[:8] == SIGNATURE
         assert r["error"] >= 0.0 and r["params"]
+        assert all(isinstance(v, float) for v in r["params"].values())  # print settings only: no ground switch
     assert json.loads((tmp_path / "matches.json").read_text())[0]["example"] == rows[0]["example"]
     # nothing left running: no server thread, no cluster process
     alive = [t for t in threading.enumerate() if t.ident not in before and t.is_alive() and not t.daemon]
