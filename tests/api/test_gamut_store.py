@@ -201,3 +201,25 @@ def test_an_old_store_of_ideal_tables_only_is_refused(tmp_path):
     write_legacy_store(location, [False])
     with pytest.raises(GamutStoreError, match=r"ideal-printer tables.*re-sweep"):
         load_gamut(location)
+
+
+def test_the_service_offers_no_ideal_printer_entry(compared, tmp_path):
+    """Over HTTP: an ideal-printer table sent back as a tabulated target comes back as printable entries only."""
+    from tests.api.gamut_fixture import gamut_client
+
+    gamut = load_gamut(compared)
+    printable = gamut.families[0].tables.astype(float)
+    ideal = printable[1, 2] - IDEAL_KD_SHIFT / np.pi
+    wi = np.repeat(WI, GRID.size, axis=0)
+    wo = np.tile(GRID.centres, (len(WI), 1))
+    samples = [{"wi": a.tolist(), "wo": b.tolist(), "value": float(v)} for a, b, v in zip(wi, wo, ideal.ravel(), strict=True)]
+    with gamut_client(compared, tmp_path) as client:
+        printers = client.get("/v1/printers").json()["printers"]
+        assert [[f["family"] for f in p["families"]] for p in printers] == [["dlp_noise"]]
+        r = client.post("/v1/match", json={"target": {"model": "tabulated", "samples": samples}, "k": 8})
+        assert r.status_code == 200, r.text
+        matches = r.json()["matches"]
+        assert len(matches) == 8 and all(m["family"] == "dlp_noise" and set(m["params"]) == {"A", "B"} for m in matches)
+        assert matches[0]["error"] > 1e-3  # the ideal table itself is not there to be found
+        recipe = client.get(f"/v1/recipes/{matches[0]['recipe_id']}").json()
+        assert recipe["profile"]["ground_octaves"] and "ground" not in recipe["params"]
