@@ -157,6 +157,47 @@ def footprint_cap(vertices: FloatArray, triangles: np.ndarray) -> tuple[FloatArr
     return out, faces
 
 
+def terraced_solid(dome: Dome, layer_mm: float) -> tuple[FloatArray, np.ndarray]:
+    """Return the stair-stepped dome as one closed solid (vertices [mm], outward triangles), base face included.
+
+    :func:`gamut.dome.terrace.terraced_dome` keeps each layer's whole top
+    polygon (the part under the next layer cannot be seen from outside); a
+    clear dome is seen from inside too, so here the layers (closed prisms of
+    the same sections) are united by manifold3d's exact boolean [Smith2007]_
+    and only the real surface remains: walls, the uncovered ring of each
+    terrace, the top, and the footprint at z = 0.
+    """
+    import manifold3d
+
+    from gamut.dome.terrace import facet_planes, section
+    from gamut.errors import GeometryError
+
+    normals, offsets = facet_planes(dome)
+    solids = []
+    for k in range(int(np.floor(dome.height_mm / layer_mm + 0.5))):
+        poly = section(normals, offsets, (k + 0.5) * layer_mm)
+        if poly is None:
+            break
+        m = len(poly)
+        lo = np.column_stack([poly, np.full(m, k * layer_mm)])
+        hi = np.column_stack([poly, np.full(m, (k + 1) * layer_mm)])
+        v = np.concatenate([lo, hi, [[*poly.mean(axis=0), k * layer_mm], [*poly.mean(axis=0), (k + 1) * layer_mm]]])
+        i = np.arange(m)
+        j = (i + 1) % m
+        t = np.concatenate([np.column_stack([i, j, m + j]), np.column_stack([i, m + j, m + i]),
+                            np.column_stack([np.full(m, 2 * m + 1), m + i, m + j]),
+                            np.column_stack([np.full(m, 2 * m), j, i])])
+        solids.append(manifold3d.Manifold(manifold3d.Mesh64(vert_properties=np.ascontiguousarray(v, dtype=np.float64),
+                                                            tri_verts=np.ascontiguousarray(t, dtype=np.uint64))))
+    if not solids:
+        raise GeometryError(f"dome of height {dome.height_mm:.3g} mm is lower than half a layer ({layer_mm} mm)")
+    union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
+    if union.status() != manifold3d.Error.NoError:
+        raise GeometryError(f"the union of the dome's layers failed: {union.status()}")
+    mesh = union.to_mesh64()
+    return np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3], np.asarray(mesh.tri_verts, dtype=np.int64)
+
+
 def check_heights(heights_um: FloatArray, pitch_um: float) -> FloatArray:
     """Validate a height field (2D, finite, at least 2 x 2) and its pitch (> 0); return it as float64."""
     h = np.asarray(heights_um)
@@ -259,7 +300,18 @@ def dome_lattice_tile(
     """
     lx_mm, ly_mm = lattice_cell(dome, alpha)
     scale = dome.radius_mm
-    if dome_mesh is None:
+    closed = None
+    if dome_material.clear and dome_mesh is None and layer_mm is not None:
+        if not (np.isfinite(layer_mm) and layer_mm > 0.0):
+            raise InvalidParameterError("layer_mm", f"must be > 0, got {layer_mm!r}")
+        closed = terraced_solid(dome, layer_mm)
+        sv, st = closed
+        a = sv[st[:, 1]] - sv[st[:, 0]]
+        b = sv[st[:, 2]] - sv[st[:, 0]]
+        down = (np.cross(a, b)[:, 2] < 0.0) & np.all(np.abs(sv[st][..., 2]) < 1e-12, axis=1)
+        dome_mesh = (sv, np.concatenate([st[~down], st[down][:, ::-1]]))
+        n_cap = int(down.sum())
+    elif dome_mesh is None:
         if layer_mm is not None:
             from gamut.dome.terrace import terraced_dome
 
@@ -272,7 +324,9 @@ def dome_lattice_tile(
     dt = np.asarray(dt)
     mat_of = np.ones(len(dt), int)
     clear = dome_material.clear
-    if clear:  # close each dome with its footprint, facing into the dome, material 2
+    if closed is not None:  # the terraced solid's footprint, turned to face into the dome: material 2
+        mat_of[len(dt) - n_cap:] = 2
+    elif clear:  # close each dome with its footprint, facing into the dome, material 2
         cv, ct = footprint_cap(dv, dt)
         ct = ct + len(dv)
         dv = np.concatenate([dv, cv])

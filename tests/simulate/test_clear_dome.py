@@ -63,6 +63,26 @@ def test_white_base_under_clear_domes_returns_all_the_light(dome, alpha):
     assert np.all(t.brdf >= 0.0)
 
 
+def test_stair_stepped_clear_domes_are_one_closed_body_and_return_all_the_light(dome):
+    """Printed layers: the layers are united into one solid (no terrace hidden inside the dome), closed by its footprint."""
+    from gamut.simulate.geometry import terraced_solid
+
+    v, t = terraced_solid(dome, 0.016)
+    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert np.all(counts == 2)  # watertight
+    n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    volume = np.sum(np.einsum("ij,ij->i", v[t[:, 0]], n)) / 6.0
+    assert 0.0 < volume < dome.footprint_area_mm2 * dome.height_mm  # outward, and less than its bounding prism
+    wi = incidence_directions([0.0, 60.0])
+    tile = dome_lattice_tile(dome, 0.9069, CLEAR, lambert(1.0), layer_mm=0.016)
+    caps = tile.face_material == 2
+    assert np.all(np.isclose(tile.face_normals()[caps, 2], 1.0)) and np.allclose(tile.vertices[tile.faces[caps]][..., 2], 0.0)
+    r = simulate_brdf(tile, wi, paths=100_000, grid=GRID)
+    total = r.albedo() + np.asarray(r.attrs["truncated"])
+    assert np.all(np.abs(total - 1.0) < 4 * r.albedo_stderr() + 1e-4)
+
+
 def _first_fresnel_reflection(dome, alpha, w):
     """alpha sum_j A_j (n_j.wi)+ F(n_j.wi) / (A_fp cos theta_i) over the facets whose mirror direction is upward."""
     keep = dome.areas > 0
