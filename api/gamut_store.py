@@ -153,7 +153,7 @@ def _printable_slice(location: str, name: str, axes: tuple[tuple[str, np.ndarray
     values = np.asarray(axes[k][1])
     hits = np.flatnonzero(values.astype(bool)) if values.dtype == bool else np.flatnonzero(values == 1)
     hint = ("ground noise is now part of the dlp profile and no longer an axis; re-sweep with the current spec "
-            "(remove the ground axis; gamut sweep run --spec ... or --preset small)")
+            "(remove the ground axis, then gamut sweep run SPEC.yaml, or gamut sweep run --preset small)")
     if len(hits) == 0:
         raise GamutStoreError(f"{location}: {name} holds only ideal-printer tables (ground = false), which no printer "
                               f"makes; {hint}")

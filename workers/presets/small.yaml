@@ -22,9 +22,8 @@ families:
     alpha: [0.3, 0.6, 0.9069]
     shard: {alpha: 3}
   dlp_noise:
-    # every table carries the dlp profile's ground noise (a print always does); A = 0.25 is the smoothest
-    # the printer makes here, 2.0 the roughest
-    A: [0.25, 0.75, 2.0]
+    # every table carries the dlp profile's ground noise (a print always does)
+    A: [0.5, 2.0]
     B: [16, 64]
     shard: {B: 2}
   dlp_sinusoid:
