@@ -56,11 +56,23 @@ def test_pages_exist():
 
 @pytest.mark.parametrize("page", PAGES, ids=_rel)
 def test_no_pointers_outside_the_repository(page: Path):
-    text = page.read_text(encoding="utf-8")
+    lines = page.read_text(encoding="utf-8").splitlines()
     for needle in ("../shared", "DESIGN.md", "DESIGN section"):
-        assert needle not in text, f"{_rel(page)} mentions {needle!r}, which a clone does not have"
-    found = ISSUE_NUMBER.findall(text)
-    assert not found, f"{_rel(page)} cites issue numbers {found}: user documentation says what, not which ticket"
+        at = [i + 1 for i, line in enumerate(lines) if needle in line]
+        assert not at, f"{_rel(page)} line(s) {at} mention {needle!r}, which a clone does not have"
+    found = [(i + 1, m) for i, line in enumerate(lines) for m in ISSUE_NUMBER.findall(line)]
+    assert not found, f"{_rel(page)} cites issue numbers (line, text) {found}: user documentation says what, not which ticket"
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped (not hyphens), spaces to hyphens."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().replace("`", "").lower())
+    return text.replace(" ", "-")
+
+
+def _anchors(page: Path) -> set[str]:
+    text = FENCE.sub("", page.read_text(encoding="utf-8"))
+    return {_slug(m) for m in re.findall(r"^#{1,6}\s+(.+?)\s*#*\s*$", text, re.M)}
 
 
 @pytest.mark.parametrize("page", PAGES, ids=_rel)
@@ -68,11 +80,22 @@ def test_relative_links_resolve(page: Path):
     broken = []
     for target in _links(page.read_text(encoding="utf-8")):
         if _is_external(target):
+            if target.startswith("#") and target[1:] not in _anchors(page):
+                broken.append(target)
             continue
-        path = target.split("#", 1)[0].split("?", 1)[0]
-        if path and not (page.parent / path).exists():
+        path, _, fragment = target.split("?", 1)[0].partition("#")
+        dest = page.parent / path
+        if not dest.exists():
             broken.append(target)
-    assert not broken, f"{_rel(page)} links to files that do not exist: {broken}"
+        elif fragment and dest.suffix == ".md" and fragment not in _anchors(dest):
+            broken.append(target)
+    assert not broken, f"{_rel(page)} links to files or headings that do not exist: {broken}"
+
+
+def test_slugs_follow_github():
+    assert _slug("9. Matching (`gamut/match/`, `api/`)") == "9-matching-gamutmatch-api"
+    assert _slug("`POST /v1/match`") == "post-v1match"
+    assert _slug("The service's settings") == "the-services-settings"
 
 
 def test_link_check_sees_links():
