@@ -341,6 +341,9 @@ def _escapes(scene: Any, size: Any, o: Any, d: Any, active: Any, max_segments: A
     return escaped, segments
 
 
+#: extra first-event samples evaluated in one kernel: fusing 8 takes about 25 % less CPU than one kernel each, and
+#: compiles in about 1.5 s (once: Dr.Jit caches kernels on disk); all 63 of splits = 64 in one kernel took 18 s
+FUSED_SAMPLES = 8
 #: tile kinds (``Tile.description["kind"]``) that are height fields over their cell, for :func:`escape_slope`
 HEIGHT_FIELDS = frozenset({"flat", "slab", "heightfield", "dome_lattice"})
 
@@ -494,6 +497,7 @@ class SceneKernel:
             limit = dr.opaque(mi.UInt32, max_segments)
             slope2 = dr.opaque(mi.Float, min(self.escape_slope, 1e18) ** 2)
             inv_k = 1.0 / splits
+            dr_keys, dr_values, dr_segments = [], [], []
             for _ in range(splits - 1):
                 wo, weight, *_ = sample_material(params, fwi, rng.next_float32(), rng.next_float32(), rng.next_float32())
                 wo_world = frame.to_world(wo)
@@ -503,10 +507,15 @@ class SceneKernel:
                 sees, vseg = _escapes(self.scene, self.size, origin, wo_world, candidate & ~sure, limit)
                 split_key = base + _bin_index(wo_world, nb)
                 split_value = dr.select(sees | sure, weight * inv_k, 0.0)
-                dr.eval(split_key, split_value, vseg, rng.state)
-                split_keys.append(np.asarray(split_key, dtype=np.int64))
-                split_values.append(np.asarray(split_value))
-                vis_segments += int(np.asarray(vseg, dtype=np.int64).sum())
+                dr_keys.append(split_key)
+                dr_values.append(split_value)
+                dr_segments.append(vseg)
+                if len(dr_keys) % FUSED_SAMPLES == 0:
+                    dr.eval(dr_keys[-FUSED_SAMPLES:], dr_values[-FUSED_SAMPLES:], dr_segments[-FUSED_SAMPLES:], rng.state)
+            dr.eval(dr_keys, dr_values, dr_segments)
+            split_keys = [np.asarray(x, dtype=np.int64) for x in dr_keys]
+            split_values = [np.asarray(x) for x in dr_values]
+            vis_segments = sum(int(np.asarray(x, dtype=np.int64).sum()) for x in dr_segments)
         return Batch(
             bin=np.asarray(k, dtype=np.int64), weight=np.asarray(w, dtype=np.float64), escaped=np.asarray(esc, dtype=bool),
             key=np.asarray(key, dtype=np.int64), value=np.asarray(value, dtype=np.float64),
