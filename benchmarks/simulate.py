@@ -29,7 +29,10 @@ Prints, in one run on this machine:
 
 Section 1 also runs the dome lattice at splits=16, where a path casts its
 visibility rays (any-hit queries, counted as segments) besides its own
-segments.
+segments, and most of the time goes to sampling and binning the extra
+first-event samples; it prints the paths a second against splits=1. On a
+shared machine the CPU time of the process is the steadier measure of a
+table's cost; section 2 prints it beside the wall-clock time.
 
 Run: ``python benchmarks/simulate.py`` (about two minutes on 2 cores);
 ``--paths`` sets the paths of a table in section 2, ``--rays`` the rays of
@@ -76,6 +79,7 @@ def throughput(name, tile, wi, n=1 << 21, repeats=3, splits=1):
     segs_per_path = b.segments / n
     print(f"{name:<34} {tile.n_faces:>8,} {s / 1e6:>9.2f} {segs_per_path:>6.2f} {p / 1e6:>10.2f} {f / 1e6:>10.2f} "
           f"{s / p:>7.2f} {s / f:>7.2f}")
+    return s / segs_per_path, b.visibility_segments / n
 
 
 def replicated_meshes(tile, copies):
@@ -156,9 +160,9 @@ def time_to_noise(name, tile, paths):
     plain = None
     for splits in (1, 16, 64):
         simulate_brdf(tile, wi, paths=10_000, grid=grid, splits=splits)  # compile
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         table = simulate_brdf(tile, wi, paths=paths, grid=grid, seed=1, splits=splits)
-        t_ours = time.perf_counter() - t0
+        t_ours, c_ours = time.perf_counter() - t0, time.process_time() - c0
         if lobe is None:
             lobe = np.flatnonzero((grid.centres[:, 2] > 0.5) & (table.brdf[0] > 0))
             views = np.random.default_rng(0).choice(lobe, 6, replace=False)
@@ -182,7 +186,7 @@ def time_to_noise(name, tile, paths):
         rel_ours = float(np.median(table.brdf_stderr[0, lobe] / table.brdf[0, lobe]))
         rel_bins = table.brdf_stderr[0, lobe] / np.maximum(table.brdf[0, lobe], 1e-300)
         if plain is None:
-            plain = (rel_bins, t_ours)
+            plain = (rel_bins, t_ours, c_ours)
         reduction = float(np.median((plain[0] / np.where(rel_bins > 0, rel_bins, np.inf)) ** 2))
         t_view_at_noise = max(t_view * (r_base / rel_ours) ** 2, t_floor)  # a view never costs less than a 1-spp render
         t_base = t_view_at_noise * grid.size
@@ -192,7 +196,8 @@ def time_to_noise(name, tile, paths):
         print(f"     at its noise {rel_ours:.4f}: per-view {t_view_at_noise * 1e3:.1f} ms a view x {grid.size} views = "
               f"{t_base:.1f} s -> speed-up {t_base / t_ours:.1f}x")
         print(f"     variance / splits=1's: {1 / reduction:.4f} at equal paths ({reduction:.1f}x less), "
-              f"{reduction * plain[1] / t_ours:.2f}x less at equal time")
+              f"{reduction * plain[1] / t_ours:.2f}x less at equal time ({reduction * plain[2] / c_ours:.2f}x at equal "
+              f"CPU time: {c_ours:.2f} s of CPU for the table)")
         print(f"     at the per-view noise {r_base:.4f}: per-view {t_view * grid.size:.1f} s, "
               f"gonioreflectometer {t_ours_at_base:.1f} s -> speed-up {t_view * grid.size / t_ours_at_base:.1f}x")
 
@@ -215,8 +220,10 @@ def main():
         throughput("Beckmann height field 512^2, mirror",
                    heightfield_tile(random_cosine_heightfield(0.3, seed=1), 1.0, mirror()), wi, n)
         black = dome_lattice_tile(dome, 0.7, prof["dome"], prof["base"])
-        throughput("dome lattice a=0.7, polyjet-black", black, wi, n)
-        throughput("  the same at splits=16", black, wi, n, splits=16)
+        plain_rate, _ = throughput("dome lattice a=0.7, polyjet-black", black, wi, n)
+        split_rate, vis = throughput("  the same at splits=16", black, wi, n, splits=16)
+        print(f"{'':<34}   (splits=16: {split_rate / plain_rate:.2f} of the paths a second of splits=1; 15 extra "
+              f"first-event samples a path, {vis:.2f} of them needed a visibility ray)")
         throughput("dome lattice a=0.7, mirror domes", dome_lattice_tile(dome, 0.7, mirror(), lambert(0.5)), wi, n)
     if "2" in args.sections:
         print("\n2. one 64 x 64 table at equal noise, theta_i = 30 deg, against the per-view method on the same materials")
