@@ -79,7 +79,7 @@ def throughput(name, tile, wi, n=1 << 21, repeats=3, splits=1):
     segs_per_path = b.segments / n
     print(f"{name:<34} {tile.n_faces:>8,} {s / 1e6:>9.2f} {segs_per_path:>6.2f} {p / 1e6:>10.2f} {f / 1e6:>10.2f} "
           f"{s / p:>7.2f} {s / f:>7.2f}")
-    return s / segs_per_path, b.visibility_segments / n
+    return s / segs_per_path, getattr(b, "visibility_segments", 0) / n  # 0 for the estimator before visibility rays
 
 
 def replicated_meshes(tile, copies):
