@@ -42,7 +42,7 @@ face's horizon, into a body, counts as occluded); a path that itself
 escapes right after its first event is binned with ``w / K``. A direction
 that rises more steeply than any face of a height-field tile
 (:func:`escape_slope`) surely escapes and casts no ray: on the benchmark's
-dome lattice (m = 100) 7 rays in 8 are saved, on a Lambertian height field
+dome lattice (m = 100) 14 rays in 15 are saved, on a Lambertian height field
 1 in 2, with the same answers. The estimator and its unbiasedness are in
 :mod:`gamut.simulate.gonio`.
 """
