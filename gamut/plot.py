@@ -168,7 +168,7 @@ def lobe_figure(grid: HemisphereGrid, wi_dir: FloatArray, tables: Sequence[Float
                 title = "in the plane of incidence"
             else:
                 ax.axvline(0.0, color="0.6", linewidth=0.8, linestyle=":")
-                ax.set_xlabel("angle from the mirror direction, across the plane of incidence [deg]")
+                ax.set_xlabel("angle from the mirror direction, across [deg]")
                 title = "across, through the mirror direction"
             ax.set_xlim(-90.0, 90.0)
             ax.set_title(f"θi = {_theta_deg(w):.0f}°, φi = {_phi_deg(w):.0f}°: {title}", fontsize=10)
