@@ -79,27 +79,29 @@ def _fresnel(cos: Any, eta: Any) -> Any:
     return dr.select(sin_t2 >= 1.0, 1.0, 0.5 * (rs * rs + rp * rp))
 
 
-def _lobe_fresnel(P: list[Any], cos_d: Any) -> Any:
-    """``F_l(c) / ks_l`` of the glossy lobes at ``c = wi.h``: ``1 + b (1 - c)^5`` for ``"schlick"``, 1 for ``"none"``.
+def _lobe_fresnel(P: list[Any], cos_d: Any) -> tuple[Any, Any]:
+    """Return ``(F_1(c), F_2(c))`` of the glossy lobes at ``c = wi.h`` (``ks_l`` for ``"none"``).
 
-    :mod:`gamut.simulate.materials` notes: ``b = (1 - R_m - kd - S) / S``, ``S = ks_1 + ks_2``.
+    For ``"schlick"``: ``F_l(c) = ks_l + (ks_l / S) (1 - R_m - kd - S) (1 - c)^5``,
+    ``S = ks_1 + ks_2`` (:mod:`gamut.simulate.materials` notes).
     """
     r_m, kd, ks1, _m1, ks2, _m2, _eta, _rho, _f_int, _clear, lobe_fresnel = P
     s = ks1 + ks2
-    b = dr.maximum(1.0 - r_m - kd - s, 0.0) / dr.maximum(s, 1e-30)
     x = 1.0 - dr.clip(cos_d, 0.0, 1.0)
     x2 = x * x
-    return dr.select(lobe_fresnel > 0.5, 1.0 + b * (x2 * x2 * x), 1.0)
+    rise = dr.maximum(1.0 - r_m - kd - s, 0.0) * (x2 * x2 * x) / dr.maximum(s, 1e-30)
+    schlick = lobe_fresnel > 0.5
+    return dr.select(schlick, ks1 + ks1 * rise, ks1), dr.select(schlick, ks2 + ks2 * rise, ks2)
 
 
 def _weights(P: list[Any], cos_i: Any) -> tuple[Any, Any, Any, Any, Any]:
     """Albedo estimates of the parts at incidence ``cos_i``: (delta, cosine-lobe, coat Fresnel F_i, lobe 1, lobe 2)."""
-    r_m, kd, ks1, _m1, ks2, _m2, eta, rho, f_int, _clear, _lf = P
+    r_m, kd, _ks1, _m1, _ks2, _m2, eta, rho, f_int, _clear, _lf = P
     coated = eta > 1.0
     f_i = dr.select(coated, _fresnel(cos_i, eta), 0.0)
     c_cd = dr.select(coated, (1.0 - f_i) * rho * (1.0 - f_int) / (1.0 - rho * f_int), 0.0)
-    phi = _lobe_fresnel(P, cos_i)
-    return r_m + f_i, kd + c_cd, f_i, ks1 * phi, ks2 * phi
+    c1, c2 = _lobe_fresnel(P, cos_i)
+    return r_m + f_i, kd + c_cd, f_i, c1, c2
 
 
 def eval_material(P: list[Any], wi: Any, wo: Any) -> tuple[Any, Any]:
@@ -122,9 +124,10 @@ def eval_material(P: list[Any], wi: Any, wo: Any) -> tuple[Any, Any]:
     f_coat = dr.select(eta > 1.0, coat, 0.0)
     # "schlick" lobes: the Ashikhmin-Shirley microfacet form with the Fresnel factor (materials module notes)
     schlick = lobe_fresnel > 0.5
-    scale = _lobe_fresnel(P, oh) / (oh * dr.maximum(dr.maximum(wi.z, cos_o), 1e-12))
-    lobe1 = dr.select(schlick, ks1 * (m1 + 1.0) / (8.0 * math.pi) * d1 * scale, ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1)
-    lobe2 = dr.select(schlick, ks2 * (m2 + 1.0) / (8.0 * math.pi) * d2 * scale, ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2)
+    f1, f2 = _lobe_fresnel(P, oh)
+    scale = 1.0 / (oh * dr.maximum(dr.maximum(wi.z, cos_o), 1e-12))
+    lobe1 = dr.select(schlick, f1 * (m1 + 1.0) / (8.0 * math.pi) * d1 * scale, ks1 * (m1 + 8.0) / (8.0 * math.pi) * d1)
+    lobe2 = dr.select(schlick, f2 * (m2 + 1.0) / (8.0 * math.pi) * d2 * scale, ks2 * (m2 + 8.0) / (8.0 * math.pi) * d2)
     f = kd * INV_PI + lobe1 + lobe2 + f_coat
     ok = (wi.z > 0.0) & (cos_o > 0.0) & (total > 0.0)
     return dr.select(ok, f, 0.0), dr.select(ok, pdf / dr.maximum(total, 1e-30), 0.0)

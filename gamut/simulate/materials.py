@@ -223,14 +223,17 @@ class Material:
             dtype=float,
         )
 
-    def fresnel_factor(self, cos_d: FloatArray) -> FloatArray:
-        """``F_l(c) / ks_l = 1 + b (1 - c)^5`` of the ``"schlick"`` lobes at ``c = wi.h`` (1 for ``"none"``)."""
+    def lobe_reflectance(self, ks: float, cos_d: FloatArray) -> FloatArray:
+        """``F_l(c) = ks_l + (ks_l / S) (1 - R_m - kd - S) (1 - c)^5`` of a ``"schlick"`` lobe at ``c = wi.h``.
+
+        Written without ``b = (1 - R_m - kd - S) / S``, which overflows for tiny ``S``.
+        """
         c = np.clip(np.asarray(cos_d, float), 0.0, 1.0)
-        s = sum(ks for ks, _ in self.lobes)
+        s = sum(k for k, _ in self.lobes)
         if self.lobe_fresnel == "none" or s <= 0.0:
-            return np.ones_like(c)
-        b = max(1.0 - self.mirror - self.kd - s, 0.0) / s
-        return np.asarray(1.0 + b * (1.0 - c) ** 5)
+            return np.full_like(c, ks)
+        budget = max(1.0 - self.mirror - self.kd - s, 0.0)
+        return np.asarray(ks + (ks / s) * budget * (1.0 - c) ** 5)
 
     def delta_reflectance(self, cos_i: FloatArray) -> FloatArray:
         """Reflectance of the delta (mirror-direction) part at incidence ``cos_i`` [dimensionless]."""
@@ -254,9 +257,9 @@ class Material:
             if cos_d is None:
                 raise InvalidParameterError("cos_d", "the schlick lobes need wi.h")
             cd = np.clip(np.asarray(cos_d, float), 1e-12, 1.0)
-            scale = self.fresnel_factor(cd) / (cd * np.maximum(np.maximum(ci, co), 1e-12))
+            scale = 1.0 / (cd * np.maximum(np.maximum(ci, co), 1e-12))
             for ks, m in self.lobes:
-                f = f + ks * (m + 1.0) / (8.0 * np.pi) * ch**m * scale
+                f = f + self.lobe_reflectance(ks, cd) * (m + 1.0) / (8.0 * np.pi) * ch**m * scale
         else:
             for ks, m in self.lobes:
                 f = f + ks * (m + 8.0) / (8.0 * np.pi) * ch**m
