@@ -29,9 +29,9 @@ path contributes
 where ``s_exit`` is its real exit, weight into its bin. Unbiasedness: the
 path's exit splits into leaving right after the first event and leaving
 later, ``s_exit = V_0 s_0 + (1 - V_0) s_exit``, so
-``E[s_exit] = E[V s] + E[(1 - V_0) s_exit]``; the ``K`` samples share the
+``E[s_exit] = E[V_0 s_0] + E[(1 - V_0) s_exit]``; the ``K`` samples share the
 distribution of ``(wo_0, w_0)`` and their visibility is the same function
-of the direction, so ``E[(1/K) sum_k V_k s_k] = E[V s]`` and
+of the direction, so ``E[(1/K) sum_k V_k s_k] = E[V_0 s_0]`` and
 ``E[Z] = E[s_exit]`` (tested against ``K = 1``). Every term is a weight
 times an indicator, so ``Z_n >= 0`` in every bin and every table value is
 ``>= 0``. The directly escaping light is averaged over ``K`` samples; only
@@ -41,7 +41,9 @@ than every face of the tile, which clears the height field and needs none
 (:func:`gamut.simulate.kernel.escape_slope`). (The estimator before this
 one binned the extra samples as if nothing occluded them and subtracted
 ``s_0``, a control variate without visibility rays that was unbiased too
-but left negative values in sparsely hit bins.) The standard error comes
+but left negative values in sparsely hit bins.) On the benchmark's dome
+lattice ``K = 16`` cuts the variance 15x at about 4x the CPU time of
+``K = 1`` (``benchmarks/simulate.py``; docs/simulation.md). The standard error comes
 from the spread of 64 group means (paths ``n = g mod 64``): the ``Z_n`` are
 independent across paths, so the group means are too, whatever the
 correlation of one path's samples.
