@@ -50,7 +50,9 @@ def test_domes_table_has_eq1_beside_it(tmp_path):
 
     ds = xr.open_zarr(out)
     assert ds["brdf_eq1"].dims == ("wi", "wo")
-    assert ds.attrs["profile"] == "polyjet-black" and ds.attrs["geometry"]["alpha"] == 0.7
+    # nested attributes are JSON text in the file (so that netCDF export works) and dicts again through read_brdf_table
+    assert ds.attrs["profile"] == "polyjet-black" and json.loads(ds.attrs["geometry"])["alpha"] == 0.7
+    assert read_brdf_table(out).attrs["geometry"]["alpha"] == 0.7
 
 
 @pytest.mark.parametrize(
