@@ -99,7 +99,7 @@ def quickstart_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for the gamut, catalog, recipes, files and plots.")] = Path("out"),
     workers: Annotated[int | None, typer.Option("--workers", help="Embedded cluster's workers (default: one per core).")] = None,
 ) -> None:
-    """Build the small gamut, match example targets on both printers, write their recipes, files and lobe plots."""
+    """Build the quickstart gamut, match example targets on both printers, write their recipes, files and lobe plots."""
     from api.quickstart import run_quickstart
 
     if workers is not None and workers < 1:

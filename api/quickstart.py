@@ -1,8 +1,9 @@
-"""The main job: the small gamut on the embedded default, example queries on both printers, recipes, files, plots.
+"""The main job: the quickstart gamut on the embedded default, example queries on both printers, recipes, files, plots.
 
 :func:`run_quickstart` does, in ``out/``:
 
-1. ``gamut sweep run --preset small`` on a LocalCluster into ``out/small.zarr``, recorded in the SQLite
+1. ``gamut sweep run --preset quickstart`` (44 tables made for matching the examples) on a LocalCluster into
+   ``out/quickstart.zarr``, recorded in the SQLite
    catalog ``out/gamut.db`` (a completed sweep is found and not recomputed);
 2. starts the HTTP service (:func:`api.app.create_app`) on a free loopback port, in this process;
 3. asks it, through the SDK (:class:`gamut.client.Client`), for the best match of each example target of
@@ -16,10 +17,10 @@
 4. writes ``out/matches.json``, prints a table of the matches, and stops the service and the cluster: nothing
    is left running.
 
-The examples are chosen near the `small` gamut of the illustrative ``polyjet-black`` and ``dlp`` profiles
+The examples are chosen near the ``quickstart`` gamut of the illustrative ``polyjet-black`` and ``dlp`` profiles
 (dark plastics and resins with a few per cent of specular reflection); their limits say where they are not.
 Every answer is an entry the printer makes: the DLP ones carry the dlp profile's ground noise (there is no
-ideal-printer entry to match, DESIGN section 7), so a glossy resin may be limited as too specular.
+ideal-printer entry to match, docs/realisable-gamut.md), so a glossy resin may be limited as too specular.
 """
 
 from __future__ import annotations
@@ -105,10 +106,24 @@ def _plot(folder: Path, target: dict[str, Any], match: Any, bins: int) -> list[P
     return paths
 
 
+def limited_by(limits: list[str]) -> str:
+    """Say what limits a match: ``gamut: <reasons>`` when the target leaves the swept gamut, else ``sweep grid``.
+
+    The service reports a limit (too dark, too bright, too specular, outside the gamut...) when an attribute of
+    the target lies beyond every entry of the gamut; no finer sweep of the same ranges would help. Without one
+    the target is inside the gamut's ranges and what error remains comes from the spacing of the preset's sweep
+    points (the non-density axes are matched at sweep points; the density is solved continuously) and from the
+    lobes' shapes.
+    """
+    if not limits:
+        return "sweep grid"
+    return "gamut: " + "; ".join(reason.split(":")[0].split(" (")[0] for reason in limits)
+
+
 def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -> list[dict[str, Any]]:
     """Run the main job into ``out`` (see the module notes); return the matches it printed.
 
-    ``spec`` (a :class:`workers.spec.SweepSpec`) replaces the ``small`` preset (the tests use a tinier one).
+    ``spec`` (a :class:`workers.spec.SweepSpec`) replaces the ``quickstart`` preset (the tests use a tinier one).
     """
     from rich.console import Console
     from rich.table import Table
@@ -121,9 +136,9 @@ def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -
     from workers.spec import load_preset
 
     out.mkdir(parents=True, exist_ok=True)
-    spec = spec or load_preset("small")
+    spec = spec or load_preset("quickstart")
     store, db = str(out / f"{spec.name}.zarr"), f"sqlite:///{out / 'gamut.db'}"
-    sweep = with_progress("sweep small", lambda progress: run_sweep(spec, store=store, db_url=db, workers=workers,
+    sweep = with_progress(f"sweep {spec.name}", lambda progress: run_sweep(spec, store=store, db_url=db, workers=workers,
                                                                      progress=progress))
     console = Console()
     console.print(f"gamut: sweep {sweep.sweep_id} {sweep.status}, {spec.tables} tables in {store} "
@@ -143,14 +158,17 @@ def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -
             files.extend(p.name for p in _plot(folder, target, match, spec.bins))
             rows.append({"example": name, "printer": match.printer, "family": match.family, "params": match.params,
                          "error": match.error, "metric": match.metric, "recipe_id": match.recipe_id, "limits": match.limits,
+                         "limited_by": limited_by(match.limits),
                          "target": target, "files": [str(folder / f) for f in files]})
     (out / "matches.json").write_text(json.dumps(rows, indent=2), encoding="utf-8")
-    table = Table("example", "printer", "family", "parameters", "error", "limits", title="best matches")
+    table = Table("example", "printer", "family", "parameters", "error", "limited by", title="best matches")
     for r in rows:
         params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r["params"].items())
-        limits = "; ".join(reason.split(":")[0].split(" (")[0] for reason in r["limits"]) or "-"  # in full in matches.json
         table.add_row(r["example"], r["printer"], r["family"].replace("polyjet_", "").replace("dlp_", ""), params,
-                      f"{r['error']:.4f}", limits)
+                      f"{r['error']:.4f}", r["limited_by"])
     console.print(table)
+    console.print("limited by: 'gamut' where the target leaves what the swept printer reaches (the reasons, in full in "
+                  "matches.json); 'sweep grid' where no limit applies, so what error remains comes from the spacing of "
+                  "the preset's sweep points and the lobes' shapes", markup=False)
     console.print(f"recipes, files and lobe plots under {out}/<example>/; all matches in {out / 'matches.json'}")
     return rows

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import psutil
 
-from api.quickstart import EXAMPLES, run_quickstart
+from api.quickstart import EXAMPLES, limited_by, run_quickstart
 from gamut.io.png import SIGNATURE
 from tests.workers.conftest import SPEC
 from workers.spec import parse_spec
@@ -43,6 +43,7 @@ def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: P
             assert Path(f).stat().st_size > 0
         assert Path(r["files"][-1]).read_bytes()[:8] == SIGNATURE
         assert r["error"] >= 0.0 and r["params"]
+        assert r["limited_by"] == ("sweep grid" if not r["limits"] else limited_by(r["limits"]))
         assert all(isinstance(v, float) for v in r["params"].values())  # print settings only: no ground switch
     assert json.loads((tmp_path / "matches.json").read_text())[0]["example"] == rows[0]["example"]
     # nothing left running: no server thread, no cluster process
@@ -50,3 +51,10 @@ def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: P
     assert alive == []
     assert [p for p in psutil.Process().children(recursive=True) if "spawn_main" in " ".join(p.cmdline())] == []
     assert [c for c in psutil.Process().net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN] == []
+
+
+def test_limited_by_names_the_gamut_only_where_a_limit_applies() -> None:
+    assert limited_by([]) == "sweep grid"
+    reasons = ["too dark: the target's albedo 0.0303 at theta_i = 60 deg is below the darkest entry (x), 0.071",
+               "too specular (peak): more"]
+    assert limited_by(reasons) == "gamut: too dark; too specular"

@@ -168,21 +168,24 @@ def test_anisotropic_incidences_take_normal_incidence_once() -> None:
 
 
 def test_presets_cover_the_papers_ranges() -> None:
-    assert preset_names() == ["default", "small"]
+    assert preset_names() == ["default", "quickstart", "small"]
     d = load_preset("default")
     iso = dict(d.family("polyjet_isotropic").axes)
     assert min(iso["m"]) == 1 and max(iso["m"]) == 1500  # Rouiller et al. 2013: Blinn-Phong exponents 1 to 1500
     assert max(iso["alpha"]) == 0.9069  # hexagonal close packing pi / (2 sqrt 3)
     noise = dict(d.family("dlp_noise").axes)
     assert (min(noise["A"]), max(noise["A"]), min(noise["B"]), max(noise["B"])) == (0.25, 3.0, 16, 64)  # Luongo et al. 2020
-    for spec in (d, load_preset("small")):  # only print settings are axes: ground noise is the profile's
+    for spec in (d, load_preset("small"), load_preset("quickstart")):  # only print settings are axes: ground is the profile's
         assert all(name in {a.name for a in f.definition.axes} | {"base_albedo"}
                    for f in spec.families for name, _ in f.axes)
         assert "ground" not in dict(spec.family("dlp_noise").axes) and spec.compare == {"ideal_printer": False}
     assert {f.name for f in d.families} == {"polyjet_isotropic", "polyjet_anisotropic", "dlp_noise", "dlp_sinusoid", "dlp_ridges"}
-    small = load_preset("small")
+    small, quick = load_preset("small"), load_preset("quickstart")
     assert {f.name for f in small.families} == {f.name for f in d.families} and small.tables < d.tables / 5
-    for spec in (d, small):
+    # the main job's preset: every family, finer than small on the axes its examples fall on, still a few minutes
+    assert {f.name for f in quick.families} == {f.name for f in d.families} and small.tables < quick.tables < d.tables / 5
+    assert len(dict(quick.family("polyjet_isotropic").axes)["m"]) > len(dict(small.family("polyjet_isotropic").axes)["m"])
+    for spec in (d, small, quick):
         check_units_own_shards(spec, work_units(spec))
 
 

@@ -1,6 +1,6 @@
 # small: every family on a coarse grid, a few minutes on 2 cores (the README's figure is measured with it).
 name: small
-description: Every family of both printers on a coarse grid; a quick look at the gamut, not for matching.
+description: Every family of both printers on a coarse grid; a quick look at the gamut and the benchmarks' store (the main job matches on the quickstart preset).
 seed: 2013
 profiles: {polyjet: polyjet-black, dlp: dlp}
 incidence_deg: [0, 30, 60]
