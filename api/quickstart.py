@@ -107,17 +107,21 @@ def _plot(folder: Path, target: dict[str, Any], match: Any, bins: int) -> list[P
 
 
 def limited_by(limits: list[str]) -> str:
-    """Say what limits a match: ``gamut: <reasons>`` when the target leaves the swept gamut, else ``sweep grid``.
+    """Say what limits a match: the gamut, or the preset's sweep grid (with the lobes' shapes).
 
-    The service reports a limit (too dark, too bright, too specular, outside the gamut...) when an attribute of
-    the target lies beyond every entry of the gamut; no finer sweep of the same ranges would help. Without one
-    the target is inside the gamut's ranges and what error remains comes from the spacing of the preset's sweep
-    points (the non-density axes are matched at sweep points; the density is solved continuously) and from the
-    lobes' shapes.
+    The service's limits (:mod:`gamut.match.limits`) are of two kinds. An attribute of the target beyond every
+    entry of the printer (too dark, too bright, too specular, too diffuse, anisotropy beyond the gamut) is a
+    limit of the gamut: no finer sweep of the same ranges would remove it (``gamut: ...``). "Outside the gamut
+    by error E" says only that no entry is near although every attribute lies within the gamut's ranges: the
+    sweep points are too far apart there, or no setting has that lobe shape (``grid or shape``). With no limit
+    the match is near, and what error remains comes from the spacing of the sweep points (``sweep grid``).
     """
-    if not limits:
-        return "sweep grid"
-    return "gamut: " + "; ".join(reason.split(":")[0].split(" (")[0] for reason in limits)
+    attributes = [r for r in limits if not r.startswith("outside the gamut by error")]
+    if attributes:
+        return "gamut: " + "; ".join(reason.split(":")[0].split(" (")[0] for reason in attributes)
+    if limits:
+        return "grid or shape"
+    return "sweep grid"
 
 
 def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -> list[dict[str, Any]]:
@@ -167,8 +171,9 @@ def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -
         table.add_row(r["example"], r["printer"], r["family"].replace("polyjet_", "").replace("dlp_", ""), params,
                       f"{r['error']:.4f}", r["limited_by"])
     console.print(table)
-    console.print("limited by: 'gamut' where the target leaves what the swept printer reaches (the reasons, in full in "
-                  "matches.json); 'sweep grid' where no limit applies, so what error remains comes from the spacing of "
-                  "the preset's sweep points and the lobes' shapes", markup=False)
+    console.print("limited by: 'gamut' where an attribute of the target lies beyond every entry of the printer (in "
+                  "full in matches.json); 'grid or shape' where every attribute is within the gamut's ranges but no "
+                  "entry is near (sweep points too far apart, or a lobe shape no setting makes); 'sweep grid' where "
+                  "the match is near and its error is the spacing of the sweep points", markup=False)
     console.print(f"recipes, files and lobe plots under {out}/<example>/; all matches in {out / 'matches.json'}")
     return rows

@@ -15,7 +15,7 @@ from tests.workers.conftest import SPEC
 from workers.spec import parse_spec
 
 
-def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: Path, monkeypatch) -> None:
+def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: Path, monkeypatch, capfd) -> None:
     monkeypatch.setenv("GAMUT_RENDER_THREADS", "1")
     spec = parse_spec({**SPEC, "name": "qs", "families": {k: v for k, v in SPEC["families"].items()
                                                           if k in ("polyjet_isotropic", "dlp_noise")}})
@@ -43,9 +43,14 @@ def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: P
             assert Path(f).stat().st_size > 0
         assert Path(r["files"][-1]).read_bytes()[:8] == SIGNATURE
         assert r["error"] >= 0.0 and r["params"]
-        assert r["limited_by"] == ("sweep grid" if not r["limits"] else limited_by(r["limits"]))
+        assert r["limited_by"] == limited_by(r["limits"]) and (r["limited_by"] == "sweep grid") == (not r["limits"])
         assert all(isinstance(v, float) for v in r["params"].values())  # print settings only: no ground switch
     assert json.loads((tmp_path / "matches.json").read_text())[0]["example"] == rows[0]["example"]
+    # quiet by default: stderr (the cluster's processes included, captured at the file descriptors) holds the progress
+    # lines and nothing of the cluster's logging
+    err = capfd.readouterr().err
+    assert "INFO" not in err and "distributed." not in err and "Port 8787" not in err, err[:2000]
+    assert "sweep qs: " in err and "units" in err
     # nothing left running: no server thread, no cluster process
     alive = [t for t in threading.enumerate() if t.ident not in before and t.is_alive() and not t.daemon]
     assert alive == []
@@ -58,3 +63,5 @@ def test_limited_by_names_the_gamut_only_where_a_limit_applies() -> None:
     reasons = ["too dark: the target's albedo 0.0303 at theta_i = 60 deg is below the darkest entry (x), 0.071",
                "too specular (peak): more"]
     assert limited_by(reasons) == "gamut: too dark; too specular"
+    assert limited_by(["outside the gamut by error 0.0094 (log metric; 40 % of the target)"]) == "grid or shape"
+    assert limited_by([*reasons, "outside the gamut by error 0.1"]) == "gamut: too dark; too specular"
