@@ -106,4 +106,9 @@ def quickstart_command(
         fail("--workers", f"must be >= 1, got {workers}")
     if out.exists() and not out.is_dir():
         fail("--out", f"{out} is not a folder")
-    run_quickstart(out, workers=workers)
+    from workers.store import StoreError
+
+    try:
+        run_quickstart(out, workers=workers)
+    except StoreError as exc:  # e.g. out/ holds a store of another spec: nothing is overwritten
+        fail("--out", f"{str(exc).split('; choose')[0]}: give another --out folder, or remove that store")

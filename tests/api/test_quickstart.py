@@ -65,3 +65,15 @@ def test_limited_by_names_the_gamut_only_where_a_limit_applies() -> None:
     assert limited_by(reasons) == "gamut: too dark; too specular"
     assert limited_by(["outside the gamut by error 0.0094 (log metric; 40 % of the target)"]) == "grid or shape"
     assert limited_by([*reasons, "outside the gamut by error 0.1"]) == "gamut: too dark; too specular"
+
+
+def test_an_out_folder_holding_another_store_is_refused_with_exit_2(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    (tmp_path / "quickstart.zarr").mkdir()
+    (tmp_path / "quickstart.zarr" / "data.bin").write_bytes(b"keep")
+    r = subprocess.run([sys.executable, "-m", "gamut.cli.main", "quickstart", "--out", str(tmp_path)], capture_output=True,
+                       text=True, timeout=300, check=False)
+    assert r.returncode == 2 and r.stderr.startswith("error: --out: ") and "Traceback" not in r.stderr
+    assert (tmp_path / "quickstart.zarr" / "data.bin").read_bytes() == b"keep"
