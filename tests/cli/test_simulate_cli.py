@@ -18,6 +18,7 @@ def heights(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_heightfield_table_then_fit(heights, tmp_path):
     out = tmp_path / "brdf.zarr"
     r = run("simulate", "heightfield", str(heights), "--pitch-um", "5", "--material", "mirror",

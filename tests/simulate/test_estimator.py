@@ -128,6 +128,7 @@ MATERIALS = {
     splits=st.integers(2, 64),
     seed=st.integers(0, 2**32),
 )
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 def test_no_contribution_and_no_bin_is_ever_negative(m, alpha, material, theta, phi, splits, seed):
     mats = load_profile("polyjet-black").materials()

@@ -55,6 +55,7 @@ def test_with_progress_off_a_terminal_writes_plain_lines(capsys: pytest.CaptureF
     assert "sweep x: 0/3 units" in err and "sweep x: 3/3 units" in err and "\x1b[" not in err  # no terminal escapes
 
 
+@pytest.mark.slow
 def test_a_relative_store_is_recorded_absolute_and_found_from_another_folder(tmp_path: Path) -> None:
     """Run from one folder with ``--store g.zarr``; `gamut sweep status` from another finds the store (no "is gone")."""
     import json

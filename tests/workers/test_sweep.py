@@ -74,6 +74,7 @@ def _leftovers(store: str) -> list[str]:
     return [str(p) for p in Path(store).rglob("*") if p.name.endswith(".partial") or p.name.startswith(".")]
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_same_bytes_as_one(tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     r, store, db = _run(tmp_path, "--workers", "2")
     assert r.returncode == 0, r.stderr
@@ -150,6 +151,7 @@ def test_table_in_store_is_the_library_table_at_its_coordinates(reference: dict[
     assert reference["polyjet_isotropic_stderr"][1, 0].tobytes() == t.brdf_stderr.astype(np.float32).tobytes()
 
 
+@pytest.mark.slow
 def test_failing_unit_is_recorded_and_the_rest_completes_then_resume_fills_it(
         tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     env = cli_env(GAMUT_FAULT_UNITS="polyjet_isotropic/1")
@@ -186,6 +188,7 @@ def test_failing_unit_is_recorded_and_the_rest_completes_then_resume_fills_it(
     c.dispose()
 
 
+@pytest.mark.slow
 def test_a_unit_that_kills_its_worker_ends_as_killed_worker(tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     env = cli_env(GAMUT_FAULT_UNITS="dlp_ridges/0:kill", DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="1")
     # allowed-failures 1: the unit's second worker death ends it; the units that shared no worker slot with it finish
@@ -213,6 +216,7 @@ def _worker_processes(driver: psutil.Process) -> list[psutil.Process]:
     return out
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_sweep_is_restarted_and_the_sweep_equals_a_clean_run(
         tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     spec = write_spec(tmp_path / "spec.yaml")
@@ -235,6 +239,7 @@ def test_worker_killed_mid_sweep_is_restarted_and_the_sweep_equals_a_clean_run(
     assert_identical(read_arrays(store), reference)
 
 
+@pytest.mark.slow
 def test_driver_killed_then_resume_computes_only_the_missing_units(tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     spec = write_spec(tmp_path / "spec.yaml")
     store, db = str(tmp_path / "g.zarr"), f"sqlite:///{tmp_path / 'cat.db'}"
@@ -395,6 +400,7 @@ def test_real_topology_scheduler_two_workers_and_the_sweep_client(tmp_path: Path
                 os.killpg(p.pid, signal.SIGKILL)
 
 
+@pytest.mark.slow
 def test_s3_store_through_an_s3_server_on_loopback(tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     """The same sweep into ``s3://`` (moto's S3 server stands in for MinIO / AWS, which are outside the project)."""
     pytest.importorskip("s3fs")
@@ -434,6 +440,7 @@ def test_s3_store_through_an_s3_server_on_loopback(tmp_path: Path, reference: di
         server.stop()
 
 
+@pytest.mark.slow
 def test_ctrl_c_records_the_sweep_as_interrupted_and_resume_finishes_it(
         tmp_path: Path, reference: dict[str, np.ndarray]) -> None:
     spec = write_spec(tmp_path / "spec.yaml")
