@@ -229,6 +229,25 @@ def _gather_material(table: Any, index: Any) -> list[Any]:
     return [dr.gather(mi.Float, table, base + k) for k in range(N_PARAMETERS)]
 
 
+def _cell_limits(o: Any, d: Any, lx: Any, ly: Any, ztop: Any) -> tuple[Any, Any, Any, Any, Any]:
+    """Distances along ``d`` from ``o`` to the cell's side walls (x, y), its top plane, the nearer wall and the segment's end."""
+    inf = mi.Float(math.inf)
+    tx = dr.select(d.x > 0, (lx - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, inf))
+    ty = dr.select(d.y > 0, (ly - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, inf))
+    tz = dr.select(d.z > 0, (ztop - o.z) / d.z, inf)
+    twall = dr.minimum(tx, ty)
+    return tx, ty, tz, twall, dr.maximum(dr.minimum(twall, tz), 0.0)
+
+
+def _wrap(p: Any, d: Any, tx: Any, ty: Any, lx: Any, ly: Any) -> Any:
+    """Move the point ``p`` on a side wall to the opposite wall (the surface is periodic)."""
+    wrap_x = tx <= ty
+    wrap_y = ty <= tx
+    px = dr.select(wrap_x, dr.select(d.x > 0, 0.0, lx), dr.clip(p.x, 0.0, lx))
+    py = dr.select(wrap_y, dr.select(d.y > 0, 0.0, ly), dr.clip(p.y, 0.0, ly))
+    return mi.Point3f(px, py, p.z)
+
+
 @dr.syntax
 def _trace(
     scene: Any, normals: Any, face_material: Any, table: Any, size: Any, wi: Any,
@@ -245,7 +264,6 @@ def _trace(
     escaped = mi.Bool(False)
     bounces = mi.UInt32(0)
     segments = mi.UInt32(0)
-    inf = mi.Float(math.inf)
     # the first scattering event, kept for the splitting estimator (see SceneKernel.trace)
     first_n = mi.Vector3f(0.0, 0.0, 1.0)
     first_wi = mi.Vector3f(0.0, 0.0, 1.0)
@@ -254,11 +272,7 @@ def _trace(
     first_mat = mi.UInt32(0)
     first_hit = mi.Bool(False)
     while active:
-        tx = dr.select(d.x > 0, (lx - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, inf))
-        ty = dr.select(d.y > 0, (ly - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, inf))
-        tz = dr.select(d.z > 0, (ztop - o.z) / d.z, inf)
-        twall = dr.minimum(tx, ty)
-        tmax = dr.maximum(dr.minimum(twall, tz), 0.0)
+        tx, ty, tz, twall, tmax = _cell_limits(o, d, lx, ly, ztop)
         ray = mi.Ray3f(o, d, tmax, 0.0, [])
         pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active)
         segments += 1
@@ -292,12 +306,7 @@ def _trace(
                 escaped = mi.Bool(True)
                 active = mi.Bool(False)
             else:
-                p = ray(twall)
-                wrap_x = tx <= ty
-                wrap_y = ty <= tx
-                px = dr.select(wrap_x, dr.select(d.x > 0, 0.0, lx), dr.clip(p.x, 0.0, lx))
-                py = dr.select(wrap_y, dr.select(d.y > 0, 0.0, ly), dr.clip(p.y, 0.0, ly))
-                o = mi.Point3f(px, py, p.z)
+                o = _wrap(ray(twall), d, tx, ty, lx, ly)
         active &= segments < max_segments
     return d, w, escaped, segments, bounces, first_n, first_wi, first_wo, first_p, first_mat, first_hit
 
@@ -314,16 +323,11 @@ def _escapes(scene: Any, size: Any, o: Any, d: Any, active: Any, max_segments: A
     limit counts as truncated. Lanes not ``active`` cast nothing and do not escape.
     """
     lx, ly, ztop = size
-    inf = mi.Float(math.inf)
     escaped = mi.Bool(False)
     segments = mi.UInt32(0)
     active = mi.Bool(active)
     while active:
-        tx = dr.select(d.x > 0, (lx - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, inf))
-        ty = dr.select(d.y > 0, (ly - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, inf))
-        tz = dr.select(d.z > 0, (ztop - o.z) / d.z, inf)
-        twall = dr.minimum(tx, ty)
-        tmax = dr.maximum(dr.minimum(twall, tz), 0.0)
+        tx, ty, tz, twall, tmax = _cell_limits(o, d, lx, ly, ztop)
         ray = mi.Ray3f(o, d, tmax, 0.0, [])
         hit = scene.ray_test(ray, active)
         segments += 1
@@ -334,12 +338,7 @@ def _escapes(scene: Any, size: Any, o: Any, d: Any, active: Any, max_segments: A
                 escaped = mi.Bool(True)
                 active = mi.Bool(False)
             else:
-                p = ray(twall)
-                wrap_x = tx <= ty
-                wrap_y = ty <= tx
-                px = dr.select(wrap_x, dr.select(d.x > 0, 0.0, lx), dr.clip(p.x, 0.0, lx))
-                py = dr.select(wrap_y, dr.select(d.y > 0, 0.0, ly), dr.clip(p.y, 0.0, ly))
-                o = mi.Point3f(px, py, p.z)
+                o = _wrap(ray(twall), d, tx, ty, lx, ly)
         active &= segments < max_segments
     return escaped, segments
 
