@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import threading
@@ -23,11 +24,9 @@ def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: P
     # the embedded cluster listens on loopback only, on free ports: another program holding the dashboard's usual
     # port 8787 changes nothing (it used to make distributed warn, an error under -W error)
     holder = socket.socket()
-    try:
+    with contextlib.suppress(OSError):  # if something else holds it already, that is the same situation
         holder.bind(("127.0.0.1", 8787))
         holder.listen()
-    except OSError:
-        pass  # something else holds it already: the same situation
     try:
         rows = run_quickstart(tmp_path, workers=1, spec=spec)
     finally:
