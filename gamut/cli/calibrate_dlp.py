@@ -40,11 +40,12 @@ import typer
 from rich.console import Console
 
 from gamut.cli.errors import check_writable, fail
+from gamut.cli.options import dlp_profile
 from gamut.dlp.calibrate import SAMPLE_MM, CureLawFit, SurfaceFit, fit_cure_law, fit_surface
 from gamut.dlp.printer import DLPPrinter
 from gamut.errors import InvalidParameterError
 from gamut.io.atomic import atomic_write
-from gamut.profiles import Profile, load_profile, profile_from_dict
+from gamut.profiles import Profile, profile_from_dict
 
 ROUGHNESS_COLUMNS = ("A", "B", "sa_um", "sq_um")
 GRADIENT_COLUMNS = ("grey", "height_um")
@@ -150,16 +151,6 @@ def surface_provenance(fit: SurfaceFit, source: str, sha256: str | None, *,
     return out
 
 
-def _base_profile(base_profile: str) -> Profile:
-    try:
-        profile = load_profile(base_profile)
-    except InvalidParameterError as exc:
-        fail("--base-profile", exc.message)
-    if profile.printer != "dlp":
-        fail("--base-profile", f"{base_profile} is a {profile.printer} profile; a DLP calibration needs a dlp profile")
-    return profile
-
-
 def _base_printer(profile: Profile) -> DLPPrinter:
     try:
         return DLPPrinter.from_profile(profile.dlp, name=profile.name)
@@ -187,7 +178,7 @@ def calibrate_dlp_command(
     profile_name = name if name is not None else _NAME_CHARS.sub("_", out.stem) or "dlp-calibrated"
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}", profile_name):
         fail("--name", f"must be 1-128 letters, digits, '.', '-' or '_', starting with a letter or digit, got {profile_name!r}")
-    profile = _base_profile(base_profile)
+    profile = dlp_profile(base_profile, "--base-profile", "a DLP calibration needs a dlp profile")
     printer = _base_printer(profile)
     rough = read_columns("--roughness", roughness, ROUGHNESS_COLUMNS) if roughness is not None else None
     grad = read_columns("--gradient", gradient, GRADIENT_COLUMNS) if gradient is not None else None

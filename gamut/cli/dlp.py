@@ -28,6 +28,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from gamut.cli.errors import check_writable, fail, option_name
+from gamut.cli.options import dlp_profile
 from gamut.dlp import PATTERNS, DLPPrinter, layer_image, make_pattern, planar_sample, printed_surface, sa_um, sq_um
 from gamut.dlp.patterns import Pattern
 from gamut.dlp.printer import LENS_PITCH_UM
@@ -35,7 +36,6 @@ from gamut.errors import InvalidParameterError
 from gamut.io.atomic import atomic_write
 from gamut.io.layerstack import write_sl1
 from gamut.io.png import write_png
-from gamut.profiles import load_profile
 
 dlp_app = typer.Typer(help="DLP greyscale microstructure: patterns, height fields, layer images.", no_args_is_help=True)
 
@@ -96,12 +96,7 @@ def parse_pair_mm(option: str, text: str, *, positive: bool) -> tuple[float, flo
 
 def _printer(lens: str, grey_levels: int, profile: str = "dlp") -> DLPPrinter:
     """Return the printer of a dlp profile (a shipped name or a file) with ``lens`` and ``grey_levels``."""
-    try:
-        prof = load_profile(profile)
-    except InvalidParameterError as exc:
-        fail("--profile", exc.message)
-    if prof.printer != "dlp":
-        fail("--profile", f"{profile} is a {prof.printer} profile; DLP patterns need a dlp profile")
+    prof = dlp_profile(profile, "--profile", "DLP patterns need a dlp profile")
     try:
         printer = DLPPrinter.from_profile(prof.dlp, lens=lens, name=prof.name)
     except InvalidParameterError as exc:

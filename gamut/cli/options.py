@@ -7,6 +7,21 @@ import numpy as np
 from gamut.cli.errors import fail, fail_invalid
 from gamut.errors import InvalidParameterError
 from gamut.ndf import NDF, NDF_MODELS, make_ndf
+from gamut.profiles import Profile, load_profile
+
+
+def dlp_profile(name: str, option: str, purpose: str) -> Profile:
+    """Return the dlp profile ``name`` (a shipped name or a file); exit 2 naming ``option`` otherwise.
+
+    ``purpose`` finishes the refusal of a profile for another printer ("DLP patterns need a dlp profile").
+    """
+    try:
+        profile = load_profile(name)
+    except InvalidParameterError as exc:
+        fail(option, exc.message)
+    if profile.printer != "dlp":
+        fail(option, f"{name} is a {profile.printer} profile; {purpose}")
+    return profile
 
 
 def ndf_from_options(ndf: str, m: float | None, nu: float | None, nv: float | None) -> NDF:
