@@ -556,32 +556,3 @@ class SceneKernel:
             dr.eval(pi.t, pi.prim_index)
         dr.sync_thread()
         return time.perf_counter() - t0
-
-
-@dr.syntax
-def _sample_facets_kernel(normals: Any, table: Any, material: Any, wi: Any, seed: Any, offset: Any, n: int) -> tuple[Any, Any]:
-    rng = mi.PCG32(size=n, initstate=seed + offset, initseq=offset)
-    frame = mi.Frame3f(normals)
-    wo, weight, _ = sample_material(_gather_material(table, material), frame.to_local(wi), rng.next_float32(),
-                                  rng.next_float32(), rng.next_float32())
-    return frame.to_world(wo), weight
-
-
-def sample_on_normals(normals: np.ndarray, material_index: np.ndarray, materials: np.ndarray, wi: np.ndarray,
-                      seed: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
-    """One scattering event per given normal with no geometry: (wo (n, 3), weight (n,)).
-
-    Used for the paper's Eq. 1 (facets that neither shadow nor see each other)
-    with the same material sampling as :class:`SceneKernel`.
-    """
-    n = len(normals)
-    nrm = mi.Vector3f(*[mi.Float(np.ascontiguousarray(normals[:, k], dtype=np.float32)) for k in range(3)])
-    d, w = _sample_facets_kernel(
-        nrm, mi.Float(np.ascontiguousarray(materials, dtype=np.float32).ravel()),
-        mi.UInt32(np.ascontiguousarray(material_index, dtype=np.uint32)),
-        mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi]),
-        dr.opaque(mi.UInt64, seed), dr.opaque(mi.UInt64, offset), n,
-    )
-    dr.eval(d, w)
-    wo = np.stack([np.asarray(d.x), np.asarray(d.y), np.asarray(d.z)], axis=1).astype(np.float64)
-    return wo, np.asarray(w, dtype=np.float64)
