@@ -83,7 +83,7 @@ services:
     # needs the tables
     # GAMUT_API_WORKERS processes (api.app.app_from_environment: settings from GAMUT_*, the gamut read at startup),
     # sharing the recipes volume, where uploads and print jobs live too
-    command: ["sh", "-c", "python -m api.catalog && exec uvicorn api.app:app_from_environment --factory --host 0.0.0.0 --port 8000 --workers ${GAMUT_API_WORKERS:-2}"]
+    command: ["sh", "-c", "python -m workers.catalog && exec uvicorn api.app:app_from_environment --factory --host 0.0.0.0 --port 8000 --workers ${GAMUT_API_WORKERS:-2}"]
     volumes:
       - recipes:/var/lib/gamut/recipes
     environment:

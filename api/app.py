@@ -32,7 +32,7 @@ Run it with ``uvicorn api.app:app`` (settings from ``GAMUT_*`` variables, see
 :mod:`api.settings`). Building the app opens no database: the catalog is
 opened at the first request that needs it (and again after a failure). In the
 embedded mode that first request also migrates the schema; a deployed service
-expects it migrated (``python -m api.catalog URL``).
+expects it migrated (``python -m workers.catalog URL``).
 """
 
 from __future__ import annotations
@@ -55,8 +55,8 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from api.catalog import Catalog, CatalogError, NotFoundError, ProfileRecord, ShardRecord, SweepRecord
-from api.catalog.models import utc_now
+from workers.catalog import Catalog, CatalogError, NotFoundError, ProfileRecord, ShardRecord, SweepRecord
+from workers.catalog.models import utc_now
 from api.connections import RecycleConnections
 from api.errors import ApiError, install_error_handlers
 from api.guards import DEFAULT_MAX_BODY_BYTES, DEFAULT_RATE, ApiKeyMiddleware, BodyLimitMiddleware, RateLimit, RateLimitMiddleware

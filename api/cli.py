@@ -45,7 +45,7 @@ def serve_command(
     import uvicorn
 
     from api.app import create_app
-    from api.catalog import Catalog, CatalogError
+    from workers.catalog import Catalog, CatalogError
     from api.guards import RateLimit
     from api.settings import Settings
     from workers.store import FORMAT, store_attrs

@@ -41,7 +41,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from api.catalog import CatalogError
+from workers.catalog import CatalogError
 from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.gamut import NoCandidatesError
 

@@ -25,7 +25,7 @@ Storage (DESIGN section 7: the catalog holds the recipes issued):
 * With a catalog (``catalog=``, what :func:`api.app.create_app` passes),
   :meth:`RecipeStore.issue` only remembers the request in memory and queues
   it; a background thread writes the queue to the catalog's ``recipes`` table
-  (:meth:`api.catalog.Catalog.add_recipes`) every :data:`FLUSH_INTERVAL_S`
+  (:meth:`workers.catalog.Catalog.add_recipes`) every :data:`FLUSH_INTERVAL_S`
   or as soon as :data:`FLUSH_ROWS` rows wait, one transaction per batch of at
   most :data:`FLUSH_ROWS`. Nothing is written to disk at issue time. A failed
   write keeps its rows queued (a warning is logged) and is retried, backing
@@ -36,7 +36,7 @@ Storage (DESIGN section 7: the catalog holds the recipes issued):
   catalog); then, since another worker process may have issued it less than
   a flush ago, the catalog is asked again for up to :data:`RESOLVE_WAIT_S`
   before the answer is 404. An unreachable catalog is a 503
-  (:class:`api.catalog.CatalogError`) unless the file holds the id.
+  (:class:`workers.catalog.CatalogError`) unless the file holds the id.
 * Without a catalog (``RecipeStore(folder)``) the request is written to
   ``<folder>/<id>/request.json`` at issue time, so a restarted store still
   resolves the id.
@@ -60,8 +60,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from api.catalog import Catalog, CatalogError, IssuedRecipe
-from api.catalog.models import utc_now
+from workers.catalog import Catalog, CatalogError, IssuedRecipe
+from workers.catalog.models import utc_now
 from api.errors import ApiError
 from gamut.recipes import DLP_FAMILIES, POLYJET_FAMILIES, Recipe, make_recipe
 from workers.layout import dome_seed

@@ -17,7 +17,7 @@ SKIP_REASON = "PostgreSQL: set GAMUT_TEST_POSTGRES_URL (e.g. postgresql+psycopg:
 @contextmanager
 def postgres_schema(base_url: str) -> Iterator[str]:
     """Yield the URL of a new, empty schema on ``base_url`` (``search_path`` in the URL); drop it afterwards."""
-    from api.catalog.engine import create_catalog_engine
+    from workers.catalog.engine import create_catalog_engine
 
     schema = f"gamut_test_{uuid.uuid4().hex[:12]}"
     admin = create_catalog_engine(base_url)

@@ -81,7 +81,7 @@ def _open_catalog(url: str, *, existing: bool = False) -> Any:
     Reading commands (list, status, resume) pass ``existing``: opening would create an empty ``gamut.db``
     wherever they run.
     """
-    from api.catalog import Catalog, CatalogError
+    from workers.catalog import Catalog, CatalogError
 
     path = _sqlite_path(url) if existing else None
     if path is not None and not path.exists():
@@ -153,7 +153,7 @@ def _db_flag(url: str) -> str:
 
 
 def _run_and_report(work: Callable[[Any], Any], label: str, db_url: str) -> None:
-    from api.catalog import CatalogError, NotFoundError
+    from workers.catalog import CatalogError, NotFoundError
     from workers.driver import SweepError
     from workers.spec import SpecError
     from workers.store import StoreError
@@ -257,7 +257,7 @@ def status_command(
     from rich.console import Console
     from rich.table import Table
 
-    from api.catalog import NotFoundError
+    from workers.catalog import NotFoundError
 
     url = _db(db)
     catalog = _open_catalog(url, existing=True)

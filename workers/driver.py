@@ -101,14 +101,14 @@ class SweepOutcome:
 
 
 def _catalog(db_url: str) -> Any:
-    from api.catalog import Catalog
+    from workers.catalog import Catalog
 
     return Catalog(db_url)
 
 
 def _profiles(spec: SweepSpec) -> list[Any]:
     """Return the catalog's records of the spec's profiles: the whole profile, its content hash and provenance."""
-    from api.catalog import ProfileInfo
+    from workers.catalog import ProfileInfo
     from gamut.profiles import load_profile
 
     printers = {f.definition.printer for f in spec.families}
@@ -202,7 +202,7 @@ def run_sweep(spec: SweepSpec, *, store: str, db_url: str, scheduler: str | None
     SweepError
         If the cluster cannot be reached.
     """
-    from api.catalog import ShardPlan
+    from workers.catalog import ShardPlan
 
     store = absolute_location(store)  # the catalog records where the store is, whatever folder a later command runs in
     units = work_units(spec)
@@ -231,7 +231,7 @@ def _same_sweep(spec: SweepSpec, store: str, db_url: str) -> int | None:
     repeated safely; any other content of the store is refused by
     :func:`~workers.store.check_new_store`.
     """
-    from api.catalog import NotFoundError
+    from workers.catalog import NotFoundError
 
     attrs = store_attrs(store)
     if not attrs or attrs.get("format") != FORMAT or attrs.get("spec_hash") != spec.spec_hash:
@@ -255,7 +255,7 @@ def resume_sweep(sweep_id: int, *, db_url: str, scheduler: str | None = None, wo
 
     Raises
     ------
-    api.catalog.NotFoundError
+    workers.catalog.NotFoundError
         For an unknown sweep.
     SweepError
         If its driver is still running, or its store is gone or holds another sweep.

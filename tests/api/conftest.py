@@ -11,8 +11,8 @@ from collections.abc import Iterator
 import pytest
 from sqlalchemy import Engine
 
-from api.catalog import Catalog
-from api.catalog.engine import create_catalog_engine
+from workers.catalog import Catalog
+from workers.catalog.engine import create_catalog_engine
 from tests.pg import POSTGRES_URL, SKIP_REASON, postgres_schema
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from sqlalchemy import Engine, func, select
 
-from api.catalog import Catalog, ProfileInfo, ShardPlan
-from api.catalog.models import Base
+from workers.catalog import Catalog, ProfileInfo, ShardPlan
+from workers.catalog.models import Base
 
 PROFILES = [
     ProfileInfo(name="vero-tango", printer="polyjet", measured=True, data={"dome_radius_mm": 2.0, "facets": 1000}),

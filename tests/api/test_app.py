@@ -14,7 +14,7 @@ from fastapi import FastAPI
 
 import gamut
 from api.app import create_app
-from api.catalog import Catalog, ShardPlan
+from workers.catalog import Catalog, ShardPlan
 from api.quickstart import running_service
 from api.settings import Settings
 from tests.api.sample import new_sweep

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import pytest
 from pydantic import SecretStr
 
-from api.catalog import Catalog
+from workers.catalog import Catalog
 from api.guards import RateLimit, TokenBuckets
 from api.settings import Settings
 from gamut.errors import InvalidParameterError

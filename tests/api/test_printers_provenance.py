@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from api.catalog import Catalog, ShardPlan
+from workers.catalog import Catalog, ShardPlan
 from gamut.profiles import load_profile
 from tests.api.gamut_fixture import SPEC, gamut_client, write_store
 from tests.match.test_gamut import synthetic_gamut

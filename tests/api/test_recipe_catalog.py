@@ -18,9 +18,9 @@ from typing import Any
 import pytest
 from sqlalchemy import Engine, select
 
-from api.catalog import Catalog, CatalogError, IssuedRecipe
-from api.catalog.migrate import downgrade, upgrade
-from api.catalog.models import Recipe
+from workers.catalog import Catalog, CatalogError, IssuedRecipe
+from workers.catalog.migrate import downgrade, upgrade
+from workers.catalog.models import Recipe
 from api.errors import ApiError
 from api.recipes import RecipeStore
 

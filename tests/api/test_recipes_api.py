@@ -12,7 +12,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from api.catalog import Catalog
+from workers.catalog import Catalog
 from api.recipes import RecipeStore
 from tests.api.gamut_fixture import SPEC, assert_error, dlp_entry, gamut_client, polyjet_entry, write_store
 from workers.layout import dome_seed

@@ -15,9 +15,9 @@ from sqlalchemy import select, text
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-import api.catalog.repository as repository
-from api.catalog import Catalog, CatalogError, NotFoundError, ProfileInfo, ShardPlan, SweepRecord
-from api.catalog.models import Printer, Profile, Sweep
+import workers.catalog.repository as repository
+from workers.catalog import Catalog, CatalogError, NotFoundError, ProfileInfo, ShardPlan, SweepRecord
+from workers.catalog.models import Printer, Profile, Sweep
 from tests.api.sample import PROFILES, SEED, SHARDS, new_sweep, row_counts
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -292,7 +292,7 @@ def test_sqlite_under_a_file_is_refused(tmp_path):
 def test_catalog_without_migration_reports_the_missing_schema(db_url):
     catalog = Catalog(db_url, migrate=False)
     try:
-        with pytest.raises(CatalogError, match=r"python -m api\.catalog URL"):
+        with pytest.raises(CatalogError, match=r"python -m workers\.catalog URL"):
             catalog.list_sweeps()
     finally:
         catalog.dispose()
@@ -340,7 +340,7 @@ def test_failure_keeps_earlier_sweeps_intact(catalog, raw):
 
 _KILLED_WRITER = """
 import sys, time, pathlib
-import api.catalog.repository as repository
+import workers.catalog.repository as repository
 from tests.api.sample import new_sweep
 
 def hang(session, sweep_id, shards):

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from api.app import create_app
-from api.catalog import Catalog
+from workers.catalog import Catalog
 from api.matching import AnswerCache
 from api.settings import Settings
 from gamut.client import Client, RetryPolicy

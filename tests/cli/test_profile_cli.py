@@ -165,7 +165,7 @@ def test_sweep_spec_takes_a_profile_by_path_and_refuses_it_once_edited(black, tm
 
 
 def test_resuming_a_sweep_whose_profile_file_was_edited_is_refused(black, tmp_path):
-    from api.catalog import Catalog, ShardPlan
+    from workers.catalog import Catalog, ShardPlan
     from workers.driver import _profiles, resume_sweep
     from workers.spec import SpecError, parse_spec
 

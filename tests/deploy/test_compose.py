@@ -156,10 +156,10 @@ def test_healthchecks_probe_the_ports_the_services_serve(services: dict) -> None
     assert health_port(services["scheduler"]) == dashboard_port(services["scheduler"]["command"])
     assert health_port(services["worker"]) == dashboard_port(services["worker"]["command"])
     command = services["api"]["command"]
-    # migrate the catalog, then serve: sh -c "python -m api.catalog && exec uvicorn api.app:app_from_environment ..."
+    # migrate the catalog, then serve: sh -c "python -m workers.catalog && exec uvicorn api.app:app_from_environment ..."
     assert command[:2] == ["sh", "-c"]
     migrate, _, serve = command[2].partition("&&")
-    assert migrate.split() == ["python", "-m", "api.catalog"]
+    assert migrate.split() == ["python", "-m", "workers.catalog"]
     api = serve.split()
     assert api[:4] == ["exec", "uvicorn", "api.app:app_from_environment", "--factory"]
     assert int(option(api, "--workers")) >= 1

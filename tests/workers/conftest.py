@@ -90,7 +90,7 @@ def assert_identical(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None
 
 def catalog(db: str) -> Any:
     """The catalog at ``db`` (already migrated by the CLI)."""
-    from api.catalog import Catalog
+    from workers.catalog import Catalog
 
     return Catalog(db, migrate=False)
 

@@ -1,4 +1,4 @@
-"""The catalog's records: the plain frozen dataclasses that go into and come out of :class:`api.catalog.Catalog`.
+"""The catalog's records: the plain frozen dataclasses that go into and come out of :class:`workers.catalog.Catalog`.
 
 :class:`ProfileInfo` and :class:`ShardPlan` describe what a new sweep needs;
 :class:`SweepRecord`, :class:`ShardRecord` and :class:`ProfileRecord` are what the catalog holds, with
@@ -47,7 +47,7 @@ class ProfileInfo:
 
 @dataclass(frozen=True)
 class ProfileRecord:
-    """A profile a sweep simulated, as the catalog holds it (:meth:`api.catalog.Catalog.sweep_profiles`).
+    """A profile a sweep simulated, as the catalog holds it (:meth:`workers.catalog.Catalog.sweep_profiles`).
 
     Parameters
     ----------
@@ -100,7 +100,7 @@ class ShardRecord:
     family, index, tables
         As in :class:`ShardPlan`.
     status : str
-        One of :data:`api.catalog.models.SHARD_STATUSES`.
+        One of :data:`workers.catalog.models.SHARD_STATUSES`.
     attempts : int
         How many times it was dispatched.
     error : str or None
@@ -137,7 +137,7 @@ class SweepRecord:
     name : str
         Its name (not unique: a sweep can be run again under the same name).
     status : str
-        One of :data:`api.catalog.models.SWEEP_STATUSES`.
+        One of :data:`workers.catalog.models.SWEEP_STATUSES`.
     spec : dict
         The sweep specification.
     spec_hash : str
@@ -158,7 +158,7 @@ class SweepRecord:
         Names of the profiles it simulates, sorted.
     counts : dict of str to int
         Number of shards per status, every status of
-        :data:`api.catalog.models.SHARD_STATUSES` present.
+        :data:`workers.catalog.models.SHARD_STATUSES` present.
     tables : int
         BRDF tables over all shards.
     tables_done : int
@@ -198,7 +198,7 @@ class SweepRecord:
 
 @dataclass(frozen=True)
 class IssuedRecipe:
-    """A recipe issued by a match, as the catalog stores it (:meth:`api.catalog.Catalog.add_recipes`).
+    """A recipe issued by a match, as the catalog stores it (:meth:`workers.catalog.Catalog.add_recipes`).
 
     Parameters
     ----------

@@ -30,10 +30,10 @@ from sqlalchemy.exc import InterfaceError, OperationalError, ProgrammingError, S
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.dml import ReturningInsert
 
-from api.catalog import migrate as _migrate
-from api.catalog.engine import create_catalog_engine, database_error, driver_message, mask_url, parse_url
-from api.catalog.errors import CatalogError, NotFoundError
-from api.catalog.models import (
+from workers.catalog import migrate as _migrate
+from workers.catalog.engine import create_catalog_engine, database_error, driver_message, mask_url, parse_url
+from workers.catalog.errors import CatalogError, NotFoundError
+from workers.catalog.models import (
     SHARD_STATUSES,
     SWEEP_FINAL_STATUSES,
     Base,
@@ -44,7 +44,7 @@ from api.catalog.models import (
     Sweep,
     utc_now,
 )
-from api.catalog.records import IssuedRecipe, ProfileInfo, ProfileRecord, ShardPlan, ShardRecord, SweepRecord
+from workers.catalog.records import IssuedRecipe, ProfileInfo, ProfileRecord, ShardPlan, ShardRecord, SweepRecord
 
 __all__ = [
     "Catalog",
@@ -78,7 +78,7 @@ class Catalog:
     Parameters
     ----------
     url : str
-        SQLAlchemy URL of the database (see :mod:`api.catalog.engine`):
+        SQLAlchemy URL of the database (see :mod:`workers.catalog.engine`):
         SQLite by default, PostgreSQL in deployment.
     migrate : bool
         Upgrade the schema to the newest revision on opening (idempotent).
@@ -352,7 +352,7 @@ class Catalog:
         sweep_id : int
             The sweep.
         status : str
-            One of :data:`api.catalog.models.SWEEP_FINAL_STATUSES`.
+            One of :data:`workers.catalog.models.SWEEP_FINAL_STATUSES`.
         error : str or None
             Why it failed or was interrupted.
 
@@ -486,7 +486,7 @@ class Catalog:
         sweep_id : int
             The sweep.
         status : str, optional
-            Only shards in this status (one of :data:`api.catalog.models.SHARD_STATUSES`).
+            Only shards in this status (one of :data:`workers.catalog.models.SHARD_STATUSES`).
 
         Returns
         -------

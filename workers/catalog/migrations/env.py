@@ -1,6 +1,6 @@
 """Alembic environment of the gamut catalog.
 
-Alembic is configured from code (:func:`api.catalog.migrate.alembic_config`),
+Alembic is configured from code (:func:`workers.catalog.migrate.alembic_config`),
 not from an ``alembic.ini``: the caller passes an open connection (or an
 engine) through ``config.attributes``. Works for ``upgrade``/``downgrade``,
 for autogenerate (``alembic.command.check``, ``revision --autogenerate``) and,
@@ -13,8 +13,8 @@ from __future__ import annotations
 from alembic import context
 from sqlalchemy import Connection, Engine
 
-from api.catalog.engine import create_catalog_engine
-from api.catalog.models import Base
+from workers.catalog.engine import create_catalog_engine
+from workers.catalog.models import Base
 
 target_metadata = Base.metadata
 

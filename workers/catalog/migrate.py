@@ -1,13 +1,13 @@
 """Schema migrations of the catalog: Alembic, configured from code.
 
-The revisions ship inside the package (``api/catalog/migrations``), so there
+The revisions ship inside the package (``workers/catalog/migrations``), so there
 is no ``alembic.ini`` to find: :func:`alembic_config` points Alembic at them
-and hands it an open connection. :class:`api.catalog.Catalog` upgrades to
+and hands it an open connection. :class:`workers.catalog.Catalog` upgrades to
 ``head`` when it opens a database; to do it by hand (a deployed PostgreSQL,
 say)::
 
-    python -m api.catalog postgresql+psycopg://user:pw@host:5432/gamut
-    python -m api.catalog sqlite:///gamut.db --revision head
+    python -m workers.catalog postgresql+psycopg://user:pw@host:5432/gamut
+    python -m workers.catalog sqlite:///gamut.db --revision head
 
 Upgrading is idempotent: at ``head`` it does nothing. Alembic keeps the
 running migration in module globals (``alembic.context``), so migrations of
@@ -31,9 +31,9 @@ from alembic.util import CommandError
 from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import SQLAlchemyError
 
-from api.catalog.engine import create_catalog_engine, database_error, mask_url
-from api.catalog.errors import CatalogError
-from api.catalog.models import Base
+from workers.catalog.engine import create_catalog_engine, database_error, mask_url
+from workers.catalog.errors import CatalogError
+from workers.catalog.models import Base
 
 #: Where the Alembic environment and its revisions live.
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
@@ -73,7 +73,7 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
     Parameters
     ----------
     engine : sqlalchemy.Engine
-        The catalog's engine (see :func:`api.catalog.engine.create_catalog_engine`).
+        The catalog's engine (see :func:`workers.catalog.engine.create_catalog_engine`).
     revision : str
         The target revision; ``head`` (the default) is the newest.
     """
@@ -125,7 +125,7 @@ def schema_differences(engine: Engine) -> list[object]:
     list
         Alembic's list of differences (tables, columns, types, nullability,
         indexes, unique constraints, foreign keys); empty when the database
-        matches :data:`api.catalog.models.Base.metadata`. CHECK constraints are
+        matches :data:`workers.catalog.models.Base.metadata`. CHECK constraints are
         not compared by Alembic.
     """
     with engine.connect() as connection:
@@ -134,8 +134,8 @@ def schema_differences(engine: Engine) -> list[object]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Migrate the catalog database named on the command line (``python -m api.catalog``)."""
-    parser = argparse.ArgumentParser(prog="python -m api.catalog", description="Migrate the gamut catalog database.")
+    """Migrate the catalog database named on the command line (``python -m workers.catalog``)."""
+    parser = argparse.ArgumentParser(prog="python -m workers.catalog", description="Migrate the gamut catalog database.")
     parser.add_argument("url", nargs="?", default=os.environ.get("GAMUT_DB_URL", "sqlite:///gamut.db"),
                         help="database URL (default $GAMUT_DB_URL, else sqlite:///gamut.db)")
     parser.add_argument("--revision", default="head", help="target revision (default head)")

@@ -30,7 +30,7 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError, NoSuchModuleError
 
-from api.catalog.errors import CatalogError
+from workers.catalog.errors import CatalogError
 
 #: How long a SQLite connection waits for another process's write lock [s].
 SQLITE_BUSY_TIMEOUT_S = 30.0
@@ -183,7 +183,7 @@ def database_error(exc: BaseException, url: str, doing: str) -> CatalogError:
         advice = "check that the database server is running and reachable and that the URL (GAMUT_DB_URL) names it"
     return CatalogError(
         f"cannot {doing}: catalog database {mask_url(url)} failed ({driver_message(exc)}); {advice}; "
-        "a missing table means an unmigrated schema (python -m api.catalog URL)"
+        "a missing table means an unmigrated schema (python -m workers.catalog URL)"
     )
 
 
