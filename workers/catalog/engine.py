@@ -18,6 +18,14 @@ default), write-ahead logging for file databases so that readers never block
 the writer, a 30 s busy timeout, and transactions that begin at ``BEGIN``
 rather than at the first write, so a transaction's reads and writes are one
 unit (the pysqlite driver otherwise defers ``BEGIN`` to the first write).
+
+A transaction that will write begins with ``BEGIN IMMEDIATE``: it takes
+SQLite's write lock at once, waiting up to the busy timeout for it. A
+deferred transaction that reads and then writes cannot wait: when another
+connection wrote meanwhile, SQLite refuses its write at once ("database is
+locked", whatever the timeout). Writers say so with the execution option
+:data:`WRITE_OPTION` (:func:`writer`); readers keep a plain ``BEGIN`` and,
+under write-ahead logging, never wait for a writer.
 """
 
 from __future__ import annotations
@@ -36,6 +44,9 @@ from workers.catalog.errors import CatalogError
 SQLITE_BUSY_TIMEOUT_S = 30.0
 #: How long a PostgreSQL connection attempt may take before it fails [s].
 POSTGRES_CONNECT_TIMEOUT_S = 10
+
+#: The execution option that marks a connection's transactions as writes (``BEGIN IMMEDIATE`` on SQLite).
+WRITE_OPTION = "gamut_catalog_write"
 
 _URL_HELP = "use e.g. sqlite:///gamut.db or postgresql+psycopg://user:password@host:5432/gamut (setting GAMUT_DB_URL)"
 _PASSWORD_IN_TEXT = re.compile(r"(?P<head>[a-zA-Z][a-zA-Z0-9+.\-]*://[^:/@\s]*:)[^@\s]*(?P<tail>@)")
@@ -153,7 +164,24 @@ def _configure_sqlite(engine: Engine, *, in_memory: bool) -> None:
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection: Any) -> None:
-        connection.exec_driver_sql("BEGIN")
+        write = connection.get_execution_options().get(WRITE_OPTION, False)
+        connection.exec_driver_sql("BEGIN IMMEDIATE" if write else "BEGIN")
+
+
+def writer(engine: Engine) -> Engine:
+    """Return ``engine`` for transactions that write: on SQLite they begin with ``BEGIN IMMEDIATE``.
+
+    Parameters
+    ----------
+    engine : sqlalchemy.Engine
+        A catalog engine (:func:`create_catalog_engine`).
+
+    Returns
+    -------
+    sqlalchemy.Engine
+        The same engine and pool with :data:`WRITE_OPTION` set; on other backends the option does nothing.
+    """
+    return engine.execution_options(**{WRITE_OPTION: True})
 
 
 def database_error(exc: BaseException, url: str, doing: str) -> CatalogError:

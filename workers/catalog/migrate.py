@@ -9,11 +9,16 @@ say)::
     python -m workers.catalog postgresql+psycopg://user:pw@host:5432/gamut
     python -m workers.catalog sqlite:///gamut.db --revision head
 
-Upgrading is idempotent: at ``head`` it does nothing. Alembic keeps the
-running migration in module globals (``alembic.context``), so migrations of
-one process run one at a time (:data:`MIGRATION_LOCK`): two catalogs opened
-at once by two threads (an app's recipe writer and a request of another app
-in the same process) would otherwise corrupt each other's run.
+Upgrading is idempotent: at ``head`` it does nothing. Migrations run one
+at a time, also across processes (two services, or a service and a sweep
+driver, opening a new catalog at once): on PostgreSQL the migration's
+transaction first takes the advisory lock :data:`ADVISORY_LOCK_KEY`
+(``pg_advisory_xact_lock``, released at commit or rollback); on SQLite it
+begins with ``BEGIN IMMEDIATE``, which holds the database's write lock for
+the whole migration. The second migration waits, then finds the schema at
+``head`` and does nothing. Alembic also keeps the running migration in
+module globals (``alembic.context``), so migrations of one process run one
+at a time (:data:`MIGRATION_LOCK`) as well.
 """
 
 from __future__ import annotations
@@ -28,10 +33,10 @@ from alembic.autogenerate import compare_metadata
 from alembic.config import Config
 from alembic.migration import MigrationContext
 from alembic.util import CommandError
-from sqlalchemy import Connection, Engine
+from sqlalchemy import Connection, Engine, text
 from sqlalchemy.exc import SQLAlchemyError
 
-from workers.catalog.engine import create_catalog_engine, database_error, mask_url
+from workers.catalog.engine import create_catalog_engine, database_error, mask_url, writer
 from workers.catalog.errors import CatalogError
 from workers.catalog.models import Base
 
@@ -39,6 +44,8 @@ from workers.catalog.models import Base
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 #: Held by :func:`upgrade` and :func:`downgrade`: one migration at a time in a process.
 MIGRATION_LOCK = threading.RLock()
+#: The PostgreSQL advisory lock (a 64-bit key) a migration holds: the first 8 bytes of sha256("gamut catalog migration").
+ADVISORY_LOCK_KEY = 0x46A0_FBDD_D28F_E87C
 
 
 def alembic_config(connection: Connection | None = None, *, engine: Engine | None = None) -> Config:
@@ -77,7 +84,8 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
     revision : str
         The target revision; ``head`` (the default) is the newest.
     """
-    with MIGRATION_LOCK, engine.begin() as connection:
+    with MIGRATION_LOCK, writer(engine).begin() as connection:
+        _lock_migrations(connection)
         command.upgrade(alembic_config(connection), revision)
 
 
@@ -91,8 +99,16 @@ def downgrade(engine: Engine, revision: str) -> None:
     revision : str
         The target revision.
     """
-    with MIGRATION_LOCK, engine.begin() as connection:
+    with MIGRATION_LOCK, writer(engine).begin() as connection:
+        _lock_migrations(connection)
         command.downgrade(alembic_config(connection), revision)
+
+
+def _lock_migrations(connection: Connection) -> None:
+    """Hold the migration lock of the module docstring until ``connection``'s transaction ends."""
+    if connection.dialect.name == "postgresql":
+        connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": ADVISORY_LOCK_KEY})
+    # SQLite: the transaction began with BEGIN IMMEDIATE (writer), which already holds the write lock
 
 
 def current_revision(engine: Engine) -> str | None:

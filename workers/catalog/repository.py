@@ -31,7 +31,7 @@ from sqlalchemy.orm import Session
 from sqlalchemy.sql.dml import ReturningInsert
 
 from workers.catalog import migrate as _migrate
-from workers.catalog.engine import create_catalog_engine, database_error, driver_message, mask_url, parse_url
+from workers.catalog.engine import create_catalog_engine, database_error, driver_message, mask_url, parse_url, writer
 from workers.catalog.errors import CatalogError, NotFoundError
 from workers.catalog.models import (
     SHARD_STATUSES,
@@ -99,6 +99,7 @@ class Catalog:
     def __init__(self, url: str = "sqlite:///gamut.db", *, migrate: bool = True) -> None:
         self.url: str = mask_url(parse_url(url))
         self._engine: Engine = create_catalog_engine(url)
+        self._writer: Engine = writer(self._engine)  # the same pool; its transactions begin as writes
         if migrate:
             try:
                 _migrate.upgrade(self._engine)
@@ -115,8 +116,11 @@ class Catalog:
     # -- plumbing ------------------------------------------------------------------------------
 
     @contextmanager
-    def _transaction(self, doing: str, hint: str = "") -> Iterator[Session]:
+    def _transaction(self, doing: str, hint: str = "", *, write: bool = False) -> Iterator[Session]:
         """Yield a session inside one transaction, committed on success, rolled back on any error.
+
+        ``write``: the transaction writes, so on SQLite it takes the write lock when it begins
+        (:func:`workers.catalog.engine.writer`) and waits for it up to the busy timeout.
 
         Errors from the database become :class:`CatalogError`: an unreachable
         database, a missing schema or missing rights with what to check, a
@@ -124,7 +128,8 @@ class Catalog:
         and ``hint``.
         """
         try:
-            with Session(self._engine, expire_on_commit=False) as session, session.begin():
+            engine = self._writer if write else self._engine
+            with Session(engine, expire_on_commit=False) as session, session.begin():
                 yield session
         except (OperationalError, InterfaceError, ProgrammingError) as exc:
             raise database_error(exc, self.url, doing) from exc
@@ -212,7 +217,7 @@ class Catalog:
             table count, a repeated (family, index) or any database error.
         """
         _check_plan(name, spec_hash, seed, profiles, shards)
-        with self._transaction(f"create sweep {name!r}", hint=_duplicate_hint(shards)) as session:
+        with self._transaction(f"create sweep {name!r}", hint=_duplicate_hint(shards), write=True) as session:
             rows = _upsert_profiles(session, profiles)
             sweep = Sweep(name=name, status="pending", spec=spec, spec_hash=spec_hash, seed=seed, store_url=store_url)
             sweep.profiles = rows
@@ -238,7 +243,7 @@ class Catalog:
         NotFoundError
             For an unknown sweep.
         """
-        with self._transaction(f"start sweep {sweep_id}") as session:
+        with self._transaction(f"start sweep {sweep_id}", write=True) as session:
             sweep = self._sweep(session, sweep_id)
             sweep.status = "running"
             sweep.driver = driver
@@ -263,7 +268,7 @@ class Catalog:
             For an unknown sweep or shard (then no shard is changed).
         """
         wanted = set(keys)
-        with self._transaction(f"dispatch shards of sweep {sweep_id}") as session:
+        with self._transaction(f"dispatch shards of sweep {sweep_id}", write=True) as session:
             self._sweep(session, sweep_id)
             if not wanted:
                 return
@@ -311,7 +316,7 @@ class Catalog:
         """
         if not (math.isfinite(seconds) and seconds >= 0):
             raise CatalogError(f"shard {family}[{index}]: seconds must be finite and >= 0 (got {seconds!r})")
-        with self._transaction(f"mark shard {family}[{index}] of sweep {sweep_id} done") as session:
+        with self._transaction(f"mark shard {family}[{index}] of sweep {sweep_id} done", write=True) as session:
             shard = self._shard(session, sweep_id, family, index)
             shard.status = "done"
             shard.finished_at = utc_now()
@@ -336,7 +341,7 @@ class Catalog:
         NotFoundError
             For an unknown sweep or shard.
         """
-        with self._transaction(f"mark shard {family}[{index}] of sweep {sweep_id} failed") as session:
+        with self._transaction(f"mark shard {family}[{index}] of sweep {sweep_id} failed", write=True) as session:
             shard = self._shard(session, sweep_id, family, index)
             shard.status = "failed"
             shard.finished_at = utc_now()
@@ -364,7 +369,7 @@ class Catalog:
             For an unknown sweep.
         """
         _check_status(status, SWEEP_FINAL_STATUSES, "final sweep")
-        with self._transaction(f"finish sweep {sweep_id}") as session:
+        with self._transaction(f"finish sweep {sweep_id}", write=True) as session:
             sweep = self._sweep(session, sweep_id)
             sweep.status = status
             sweep.finished_at = utc_now()
@@ -405,7 +410,7 @@ class Catalog:
                                               "request": row.request, "created_at": row.created_at})
         if not values:
             return 0
-        with self._transaction(f"record {len(values)} issued recipes") as session:
+        with self._transaction(f"record {len(values)} issued recipes", write=True) as session:
             statement = _insert_new_recipes(session.get_bind().dialect.name, self.url)
             added = len(session.execute(statement, list(values.values())).all())
         logger.debug("catalog %s: %d of %d issued recipes were new", self.url, added, len(values))
