@@ -10,18 +10,23 @@ module                 format
 ``rgl``                RGL material database ``.bsdf`` (Dupuy and Jakob 2018)
 ``png``, ``layerstack`` DLP layer images and SL1 layer-stack archives
 ``atomic``             write-then-rename, so a reader never sees half a file
+``brdf_file``          :func:`read_brdf`: a MERL or RGL file (bytes or path), format told by content
 =====================  ==========================================================
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gamut.errors import InvalidParameterError
 from gamut.io.stl import read_stl, write_stl
 from gamut.io.threemf import read_3mf, write_3mf
+
+if TYPE_CHECKING:
+    from gamut.io.brdf_file import BRDFFile, read_brdf
 
 MESH_FORMATS = {".stl": write_stl, ".3mf": write_3mf}
 
@@ -42,4 +47,17 @@ def write_mesh(path: str | Path, vertices: np.ndarray, triangles: np.ndarray, *,
     writer(path, vertices, triangles, name=name)
 
 
-__all__ = ["MESH_FORMATS", "read_3mf", "read_stl", "write_3mf", "write_mesh", "write_stl"]
+__all__ = ["MESH_FORMATS", "BRDFFile", "read_3mf", "read_brdf", "read_stl", "write_3mf", "write_mesh", "write_stl"]
+
+
+def __getattr__(name: str) -> Any:
+    """``BRDFFile`` and ``read_brdf`` from :mod:`gamut.io.brdf_file`, imported at first use (PEP 562).
+
+    Their readers import zarr (for ``FormatError``), which would add about 0.4 s to every ``import gamut.io``
+    (the mesh writers of the CLI).
+    """
+    if name in ("BRDFFile", "read_brdf"):
+        from gamut.io import brdf_file
+
+        return getattr(brdf_file, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

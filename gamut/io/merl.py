@@ -221,13 +221,20 @@ class MerlBRDF:
         return rgb_luminance(self.evaluate(wi, wo))
 
 
-def read_merl(path: str | os.PathLike[str]) -> MerlBRDF:
-    """Read a MERL ``.binary`` BRDF file.
+#: Largest BRDF value [1/sr] accepted in a MERL file (see :func:`merl_from_bytes`).
+MAX_MERL_BRDF = 1e5
+
+
+def merl_from_bytes(data: bytes, *, name: str = "") -> MerlBRDF:
+    """Read a MERL ``.binary`` BRDF file held in memory.
 
     Parameters
     ----------
-    path : path-like
-        The file.
+    data : bytes
+        The whole file: 12 + 3 x 90 x 90 x 180 x 8 = 34,992,012 bytes.
+    name : str
+        What to call the file in error messages (its path or an upload's
+        filename); :attr:`MerlBRDF.name` is its stem.
 
     Returns
     -------
@@ -238,27 +245,91 @@ def read_merl(path: str | os.PathLike[str]) -> MerlBRDF:
     Raises
     ------
     FormatError
-        If the dimensions header is not (90, 90, 180) or the file is shorter or
-        longer than the header and 3 x 90 x 90 x 180 float64 values.
+        If the dimensions header is not (90, 90, 180); if the file is shorter or
+        longer than the header and 3 x 90 x 90 x 180 float64 values (the
+        message gives both byte counts); if a value is NaN or infinite, or a
+        BRDF value exceeds :data:`MAX_MERL_BRDF`; or if no cell holds data.
+
+    Notes
+    -----
+    The bound of 1e5 1/sr: a measured value f is limited by the instrument's
+    angular resolution, f cos theta_o <= albedo / Omega for a lobe no
+    narrower than the solid angle Omega the instrument resolves; 1e5 1/sr
+    needs Omega = 1e-5 sr, a cone of 0.1 degrees half-angle, finer than the
+    MERL gonioreflectometer (and 0.1 degree is the width of the narrowest
+    theta_h cells only near theta_h = 0). Values above it are corrupt data
+    (a file of 1e30 values, say) and would only make matching slow.
+
+    Reading makes one float64 copy of the values (35 MB) and a few boolean
+    masks; it takes time linear in the file's size and nothing is allocated
+    before the size is checked.
     """
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) < _HEADER_BYTES:
-        raise FormatError(f"{p}: {len(data)} bytes, too short for the 12-byte MERL dimensions header; truncated file?")
-    dims = tuple(int(d) for d in np.frombuffer(data, dtype="<i4", count=3))
+    label = name or "the MERL file"
+    view = memoryview(data).cast("B")
+    if len(view) < _HEADER_BYTES:
+        raise FormatError(f"{label}: {len(view)} bytes, too short for the 12-byte MERL dimensions header; truncated file?")
+    dims = tuple(int(d) for d in np.frombuffer(view, dtype="<i4", count=3))
     if dims != MERL_SHAPE:
-        raise FormatError(f"{p}: dimensions header is {dims}; a MERL BRDF has (90, 90, 180) = (theta_h, theta_d, phi_d). "
-                          "Not a MERL .binary file, or written with another byte order?")
-    got = len(data) - _HEADER_BYTES
+        raise FormatError(f"{label}: dimensions header is {dims}; a MERL BRDF has (90, 90, 180) = (theta_h, theta_d, "
+                          "phi_d). Not a MERL .binary file, or written with another byte order?")
+    got = len(view) - _HEADER_BYTES
     if got < _VALUE_BYTES:
-        raise FormatError(f"{p}: truncated: {got} bytes of values after the header, expected {_VALUE_BYTES} "
+        raise FormatError(f"{label}: truncated: {got} bytes of values after the header, expected {_VALUE_BYTES} "
                           f"(3 x {MERL_CELLS} float64); download the file again")
     if got > _VALUE_BYTES:
-        raise FormatError(f"{p}: {got - _VALUE_BYTES} unexpected bytes after the 3 x {MERL_CELLS} float64 values; "
-                          "not a MERL .binary file")
-    raw = np.frombuffer(data, dtype="<f8", count=3 * MERL_CELLS, offset=_HEADER_BYTES).reshape(3, *MERL_SHAPE)
-    table = np.where(raw < 0, np.nan, raw * MERL_SCALE[:, None, None, None])
-    return MerlBRDF(table, p.stem)
+        raise FormatError(f"{label}: {got - _VALUE_BYTES} unexpected bytes after the 3 x {MERL_CELLS} float64 values "
+                          f"({len(view)} bytes, expected {_HEADER_BYTES + _VALUE_BYTES}); not a MERL .binary file")
+    raw = np.frombuffer(view, dtype="<f8", count=3 * MERL_CELLS, offset=_HEADER_BYTES).reshape(3, *MERL_SHAPE)
+    bad = int(np.count_nonzero(~np.isfinite(raw)))
+    if bad:
+        raise FormatError(f"{label}: {bad} values are NaN or infinite; a MERL file holds finite values "
+                          "(negative ones mark missing cells)")
+    table = raw * MERL_SCALE[:, None, None, None]
+    peak = float(table.max())
+    if peak > MAX_MERL_BRDF:
+        raise FormatError(f"{label}: a BRDF value of {peak:.6g} 1/sr, above the {MAX_MERL_BRDF:g} 1/sr that a "
+                          "measured material can reach; the file is damaged or not a MERL BRDF")
+    table[raw < 0] = np.nan
+    if peak < 0:
+        raise FormatError(f"{label}: every cell is marked missing (negative); the file holds no measurement")
+    return MerlBRDF(table, Path(name).stem if name else "")
+
+
+def read_merl(path: str | os.PathLike[str]) -> MerlBRDF:
+    """Read a MERL ``.binary`` BRDF file: :func:`merl_from_bytes` of its bytes, naming ``path``.
+
+    Returns
+    -------
+    MerlBRDF
+        Named by the file's stem.
+
+    Raises
+    ------
+    FormatError
+        As :func:`merl_from_bytes`.
+    OSError
+        If the file cannot be read.
+    """
+    p = Path(path)
+    return merl_from_bytes(p.read_bytes(), name=str(p))
+
+
+def fill_missing_merl(table: ArrayLike) -> FloatArray:
+    """Return a MERL table (3, 90, 90, 180) with its NaN (missing) cells filled.
+
+    A missing cell takes the value of the nearest measured cell at smaller
+    theta_d with the same theta_h and phi_d, per channel (the same half
+    vector, a less grazing difference angle), and 0 where there is no such
+    cell. The missing cells are mostly configurations the gonioreflectometer
+    could not reach, at large theta_d. Measured cells are unchanged.
+    """
+    t = np.asarray(table, dtype=np.float64)
+    if t.shape != (3, *MERL_SHAPE):
+        raise InvalidParameterError("table", f"must have shape (3, 90, 90, 180), got {t.shape}")
+    idx = np.where(np.isnan(t), 0, np.arange(MERL_SHAPE[1])[None, None, :, None])
+    np.maximum.accumulate(idx, axis=2, out=idx)
+    filled = np.take_along_axis(t, idx, axis=2)
+    return np.asarray(np.nan_to_num(filled, nan=0.0))
 
 
 def write_merl(path: str | os.PathLike[str], f: BRDFCallable | MerlBRDF) -> Path:
@@ -304,6 +375,7 @@ def write_merl(path: str | os.PathLike[str], f: BRDFCallable | MerlBRDF) -> Path
 
 
 __all__ = [
-    "MERL_SCALE", "MERL_SHAPE", "RGB_LUMINANCE_WEIGHTS", "MerlBRDF", "direction_pairs", "half_difference_angles",
-    "merl_cell_directions", "merl_indices", "read_merl", "rgb_luminance", "write_merl",
+    "MAX_MERL_BRDF", "MERL_SCALE", "MERL_SHAPE", "RGB_LUMINANCE_WEIGHTS", "MerlBRDF", "direction_pairs",
+    "fill_missing_merl", "half_difference_angles", "merl_cell_directions", "merl_from_bytes", "merl_indices",
+    "read_merl", "rgb_luminance", "write_merl",
 ]

@@ -66,7 +66,7 @@ from numpy.typing import ArrayLike
 from gamut.errors import InvalidParameterError
 from gamut.io.brdf_zarr import FormatError
 from gamut.io.merl import BRDFCallable, direction_pairs, rgb_luminance
-from gamut.io.tensor_file import read_tensor_file, write_tensor_file
+from gamut.io.tensor_file import tensor_file_from_bytes, write_tensor_file
 from gamut.ndf.base import FloatArray
 
 # --- the unit-square parameterisation ----------------------------------------------------------------------------
@@ -120,7 +120,7 @@ class _Warp2D:
             mcdf = np.zeros_like(rows)
             mcdf[..., 1:] = np.cumsum(0.5 * (rows[..., 1:] + rows[..., :-1]), axis=-1)
             total = mcdf[..., -1:]
-            if not np.all(total > 0):
+            if not np.all(np.isfinite(total) & (total > 0)):
                 raise FormatError("a density slice (vndf) integrates to zero or less; the file is damaged")
             d, ccdf, mcdf = d / total[..., None], ccdf / total[..., None], mcdf / total
             self.ccdf, self.mcdf = ccdf, mcdf
@@ -345,13 +345,20 @@ class RGLBSDF:
         return rgb_luminance(self.evaluate(wi, wo))
 
 
-def read_rgl_bsdf(path: str | os.PathLike[str]) -> RGLBSDF:
-    """Read an RGL ``.bsdf`` material (RGB variant).
+#: Largest magnitude accepted for the stored values R (``rgb``) [1] and the NDF D(m) (``ndf``) [1/sr] of an RGL
+#: file (see :func:`rgl_bsdf_from_bytes`).
+MAX_RGL_VALUE = 1e5
+
+
+def rgl_bsdf_from_bytes(data: bytes, *, name: str = "") -> RGLBSDF:
+    """Read an RGL ``.bsdf`` material (RGB variant) held in memory.
 
     Parameters
     ----------
-    path : path-like
-        The tensor file.
+    data : bytes
+        The whole tensor file.
+    name : str
+        What to call the file in error messages (its path or an upload's filename).
 
     Returns
     -------
@@ -360,46 +367,102 @@ def read_rgl_bsdf(path: str | os.PathLike[str]) -> RGLBSDF:
     Raises
     ------
     FormatError
-        If the file is not a tensor file, lacks a field, or the shapes do not
-        agree as Mitsuba's ``measured`` plugin requires (checked: ranks,
-        ``vndf``/``luminance``/``rgb`` leading axes = (n_phi, n_theta),
-        ``rgb`` (…, 3, n, n) with ``luminance`` (…, n, n), ``jacobian`` one
-        value, increasing incidence angles). Floating fields of any float dtype
-        are accepted (Mitsuba insists on float32).
+        If the bytes are not a tensor file (:func:`~gamut.io.tensor_file.tensor_file_from_bytes`),
+        lack a field, or the shapes do not agree as Mitsuba's ``measured``
+        plugin requires (checked: ranks, ``vndf``/``luminance``/``rgb`` leading
+        axes = (n_phi, n_theta), ``rgb`` (..., 3, n, n) with ``luminance``
+        (..., n, n), ``jacobian`` one value); if an axis is empty (at least one
+        ``theta_i`` and one ``phi_i``, 2 x 2 vertices for every 2D table);
+        if the incidence angles do not increase or lie outside theta_i in
+        [0, pi/2], phi_i in [-pi, pi]; or if a value is out of range (below).
+        Floating fields of any float dtype are accepted (Mitsuba insists on
+        float32).
+
+    Notes
+    -----
+    Value ranges: every floating field must be finite; ``ndf``, ``sigma`` and
+    ``vndf`` are densities and must be >= 0, and ``sigma`` > 0 (it is at
+    least cos theta_i for any NDF, Heitz 2014, and positive at grazing
+    incidence for any NDF that is not a delta); every ``vndf`` slice must
+    integrate to a positive value. ``rgb`` and ``ndf`` are refused above
+    :data:`MAX_RGL_VALUE` = 1e5 in magnitude: R = f cos theta_o / p(wo) is an
+    albedo-like ratio (its mean under p is the albedo, <= 1), and D(m) =
+    1e5 1/sr is the peak of a GGX NDF with alpha = 0.0018, far sharper than
+    any measured material of the database; larger values are corrupt data,
+    and would only make the matcher slow.
     """
-    p = Path(path)
-    t = read_tensor_file(p)
+    label = name or "the RGL file"
+    t = tensor_file_from_bytes(data, name=label)
     if "rgb" not in t and "spectra" in t:
-        raise FormatError(f"{p} is a spectral RGL file (fields 'spectra', 'wavelengths'); this reader takes the RGB "
+        raise FormatError(f"{label} is a spectral RGL file (fields 'spectra', 'wavelengths'); this reader takes the RGB "
                           "variant of the material (field 'rgb')")
     missing = [k for k in _REQUIRED if k not in t]
     if missing:
-        raise FormatError(f"{p} lacks the field(s) {missing} of an RGL .bsdf material; it has {sorted(t)}")
+        raise FormatError(f"{label} lacks the field(s) {missing} of an RGL .bsdf material; it has {sorted(t)}")
 
-    def floats(name: str, rank: int) -> FloatArray:
-        a = t[name]
+    def floats(field: str, rank: int) -> FloatArray:
+        a = t[field]
         if a.ndim != rank or a.dtype.kind != "f":
-            raise FormatError(f"{p}: field {name!r} is {a.dtype} with shape {a.shape}; expected a rank-{rank} float array")
-        return a.astype(np.float64)
+            raise FormatError(f"{label}: field {field!r} is {a.dtype} with shape {a.shape}; expected a rank-{rank} "
+                              "float array")
+        if a.size == 0:
+            raise FormatError(f"{label}: field {field!r} has shape {a.shape}: an empty axis; every axis of an RGL "
+                              "material needs at least one value")
+        a = a.astype(np.float64)
+        if not np.all(np.isfinite(a)):
+            raise FormatError(f"{label}: field {field!r} holds {int(np.sum(~np.isfinite(a)))} non-finite values "
+                              "(NaN or infinity)")
+        return a
 
     theta_i, phi_i = floats("theta_i", 1), floats("phi_i", 1)
     ndf, sigma = floats("ndf", 2), floats("sigma", 2)
     vndf, lum, rgb = floats("vndf", 4), floats("luminance", 4), floats("rgb", 5)
     lead = (len(phi_i), len(theta_i))
     n = rgb.shape[3]
+    tol = 1e-5  # the angles are float32
     checks = [
         (vndf.shape[:2] == lead, f"vndf has shape {vndf.shape}, expected (n_phi, n_theta) = {lead} first"),
         (lum.shape == (*lead, n, n), f"luminance has shape {lum.shape}, expected {(*lead, n, n)}"),
         (rgb.shape == (*lead, 3, n, n), f"rgb has shape {rgb.shape}, expected {(*lead, 3, n, n)}"),
+        (min(ndf.shape + sigma.shape + vndf.shape[2:]) >= 2 and n >= 2,
+         f"the 2D tables need at least 2 x 2 vertices: ndf {ndf.shape}, sigma {sigma.shape}, vndf {vndf.shape}, "
+         f"rgb {rgb.shape}"),
         (t["jacobian"].shape == (1,) and t["jacobian"].dtype == np.uint8, "jacobian must be one uint8"),
         (t["description"].ndim == 1 and t["description"].dtype == np.uint8, "description must be a uint8 string"),
         (bool(np.all(np.diff(theta_i) > 0)) and bool(np.all(np.diff(phi_i) > 0)), "theta_i and phi_i must increase"),
+        (theta_i[0] >= -tol and theta_i[-1] <= 0.5 * np.pi + tol,
+         f"theta_i runs from {theta_i[0]:.6g} to {theta_i[-1]:.6g} rad; incidence polar angles lie in [0, pi/2]"),
+        (phi_i[0] >= -np.pi - tol and phi_i[-1] <= np.pi + tol,
+         f"phi_i runs from {phi_i[0]:.6g} to {phi_i[-1]:.6g} rad; azimuths lie in [-pi, pi]"),
+        (bool(np.all(ndf >= 0)) and bool(np.all(vndf >= 0)), "ndf and vndf are densities and must be >= 0"),
+        (bool(np.all(sigma > 0)), f"sigma (the projected area, >= cos theta_i) must be > 0; its minimum is "
+                                  f"{np.min(sigma):.6g}"),
+        (float(np.max(np.abs(rgb))) <= MAX_RGL_VALUE and float(np.max(ndf)) <= MAX_RGL_VALUE,
+         f"rgb reaches {float(np.max(np.abs(rgb))):.6g} and ndf {float(np.max(ndf)):.6g} [1/sr]; values above "
+         f"{MAX_RGL_VALUE:g} are not physical (R is albedo-like, <= 1 on average)"),
     ]
     for ok, message in checks:
         if not ok:
-            raise FormatError(f"{p}: {message}")
-    return RGLBSDF(theta_i, phi_i, ndf, sigma, vndf, lum, rgb, bool(t["jacobian"][0]),
-                   t["description"].tobytes().decode("utf-8", errors="replace"))
+            raise FormatError(f"{label}: {message}")
+    try:
+        return RGLBSDF(theta_i, phi_i, ndf, sigma, vndf, lum, rgb, bool(t["jacobian"][0]),
+                       t["description"].tobytes().decode("utf-8", errors="replace"))
+    except FormatError as exc:
+        raise FormatError(f"{label}: {exc}") from exc
+
+
+def read_rgl_bsdf(path: str | os.PathLike[str]) -> RGLBSDF:
+    """Read an RGL ``.bsdf`` material (RGB variant) from a file: :func:`rgl_bsdf_from_bytes` naming ``path``.
+
+    Raises
+    ------
+    FormatError
+        As :func:`rgl_bsdf_from_bytes`.
+    OSError
+        If the file cannot be read.
+    """
+    p = Path(path)
+    return rgl_bsdf_from_bytes(p.read_bytes(), name=str(p))
 
 
 # --- writing ----------------------------------------------------------------------------------------------------
@@ -541,6 +604,6 @@ def write_rgl_bsdf(
 
 
 __all__ = [
-    "RGLBSDF", "ggx_ndf", "ggx_projected_area", "phi_to_u", "read_rgl_bsdf", "theta_to_u", "u_to_phi", "u_to_theta",
-    "write_rgl_bsdf",
+    "MAX_RGL_VALUE", "RGLBSDF", "ggx_ndf", "ggx_projected_area", "phi_to_u", "read_rgl_bsdf", "rgl_bsdf_from_bytes",
+    "theta_to_u", "u_to_phi", "u_to_theta", "write_rgl_bsdf",
 ]

@@ -15,6 +15,7 @@ dtype codes (Mitsuba's ``Struct::Type``): 1 uint8, 2 int8, 3 uint16, 4 int16,
 
 from __future__ import annotations
 
+import math
 import os
 import struct
 from collections.abc import Mapping
@@ -37,13 +38,19 @@ _CODES = {dt: code for code, dt in TENSOR_DTYPES.items()}
 _ALIGN = 8
 
 
-def read_tensor_file(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """Read every field of a tensor file.
+#: Bytes of the fixed part of a field's header (u16 name length, u16 rank, u8 dtype code, u64 offset).
+_FIELD_HEADER_BYTES = 13
+
+
+def tensor_file_from_bytes(data: bytes, *, name: str = "") -> dict[str, np.ndarray]:
+    """Read every field of a tensor file held in memory.
 
     Parameters
     ----------
-    path : path-like
-        The file.
+    data : bytes
+        The whole file (bytes, bytearray or memoryview).
+    name : str
+        What to call the file in error messages (its path or an upload's filename).
 
     Returns
     -------
@@ -53,44 +60,84 @@ def read_tensor_file(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     Raises
     ------
     FormatError
-        For a wrong magic or version, an unknown dtype code, a header or data
-        that runs past the end of the file (truncated).
+        For a wrong magic or version, an unknown dtype code, a duplicated field
+        name, a field table or data that runs past the end of the file
+        (truncated), more than 7 bytes after the last field's data, or a field
+        count that the file's size cannot hold. Each message gives the byte
+        counts.
+
+    Notes
+    -----
+    Extents are multiplied as Python integers, so that a claimed shape of
+    2^40 x 2^40 is compared with the file's size, never allocated or wrapped
+    around. Every array is backed by the file's bytes, so the arrays hold at
+    most ``len(data)`` bytes and reading costs time linear in ``len(data)``.
     """
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) < 18:
-        raise FormatError(f"{p}: {len(data)} bytes, too short for a tensor-file header (18 bytes); truncated?")
-    if data[:12] != MAGIC:
-        raise FormatError(f"{p}: starts with {data[:12]!r}, not the tensor-file magic {MAGIC!r}")
-    major, minor = data[12], data[13]
+    label = name or "the tensor file"
+    view = memoryview(data).cast("B")
+    size = len(view)
+    if size < 18:
+        raise FormatError(f"{label}: {size} bytes, too short for a tensor-file header (18 bytes); truncated?")
+    if bytes(view[:12]) != MAGIC:
+        raise FormatError(f"{label}: starts with {bytes(view[:12])!r}, not the tensor-file magic {MAGIC!r}")
+    major, minor = view[12], view[13]
     if minor != 0:
-        raise FormatError(f"{p}: tensor-file version {major}.{minor}; only minor version 0 is defined")
-    (n_fields,) = struct.unpack_from("<I", data, 14)
-    pos = 18
+        raise FormatError(f"{label}: tensor-file version {major}.{minor}; only minor version 0 is defined")
+    (n_fields,) = struct.unpack_from("<I", view, 14)
+    if n_fields * _FIELD_HEADER_BYTES > size - 18:
+        raise FormatError(f"{label}: the header claims {n_fields} fields, but the {size}-byte file has room for the "
+                          f"headers of at most {(size - 18) // _FIELD_HEADER_BYTES}; truncated or not a tensor file")
+    pos, end = 18, 0
     out: dict[str, np.ndarray] = {}
     try:
         for k in range(n_fields):
-            (name_len,) = struct.unpack_from("<H", data, pos)
-            name = data[pos + 2:pos + 2 + name_len].decode("utf-8")
+            (name_len,) = struct.unpack_from("<H", view, pos)
+            if pos + 2 + name_len > size:
+                raise struct.error("name past the end")
+            field = bytes(view[pos + 2:pos + 2 + name_len]).decode("utf-8")
             pos += 2 + name_len
-            rank, code, offset = struct.unpack_from("<HBQ", data, pos)
+            rank, code, offset = struct.unpack_from("<HBQ", view, pos)
             pos += 11
-            shape = struct.unpack_from(f"<{rank}Q", data, pos)
+            shape = struct.unpack_from(f"<{rank}Q", view, pos)
             pos += 8 * rank
             if code not in TENSOR_DTYPES:
-                raise FormatError(f"{p}: field {k} ({name!r}) has dtype code {code}; known codes are 1 to 11")
+                raise FormatError(f"{label}: field {k} ({field!r}) has dtype code {code}; known codes are 1 to 11")
+            if field in out:
+                raise FormatError(f"{label}: field {field!r} appears twice")
             dtype = TENSOR_DTYPES[code]
-            nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-            if offset + nbytes > len(data):
-                raise FormatError(f"{p}: field {name!r} {tuple(shape)} needs bytes {offset} to {offset + nbytes}, "
-                                  f"but the file has {len(data)}; truncated?")
-            arr = np.frombuffer(data, dtype=dtype, count=nbytes // dtype.itemsize, offset=offset).reshape(shape)
-            out[name] = arr.astype(dtype.newbyteorder("="), copy=True)
+            count = math.prod(shape)  # Python integers: no overflow
+            nbytes = count * dtype.itemsize
+            if offset + nbytes > size:
+                raise FormatError(f"{label}: field {field!r} {tuple(shape)} of {dtype.name} needs bytes {offset} to "
+                                  f"{offset + nbytes}, but the file has {size}; truncated, or extents that do not "
+                                  "match the data")
+            arr = np.frombuffer(view, dtype=dtype, count=count, offset=offset).reshape(shape)
+            out[field] = arr.astype(dtype.newbyteorder("="), copy=True)
+            end = max(end, offset + nbytes)
     except struct.error as exc:
-        raise FormatError(f"{p}: the field table ends early (after {len(out)} of {n_fields} fields); truncated?") from exc
+        raise FormatError(f"{label}: the field table ends early (after {len(out)} of {n_fields} fields, "
+                          f"{size} bytes); truncated?") from exc
     except UnicodeDecodeError as exc:
-        raise FormatError(f"{p}: a field name is not UTF-8 ({exc})") from exc
+        raise FormatError(f"{label}: a field name is not UTF-8 ({exc})") from exc
+    end = max(end, pos)
+    if size - end >= _ALIGN:
+        raise FormatError(f"{label}: {size - end} bytes after the end of the last field (byte {end} of {size}); "
+                          "not a tensor file, or damaged")
     return out
+
+
+def read_tensor_file(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read every field of a tensor file (:func:`tensor_file_from_bytes` of its bytes, naming ``path`` in errors).
+
+    Raises
+    ------
+    FormatError
+        As :func:`tensor_file_from_bytes`.
+    OSError
+        If the file cannot be read.
+    """
+    p = Path(path)
+    return tensor_file_from_bytes(p.read_bytes(), name=str(p))
 
 
 def write_tensor_file(path: str | os.PathLike[str], fields: Mapping[str, ArrayLike]) -> Path:
@@ -146,4 +193,4 @@ def write_tensor_file(path: str | os.PathLike[str], fields: Mapping[str, ArrayLi
     return out
 
 
-__all__ = ["MAGIC", "TENSOR_DTYPES", "read_tensor_file", "write_tensor_file"]
+__all__ = ["MAGIC", "TENSOR_DTYPES", "read_tensor_file", "tensor_file_from_bytes", "write_tensor_file"]
