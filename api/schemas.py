@@ -22,6 +22,7 @@ Ranges checked here are the library's; what depends on several fields
 
 from __future__ import annotations
 
+from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
@@ -227,3 +228,63 @@ class RecipeOut(BaseModel):
 
     recipe_id: str
     files: list[str]
+
+
+# -- health and sweeps ------------------------------------------------------------------------
+
+
+class Health(BaseModel):
+    """Liveness of the service and reachability of its catalog."""
+
+    status: str = Field(description="`ok`, or `unavailable` when the catalog cannot be reached")
+    version: str = Field(description="gamut's version")
+    db: str = Field(description="`ok`, or why the catalog cannot be reached")
+
+
+class SweepTimings(BaseModel):
+    """When a sweep ran and how much compute its done shards took."""
+
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    elapsed_s: float | None = Field(description="wall time since the start (to the end if finished) [s]")
+    shard_seconds: float = Field(description="summed compute time of the done shards [s]")
+    mean_shard_seconds: float | None = Field(description="mean compute time per done shard [s]")
+
+
+class SweepSummary(BaseModel):
+    """A sweep and its progress."""
+
+    id: int
+    name: str
+    status: str = Field(description="pending, running, completed, failed or interrupted")
+    profiles: list[str]
+    counts: dict[str, int] = Field(description="shards per status (pending, running, done, failed)")
+    total_shards: int
+    tables: int = Field(description="BRDF tables over all shards")
+    tables_done: int = Field(description="BRDF tables in done shards")
+    fraction_done: float = Field(description="tables_done / tables (0 without tables)")
+    error: str | None
+    timings: SweepTimings
+
+
+class FailedShard(BaseModel):
+    """A shard whose last attempt failed."""
+
+    family: str
+    index: int
+    attempts: int
+    error: str | None
+    worker: str | None
+    finished_at: datetime | None
+
+
+class SweepProgress(SweepSummary):
+    """A sweep with its spec, its driver and its failed shards."""
+
+    spec: dict[str, Any]
+    spec_hash: str
+    seed: int
+    store_url: str
+    driver: str | None = Field(description="host:pid of the driver that ran it last")
+    failed: list[FailedShard]

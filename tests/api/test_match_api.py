@@ -217,7 +217,7 @@ def test_cheap_analytic_matches_move_to_the_event_loop_and_answer_the_same(store
     bodies = {}
     for name, budget in (("threads", 0.0), ("loop", 10.0)):
         app = app_at(budget, name)
-        service = app.state.matching
+        service = app.state.services.matching
         with serve(app) as c:
             assert not service.on_loop("log")  # nothing measured yet: the first match runs in a thread
             bodies[name] = [c.post("/v1/match", json={"target": t, "k": 3}).content for t in targets]

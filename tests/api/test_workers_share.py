@@ -93,7 +93,7 @@ def test_a_recipe_issued_by_one_worker_resolves_on_another_and_after_a_restart(s
 
 def test_a_repeated_query_is_answered_from_the_cache_with_the_same_bytes(store: str, tmp_path: Path) -> None:
     app = create_app(Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}"), store=store, recipes_dir=tmp_path / "r", rate=None)
-    service = app.state.matching
+    service = app.state.services.matching
     with serve(app) as client:
         body = {"target": polyjet_entry(30.0, 0.4), "k": 3}
         first = client.post("/v1/match", json=body)

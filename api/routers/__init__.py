@@ -1,0 +1,1 @@
+"""The HTTP routes, one router per resource (:func:`api.app.create_app` includes them all)."""
