@@ -10,7 +10,8 @@ shard.
 
 Seeds. Every table's random streams derive from ``(spec seed, family,
 the table's axis values)`` (:func:`table_seed`), and a dome's blue-noise
-normals from ``(spec seed, family, its NDF parameters)``: a table's bytes do
+normals from ``(spec seed, family, its NDF parameters)``
+(:func:`geometry_seed`, :func:`dome_seed`): a table's bytes do
 not depend on which task, worker or run computed it, nor on how the sweep is
 cut into shards. DESIGN section 7 says "seeded from (sweep id, shard
 index)"; we seed from the spec instead, so that the same spec gives the same
@@ -37,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from workers.spec import REFERENCE_PREFIX, FamilySpec, SweepSpec
+from workers.spec import FAMILIES, REFERENCE_PREFIX, FamilySpec, SweepSpec
 
 WI = "wi"
 WI_ANISO = "wi_aniso"
@@ -189,3 +190,29 @@ def table_seed(seed: int, family: str, params: dict[str, Any]) -> int:
 def dome_seed(seed: int, family: str, ndf_params: dict[str, Any]) -> int:
     """Seed of a dome's normals: shared by every density ``alpha`` (and base albedo) of the same NDF."""
     return _hash_seed("dome", seed, family, ndf_params)
+
+
+def geometry_seed(seed: int, family: str, params: dict[str, Any]) -> int:
+    """Seed of the geometry of ``family``'s table at axis values ``params`` (:meth:`gamut.families.Family.geometry`).
+
+    A PolyJet family's is its dome's, :func:`dome_seed` of the NDF's axes
+    (:attr:`gamut.families.Family.seed_params`); a DLP family's geometry has no
+    random stream, and its seed is 0.
+    """
+    fam = FAMILIES[family.removeprefix(REFERENCE_PREFIX)]
+    return dome_seed(seed, fam.name, fam.seed_params(params)) if fam.seed_axes else 0
+
+
+def geometry_options(spec: SweepSpec, array: str) -> dict[str, Any]:
+    """Keyword options of :meth:`gamut.families.Family.geometry` for the tables of ``array`` (a family or its comparison).
+
+    PolyJet: the spec's ``dome`` section (``facets``, ``radius_mm``, ``quantise``, the profile's). DLP: its ``dlp``
+    section (``lens``, ``size_mm``, ``supersample``) and ``ground``: False for a comparison array (ideal printer).
+    """
+    fam = spec.family(array).definition
+    if fam.printer == "polyjet":
+        return {"facets": int(spec.dome["facets"]), "radius_mm": float(spec.dome["radius_mm"]),
+                "quantise": bool(spec.dome["quantise"])}
+    size = spec.dlp["size_mm"]
+    return {"lens": spec.dlp["lens"], "size_mm": (size[0], size[1]), "supersample": int(spec.dlp["supersample"]),
+            "ground": not is_reference(array)}

@@ -17,22 +17,16 @@ path budget and, per family, the values of each sweep axis::
         shard: {alpha: 3}             # tables per Zarr shard along each axis (default 1)
         task: {m: 1, alpha: 3}        # tables per Dask task (default: one shard)
 
-========================  ==========================================  ==================
-family                    axes (in array order)                       printer
-========================  ==========================================  ==================
-``polyjet_isotropic``     ``m``, ``alpha`` [, ``base_albedo``]        polyjet
-``polyjet_anisotropic``   ``nu``, ``nv``, ``alpha`` [, ``base_albedo``] polyjet
-``dlp_noise``             ``A``, ``B`` [1/mm]                         dlp
-``dlp_sinusoid``          ``lambda_u_um``, ``lambda_v_um`` [um]       dlp
-``dlp_ridges``            ``pitch_um`` [um], ``inclination_deg`` [deg] dlp
-========================  ==========================================  ==================
-
-``base_albedo`` is an axis only where the polyjet profile has a coloured
-base (``polyjet-clear``). Isotropic families are simulated at the
-incidences ``incidence_deg`` in the x-z plane (dimension ``wi``); the
-anisotropic ones (``polyjet_anisotropic``, ``dlp_sinusoid``,
-``dlp_ridges``) at every pair of ``incidence_deg`` and ``azimuth_deg``
-(dimension ``wi_aniso``; normal incidence once).
+The families, their axes in array order, units and valid ranges are
+defined once, in :mod:`gamut.families` (:data:`FAMILIES` here is that
+registry): ``polyjet_isotropic[m, alpha]``, ``polyjet_anisotropic[nu, nv,
+alpha]``, ``dlp_noise[A, B]``, ``dlp_sinusoid[lambda_u_um, lambda_v_um]``,
+``dlp_ridges[pitch_um, inclination_deg]``. ``base_albedo`` is an axis only
+where the polyjet profile has a coloured base (``polyjet-clear``).
+Isotropic families are simulated at the incidences ``incidence_deg`` in the
+x-z plane (dimension ``wi``); the anisotropic ones (``polyjet_anisotropic``,
+``dlp_sinusoid``, ``dlp_ridges``) at every pair of ``incidence_deg`` and
+``azimuth_deg`` (dimension ``wi_aniso``; normal incidence once).
 
 Only print settings are axes
 ----------------------------
@@ -83,9 +77,10 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from gamut.errors import InvalidParameterError
+from gamut.families import BASE_ALBEDO, FAMILIES, NOT_SETTINGS, Axis, Family
 
 SPEC_VERSION = 1
 #: path prefix of the comparison arrays (an ideal printer), a Zarr group apart from the families (``reference/dlp_noise``)
@@ -96,58 +91,11 @@ class SpecError(InvalidParameterError):
     """A sweep spec is invalid; ``name`` is the field's path in the spec."""
 
 
-@dataclass(frozen=True)
-class Axis:
-    """One sweep axis: its name, unit and valid range."""
-
-    name: str
-    unit: str
-    low: float
-    high: float
-    low_open: bool = False
-    log: bool = False  # whether the natural spacing is logarithmic (for the docs and presets)
-
-
-@dataclass(frozen=True)
-class FamilyDef:
-    """A family of microgeometry: its printer, axes and whether it needs incidence azimuths."""
-
-    name: str
-    printer: str
-    axes: tuple[Axis, ...]
-    anisotropic: bool
-
-    @property
-    def axis_names(self) -> tuple[str, ...]:
-        """Names of the family's own axes."""
-        return tuple(a.name for a in self.axes)
-
-
-ALPHA_LIMIT = 0.9069  # hexagonal close packing pi / (2 sqrt 3), as gamut.simulate.geometry.check_alpha accepts it
-_ALPHA = Axis("alpha", "1", 0.0, ALPHA_LIMIT, low_open=True)
-FAMILIES: dict[str, FamilyDef] = {
-    f.name: f
-    for f in (
-        FamilyDef("polyjet_isotropic", "polyjet", (Axis("m", "1", 0.0, 1e5, low_open=True, log=True), _ALPHA), False),
-        FamilyDef("polyjet_anisotropic", "polyjet",
-                  (Axis("nu", "1", 0.0, 1e5, log=True), Axis("nv", "1", 0.0, 1e5, log=True), _ALPHA), True),
-        FamilyDef("dlp_noise", "dlp", (Axis("A", "1", 0.0, 100.0), Axis("B", "1/mm", 0.0, 1e4, low_open=True)), False),
-        FamilyDef("dlp_sinusoid", "dlp", (Axis("lambda_u_um", "um", 0.0, 1e5, low_open=True),
-                                          Axis("lambda_v_um", "um", 0.0, 1e5, low_open=True)), True),
-        FamilyDef("dlp_ridges", "dlp", (Axis("pitch_um", "um", 0.0, 1e5, low_open=True),
-                                        Axis("inclination_deg", "degree", 0.0, 90.0, )), True),
-    )
-}
-BASE_ALBEDO = Axis("base_albedo", "1", 0.0, 1.0)
 DEFAULT_PROFILES = {"polyjet": "polyjet-black", "dlp": "dlp"}
 TOP_KEYS = {"name", "seed", "profiles", "incidence_deg", "azimuth_deg", "paths", "bins", "splits", "retries", "dome", "dlp",
             "compare", "families", "description"}
 #: model switches that are not print settings: once sweep axes, now refused there (axis name -> what to do instead)
-NOT_AXES = {
-    "ground": "the printer's ground noise is part of the dlp profile (ground_octaves), not a sweep axis: every print "
-              "carries it; remove this axis (for an ideal printer without it, add compare: {ideal_printer: true}, "
-              "stored apart and never offered as a recipe)",
-}
+NOT_AXES = {k: f"{v}; remove this axis" for k, v in NOT_SETTINGS.items()}
 
 
 @dataclass(frozen=True)
@@ -172,8 +120,8 @@ class FamilySpec:
     task: tuple[int, ...]
 
     @property
-    def definition(self) -> FamilyDef:
-        """The family's definition."""
+    def definition(self) -> Family:
+        """The family's definition (:data:`gamut.families.FAMILIES`)."""
         return FAMILIES[self.name]
 
     @property
@@ -278,13 +226,10 @@ def _axis_values(path: str, axis: Axis, raw: Any) -> tuple[Any, ...]:
     values = _list(path, raw)
     out: list[Any] = []
     for i, v in enumerate(values):
-        p = f"{path}[{i}]"
-        x = _number(p, v)
-        below = x <= axis.low if axis.low_open else x < axis.low
-        if below or x > axis.high:
-            lo = "(" if axis.low_open else "["
-            raise SpecError(p, f"must be in {lo}{axis.low:g}, {axis.high:g}] [{axis.unit}], got {x:g}")
-        out.append(x)
+        try:
+            out.append(axis.check(v))
+        except InvalidParameterError as exc:
+            raise SpecError(f"{path}[{i}]", exc.message) from None
     if len(set(out)) != len(out):
         raise SpecError(path, f"values must be distinct, got {values!r}")
     return tuple(out)
@@ -321,7 +266,7 @@ def _family(path: str, name: str, raw: Any, base_albedo_axis: bool) -> FamilySpe
         raise SpecError(path, f"must map the family's axes to values, got {raw!r}")
     fdef = FAMILIES[name]
     axes = list(fdef.axes)
-    if "base_albedo" in raw:
+    if "base_albedo" in raw and BASE_ALBEDO in fdef.extra_axes:
         if not base_albedo_axis:
             raise SpecError(f"{path}.base_albedo", "only a profile with a coloured base has this axis (polyjet-clear)")
         axes.append(BASE_ALBEDO)
@@ -346,17 +291,17 @@ def _family(path: str, name: str, raw: Any, base_albedo_axis: bool) -> FamilySpe
     return FamilySpec(name, tuple(values), shard, task)
 
 
-def _check_ridges(fam: FamilySpec, dlp: dict[str, Any]) -> None:
-    from gamut.dlp.patterns import make_pattern
-    from gamut.dlp.printer import DLPPrinter
+def _check_ridges(fam: FamilySpec, dlp: dict[str, Any], profile: str) -> None:
+    """Refuse ridges the spec's own dlp printer cannot cure (the one the tasks simulate and the recipes print)."""
+    from gamut.families import PatternFamily, profile_printer
 
-    printer = DLPPrinter(lens=dlp["lens"])
+    printer = profile_printer(profile, lens=dlp["lens"])
+    ridges = cast(PatternFamily, FAMILIES["dlp_ridges"])
     pitches = dict(fam.axes)["pitch_um"]
     for i, incl in enumerate(dict(fam.axes)["inclination_deg"]):
         for p in pitches:
             try:
-                make_pattern("ridges", pitch_um=p, inclination=math.radians(incl), tau_um=printer.tau_um,
-                             top=printer.reachable_fraction)
+                ridges.make_pattern({"pitch_um": p, "inclination_deg": incl}, printer)
             except InvalidParameterError as exc:
                 raise SpecError(f"families.dlp_ridges.inclination_deg[{i}]", f"with pitch_um {p:g}: {exc.message}") from exc
 
@@ -444,7 +389,7 @@ def parse_spec(raw: Any) -> SweepSpec:
                 )
             shared.setdefault(axis, (f.name, values))
         if f.name == "dlp_ridges":
-            _check_ridges(f, dlp)
+            _check_ridges(f, dlp, profiles["dlp"])
     desc = raw.get("description", "")
     if not isinstance(desc, str):
         raise SpecError("description", "must be text")

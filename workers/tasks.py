@@ -8,20 +8,21 @@ shards as they were, one killed during it leaves at most ``*.partial``
 files (removed on resume) and, on a local store, shard files that are each
 either old or new.
 
-Per family, a table is:
-
-* ``polyjet_isotropic`` / ``polyjet_anisotropic``: the dome for the NDF
-  (Blinn-Phong ``m``, or Ashikhmin-Shirley ``nu``, ``nv``), built once per
-  unit and NDF, tiled at density ``alpha`` with the polyjet profile's
-  materials (:func:`gamut.simulate.polyjet.simulate_domes`, without Eq. 1);
-* ``dlp_noise`` / ``dlp_sinusoid`` / ``dlp_ridges``: the pattern printed by
-  the dlp profile's printer (:func:`gamut.recipes.dlp.profile_printer`: its
-  calibration, membrane and ground noise, with the spec's lens) and simulated
-  with its resin (:func:`gamut.simulate.dlp.simulate_dlp`); ridge
-  inclinations are given in degrees in the spec, in radians to the pattern.
-  Every printable table carries the printer's ground noise; a comparison
-  unit (``reference/<family>``, ``compare: {ideal_printer: true}``) simulates
-  the same pattern, with the same seed, without it.
+Per family, a table is the geometry :meth:`gamut.families.Family.geometry`
+builds for its axis values, with the spec's profile and options
+(:func:`workers.layout.geometry_options`) and seed
+(:func:`workers.layout.geometry_seed`), traced by
+:func:`gamut.simulate.gonio.simulate_brdf` with the table's seed
+(:func:`workers.layout.table_seed`): the very function a recipe builds its
+geometry with, so a recipe prints what was simulated. For the PolyJet
+families that is the dome for the NDF tiled at density ``alpha`` with the
+polyjet profile's materials (each NDF's dome built once per unit, for all
+its densities); for the DLP families the pattern printed by the dlp
+profile's printer (its calibration, membrane and ground noise, with the
+spec's lens) with its resin. Every printable table carries the printer's
+ground noise; a comparison unit (``reference/<family>``, ``compare:
+{ideal_printer: true}``) simulates the same pattern, with the same seed,
+without it.
 
 Fault injection (for tests and failure drills): ``GAMUT_FAULT_UNITS`` holds
 comma-separated ``family/index`` entries; such a unit raises
@@ -32,7 +33,6 @@ once, as if killed). It is read in the worker's environment.
 from __future__ import annotations
 
 import logging
-import math
 import os
 import time
 from dataclasses import dataclass
@@ -41,7 +41,18 @@ from typing import Any
 import numpy as np
 
 from gamut.errors import GamutError
-from workers.layout import WorkUnit, dome_seed, incidence_dirs, is_reference, table_params, table_seed, wi_dimension
+from gamut.families import Geometry
+from workers.layout import (
+    WorkUnit,
+    geometry_options,
+    geometry_seed,
+    incidence_dirs,
+    is_reference,
+    reference_array,
+    table_params,
+    table_seed,
+    wi_dimension,
+)
 from workers.spec import FamilySpec, SweepSpec
 
 log = logging.getLogger(__name__)
@@ -117,56 +128,26 @@ class TableSimulator:
         self.grid = HemisphereGrid(spec.bins)
         self.wi = incidence_dirs(spec, wi_dimension(family))
         self.profile = load_profile(spec.profiles[family.definition.printer])
-        self._domes: dict[tuple[float, ...], Any] = {}
+        array = reference_array(family.name) if ideal_printer else family.name
+        self.options = geometry_options(spec, array)
+        self._domes: dict[Any, Any] = {}
+
+    def geometry(self, params: dict[str, Any]) -> Geometry:
+        """Return the geometry of the table at axis values ``params`` (what :meth:`table` simulates)."""
+        fam = self.family.definition
+        seed = geometry_seed(self.spec.seed, fam.name, params)
+        if fam.printer == "polyjet":
+            return fam.geometry(params, self.profile, seed, cache=self._domes, **self.options)
+        return fam.geometry(params, self.profile, seed, **self.options)
 
     def table(self, params: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(brdf, stderr)`` (n_wi, n_wo) [1/sr] of the table at axis values ``params``."""
-        seed = table_seed(self.spec.seed, self.family.name, params)
-        common = {"paths": self.spec.paths, "seed": seed, "grid": self.grid, "splits": self.spec.splits}
-        if self.family.definition.printer == "polyjet":
-            table = self._dome_table(params, common)
-        else:
-            table = self._dlp_table(params, common)
+        from gamut.simulate.gonio import simulate_brdf
+
+        table = simulate_brdf(self.geometry(params).tile(), self.wi, paths=self.spec.paths,
+                              seed=table_seed(self.spec.seed, self.family.name, params), grid=self.grid,
+                              splits=self.spec.splits)
         return table.brdf, table.brdf_stderr
-
-    def _dome_table(self, params: dict[str, Any], common: dict[str, Any]) -> Any:
-        from gamut.dome.build import build_dome
-        from gamut.ndf import make_ndf
-        from gamut.simulate.polyjet import simulate_domes
-
-        if self.family.name == "polyjet_isotropic":
-            ndf_params = {"m": params["m"]}
-            ndf = make_ndf("blinn-phong", m=params["m"])
-        else:
-            ndf_params = {"nu": params["nu"], "nv": params["nv"]}
-            ndf = make_ndf("ashikhmin-shirley", nu=params["nu"], nv=params["nv"])
-        facets, radius = int(self.spec.dome["facets"]), float(self.spec.dome["radius_mm"])
-        key = tuple(ndf_params.values())
-        if key not in self._domes:
-            self._domes[key] = build_dome(ndf, facets, radius, seed=dome_seed(self.spec.seed, self.family.name, ndf_params))
-        mats = self.profile.materials(base_albedo=params.get("base_albedo"))
-        layer_mm = self.profile.layer_um / 1000.0 if self.spec.dome["quantise"] else None
-        result = simulate_domes(ndf, params["alpha"], mats["dome"], mats["base"], self.wi, facets=facets, radius_mm=radius,
-                                layer_mm=layer_mm, eq1=False, dome=self._domes[key], **common)
-        return result.table
-
-    def _dlp_table(self, params: dict[str, Any], common: dict[str, Any]) -> Any:
-        from gamut.dlp.patterns import make_pattern
-        from gamut.recipes.dlp import profile_printer
-        from gamut.simulate.dlp import simulate_dlp
-
-        printer = profile_printer(self.spec.profiles["dlp"], lens=self.spec.dlp["lens"])
-        if self.family.name == "dlp_noise":
-            pattern = make_pattern("noise", amplitude=params["A"], frequency=params["B"])
-        elif self.family.name == "dlp_sinusoid":
-            pattern = make_pattern("sinusoid", lambda_u_um=params["lambda_u_um"], lambda_v_um=params["lambda_v_um"])
-        else:
-            pattern = make_pattern("ridges", pitch_um=params["pitch_um"], inclination=math.radians(params["inclination_deg"]),
-                                   tau_um=printer.tau_um, top=printer.reachable_fraction)
-        size = self.spec.dlp["size_mm"]
-        return simulate_dlp(pattern, self.wi, printer=printer, size_mm=(size[0], size[1]),
-                            supersample=int(self.spec.dlp["supersample"]), ground=not self.ideal_printer,
-                            material=self.profile.materials()["resin"], **common)
 
 
 def compute_unit(spec: SweepSpec, unit: WorkUnit) -> tuple[np.ndarray, np.ndarray]:

@@ -32,11 +32,14 @@ Density. ``alpha`` is the fraction of the base covered by dome footprints:
 ``alpha = 2 A_fp / (Lx Ly)`` for the rectangular cell of two domes. The hex
 lattice is stretched by the footprint's half-widths (an affine hex lattice),
 so elongated anisotropic footprints pack as densely as round ones, and
-``alpha = pi / (2 sqrt 3) = 0.9069`` makes the footprints' ellipses (half-
-widths ``ax, ay``) touch. The base polygon pokes out of that ellipse at its
-extreme vertices, so near the maximum neighbouring domes overlap very
-slightly (measured at 1000 facets and alpha = 0.9069: 3e-4 of the cell is
-covered twice); the surface is then their union and the covered fraction is
+``alpha = pi / (2 sqrt 3) = 0.9069`` (:data:`ALPHA_MAX`, the one density
+constant, defined with the families in :mod:`gamut.families`) makes the
+footprints' ellipses (half-widths ``ax, ay``) touch; a density up to 0.9069
+(ALPHA_MAX to four decimals) is accepted and built at ALPHA_MAX. The base
+polygon pokes out of that ellipse at its extreme vertices, so near the
+maximum neighbouring domes overlap very slightly (measured at 1000 facets
+and alpha = 0.9069: 3e-4 of the cell is covered twice); the surface is then
+their union and the covered fraction is
 ``alpha`` to within that.
 """
 
@@ -49,10 +52,10 @@ import numpy as np
 
 from gamut.dome.build import Dome
 from gamut.errors import InvalidParameterError
+from gamut.families import ALPHA_MAX
 from gamut.ndf.base import FloatArray
 from gamut.simulate.materials import Material
 
-ALPHA_MAX = float(np.pi / (2.0 * np.sqrt(3.0)))
 BASE_GAP = 1.0e-5
 """Depth [tile units] of the base between clear domes below their footprints (20 nm at a 2 mm dome radius)."""
 
@@ -259,15 +262,17 @@ def lattice_cell(dome: Dome, alpha: float) -> tuple[float, float]:
     return float(d * ax), float(d * np.sqrt(3.0) * ay)
 
 
-ALPHA_LIMIT = 0.9069
-"""The largest density accepted: ALPHA_MAX rounded up at the 4th decimal, as the papers print it; a density
-between ALPHA_MAX and it is built at ALPHA_MAX (3.4e-5 relative, far below any simulation's noise)."""
-
-
 def check_alpha(alpha: float) -> None:
-    """Raise unless ``0 < alpha <= 0.9069`` (pi / (2 sqrt 3), rounded up at the 4th decimal: :data:`ALPHA_LIMIT`)."""
-    if not (np.isfinite(alpha) and 0.0 < alpha <= ALPHA_LIMIT):
-        raise InvalidParameterError("alpha", f"must be in (0, {ALPHA_MAX:.4f}] (hexagonal circle packing), got {alpha!r}")
+    """Raise unless ``0 < alpha <= 0.9069``: :data:`ALPHA_MAX` as printed to four decimals (:data:`gamut.families.ALPHA`).
+
+    Raises
+    ------
+    InvalidParameterError
+        (``alpha``) for a density that is not a finite number in that range.
+    """
+    from gamut.families import ALPHA
+
+    ALPHA.check(alpha)
 
 
 def dome_lattice_tile(
