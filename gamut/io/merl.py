@@ -326,10 +326,11 @@ def fill_missing_merl(table: ArrayLike) -> FloatArray:
     t = np.asarray(table, dtype=np.float64)
     if t.shape != (3, *MERL_SHAPE):
         raise InvalidParameterError("table", f"must have shape (3, 90, 90, 180), got {t.shape}")
-    idx = np.where(np.isnan(t), 0, np.arange(MERL_SHAPE[1])[None, None, :, None])
-    np.maximum.accumulate(idx, axis=2, out=idx)
+    idx = np.where(np.isnan(t), np.uint8(0), np.arange(MERL_SHAPE[1], dtype=np.uint8)[None, None, :, None])
+    np.maximum.accumulate(idx, axis=2, out=idx)  # the last measured theta_d index at or below each cell
     filled = np.take_along_axis(t, idx, axis=2)
-    return np.asarray(np.nan_to_num(filled, nan=0.0))
+    filled[np.isnan(filled)] = 0.0  # nothing measured at smaller theta_d (or the first cell itself missing)
+    return filled
 
 
 def write_merl(path: str | os.PathLike[str], f: BRDFCallable | MerlBRDF) -> Path:

@@ -308,9 +308,16 @@ class RGLBSDF:
         wi, wo : array_like (n, 3) or (3,)
             Unit vectors in the local frame (DESIGN section 3), ``wi`` toward
             the light (the table's incidence direction), ``wo`` toward the viewer.
+
+        Returns
+        -------
+        ndarray (n, 3) [1/sr]
+            0 where either direction is at or below the horizon, or not a direction (zero length, NaN).
         """
         a, b = direction_pairs(wi, wo)
-        above = (a[:, 2] > 0) & (b[:, 2] > 0)
+        above = (a[:, 2] > 0) & (b[:, 2] > 0)  # False for NaN (a zero-length direction)
+        normal = np.array([0.0, 0.0, 1.0])
+        a, b = np.where(above[:, None], a, normal), np.where(above[:, None], b, normal)  # table indices stay in range
         a, b = self._fold(a, b)
         u_wi, u_m, params = self._coordinates(a, b)
         s = self._vndf_warp.invert(u_m, params)
