@@ -357,11 +357,14 @@ class DomeFamily(Family):
 
         values = self.check(params)
         prof = _profile(profile, "polyjet")
-        facets = int(prof.dome.get("facets", 1000)) if facets is None else facets
-        check_facets(facets)
-        radius = float(prof.dome.get("radius_mm", 2.0) if radius_mm is None else radius_mm)
+        facets = prof.dome.get("facets", 1000) if facets is None else facets
+        if isinstance(facets, bool) or not isinstance(facets, numbers.Integral):
+            raise InvalidParameterError("facets", f"must be an integer, got {facets!r}")
+        check_facets(int(facets))
+        given = prof.dome.get("radius_mm", 2.0) if radius_mm is None else radius_mm
+        radius = float(given) if isinstance(given, numbers.Real) and not isinstance(given, bool) else math.nan
         if not (math.isfinite(radius) and radius > 0.0):
-            raise InvalidParameterError("radius_mm", f"must be > 0 mm, got {radius_mm!r}")
+            raise InvalidParameterError("radius_mm", f"must be > 0 mm, got {given!r}")
         quantise = bool(prof.dome.get("quantise", False)) if quantise is None else quantise
         if not isinstance(quantise, bool):
             raise InvalidParameterError("quantise", f"must be true or false, got {quantise!r}")
@@ -508,7 +511,7 @@ FAMILIES: dict[str, DomeFamily | PatternFamily] = {
 """family name -> :class:`Family`, in the store's order."""
 
 
-def family(name: str, printer: str | None = None) -> DomeFamily | PatternFamily:
+def get_family(name: str, printer: str | None = None) -> DomeFamily | PatternFamily:
     """Return the family ``name`` (of ``printer``, if given).
 
     Raises
@@ -545,6 +548,6 @@ __all__ = [
     "PatternFamily",
     "PrintedPatch",
     "families_of",
-    "family",
+    "get_family",
     "profile_printer",
 ]

@@ -11,9 +11,11 @@ printer      families                             builder                       
              ``dlp_ridges``                                                                     ``recipe.json``
 ===========  ===================================  ============================================  =============================
 
-Parameters are the sweep's table axes (:mod:`workers.spec`), angles in
-degrees. Each recipe is a frozen dataclass with ``to_dict()`` (JSON-ready) and
-``write_files(folder)``.
+Parameters are the family's axes (:data:`gamut.families.FAMILIES`, the
+registry sweeps read too), angles in degrees, and each builder makes its
+geometry with :meth:`gamut.families.Family.geometry`, the function that
+built what the sweep simulated. Each recipe is a frozen dataclass with
+``to_dict()`` (JSON-ready), ``write_files(folder)`` and ``geometry``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from gamut.errors import InvalidParameterError
+from gamut.families import families_of
 from gamut.recipes.dlp import DLP_FAMILIES, DLPRecipe, dlp_recipe
 from gamut.recipes.polyjet import POLYJET_FAMILIES, PolyJetRecipe, polyjet_recipe
 from gamut.recipes.tile import TileLayout, TileMesh, tile_layout, tile_mesh
@@ -29,8 +32,8 @@ from gamut.recipes.tile import TileLayout, TileMesh, tile_layout, tile_mesh
 Recipe = PolyJetRecipe | DLPRecipe
 
 RECIPES: dict[str, tuple[Callable[..., Recipe], tuple[str, ...]]] = {
-    "polyjet": (polyjet_recipe, tuple(POLYJET_FAMILIES)),
-    "dlp": (dlp_recipe, tuple(DLP_FAMILIES)),
+    "polyjet": (polyjet_recipe, families_of("polyjet")),
+    "dlp": (dlp_recipe, families_of("dlp")),
 }
 """printer -> (builder, families)."""
 
@@ -50,9 +53,9 @@ def make_recipe(printer: str, family: str, params: Mapping[str, Any], /, **optio
         Passed to the builder: :func:`~gamut.recipes.polyjet.polyjet_recipe`
         (``profile``, ``facets``, ``radius_mm``, ``seed``, ``quantise``,
         ``tile_mm``, ``plate_mm``) or :func:`~gamut.recipes.dlp.dlp_recipe`
-        (``printer``, a :class:`~gamut.dlp.DLPPrinter`: the three leading
-        arguments are positional-only, so this keyword reaches the builder;
-        ``size_mm``, ``layers``).
+        (``profile`` and ``lens``, or ``printer``, a :class:`~gamut.dlp.DLPPrinter`:
+        the three leading arguments are positional-only, so this keyword reaches
+        the builder; ``size_mm``, ``layers``).
 
     Raises
     ------

@@ -1,6 +1,6 @@
 """DLP greyscale print recipes: the pattern, the calibration, predicted roughness and the print files (DESIGN section 9).
 
-For a sweep family's parameters (the table axes of :mod:`workers.spec`),
+For a sweep family's parameters (the table axes of :data:`gamut.families.FAMILIES`),
 
 ================  ============  ======================================================
 family            pattern       parameters
@@ -12,9 +12,12 @@ family            pattern       parameters
 
 angles in degrees (radians to :func:`gamut.dlp.make_pattern`), the recipe
 holds the pattern, the printer profile and calibration it is for, and the
-predicted areal roughness Sa and Sq [um] of the printed surface
-(:func:`gamut.dlp.printed_surface` over the sample's footprint, sampled at the
-pixel centres, levelled by the mean, :mod:`gamut.dlp.roughness`).
+predicted areal roughness Sa and Sq [um] of the printed surface over the
+sample's footprint, sampled at the pixel centres, levelled by the mean
+(:mod:`gamut.dlp.roughness`). Pattern and printed surface are built by the
+very function the sweep simulated them with,
+:meth:`gamut.families.Family.geometry` (at the sweep's ``size_mm`` and
+``supersample = 1`` its height field is the simulated one bit for bit).
 
 Every parameter is a print setting. The printer's own ground noise is not: a
 print always carries it, so the prediction always includes the profile's
@@ -49,31 +52,27 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from gamut.dlp import DLPPrinter, LayerStack, Pattern, make_pattern, planar_sample, printed_surface, sa_um, sq_um
+from gamut.dlp import DLPPrinter, LayerStack, Pattern, planar_sample, sa_um, sq_um
 from gamut.errors import InvalidParameterError
+from gamut.families import FAMILIES, NOT_SETTINGS, PatternFamily, PrintedPatch, get_family, profile_printer
 from gamut.io.atomic import atomic_write
 from gamut.io.layerstack import write_sl1
 from gamut.io.png import write_png
-from gamut.recipes.params import check_params, number
 
 log = logging.getLogger(__name__)
 
 DLP_FAMILIES: dict[str, tuple[str, dict[str, str], tuple[str, ...]]] = {
-    "dlp_noise": ("noise", {"A": "amplitude", "B": "frequency"}, ()),
-    "dlp_sinusoid": ("sinusoid", {"lambda_u_um": "lambda_u_um", "lambda_v_um": "lambda_v_um"}, ("orientation_deg",)),
-    "dlp_ridges": ("ridges", {"pitch_um": "pitch_um", "inclination_deg": "inclination"}, ("orientation_deg",)),
+    name: (f.pattern, {a.name: dict(f.pattern_params)[a.name] for a in f.axes}, tuple(o.name for o in f.options))
+    for name, f in FAMILIES.items() if isinstance(f, PatternFamily)
 }
-"""family -> (pattern, required field -> pattern parameter, optional fields)."""
+"""family -> (pattern, required field -> pattern parameter, optional fields), from :data:`gamut.families.FAMILIES`."""
 
-NOT_PARAMETERS = {
-    "ground": "not a print setting: the printer's ground noise is part of its profile (ground_octaves) and every print "
-              "carries it; an ideal printer without it is a comparison, never a recipe",
-}
-"""Names once taken as parameters that are model switches, refused with the reason."""
+NOT_PARAMETERS = NOT_SETTINGS
+"""Names once taken as parameters that are model switches, refused with the reason (:data:`gamut.families.NOT_SETTINGS`)."""
 
 FILES = ("layer.png", "stack.zip", "recipe.json")
 """The files :meth:`DLPRecipe.write_files` writes."""
@@ -104,6 +103,8 @@ class DLPRecipe:
         Predicted Sa and Sq of the printed top surface, the profile's ground noise included.
     height_range_um : (float, float) [um]
         Lowest and highest predicted height above the previous full layer.
+    geometry : PrintedPatch
+        The pattern printed over the footprint (:meth:`gamut.families.Family.geometry`): what Sa and Sq are of.
     """
 
     family: str
@@ -116,6 +117,7 @@ class DLPRecipe:
     sa_um: float
     sq_um: float
     height_range_um: tuple[float, float]
+    geometry: PrintedPatch = field(repr=False)
 
     @property
     def printer_kind(self) -> str:
@@ -191,34 +193,13 @@ class DLPRecipe:
         return paths
 
 
-def profile_printer(profile: str | None = None, *, lens: str = "1x") -> DLPPrinter:
-    """Return the :class:`~gamut.dlp.DLPPrinter` of a dlp profile with ``lens`` fitted: what sweeps simulate and recipes print.
-
-    Parameters
-    ----------
-    profile : str, optional
-        A dlp profile (:func:`gamut.profiles.load_profile`); default ``dlp``.
-    lens : str
-        ``1x`` or ``2x``.
-
-    Notes
-    -----
-    The profile's ``dlp`` section is read by :meth:`~gamut.dlp.DLPPrinter.from_profile`: a key it leaves out keeps
-    the printer's default, the published model of Luongo et al. 2020 (ground noise included).
-    """
-    from gamut.profiles import load_profile
-
-    prof = load_profile(profile or "dlp")
-    if prof.printer != "dlp":
-        raise InvalidParameterError("profile", f"{prof.name} is a {prof.printer} profile, not a dlp one")
-    return DLPPrinter.from_profile(prof.dlp, lens=lens, name=prof.name)
-
-
 def dlp_recipe(
     family: str,
     params: Mapping[str, Any],
     *,
     printer: DLPPrinter | None = None,
+    profile: str | None = None,
+    lens: str | None = None,
     size_mm: tuple[float, float] = (10.0, 10.0),
     layers: int = 20,
 ) -> DLPRecipe:
@@ -231,7 +212,11 @@ def dlp_recipe(
     params : mapping
         The family's fields (see the module table); angles in degrees.
     printer : DLPPrinter, optional
-        The profile; default the ``dlp`` profile's printer with the 1x lens (:func:`profile_printer`).
+        The printer; default ``profile``'s with ``lens`` fitted (:func:`profile_printer`).
+    profile : str, optional
+        A dlp profile (name or path), default ``dlp``: its printer and resin, as a sweep with it simulates them.
+    lens : str, optional
+        ``1x`` (default) or ``2x``, with ``profile``.
     size_mm : (float, float) [mm]
         Sample footprint (x, y), rounded to whole pixels; at most the projector frame.
     layers : int
@@ -244,48 +229,39 @@ def dlp_recipe(
         parameter, a value out of range, or a pattern the printer cannot print
         (see the module notes).
     """
-    if family not in DLP_FAMILIES:
-        raise InvalidParameterError("family", f"unknown DLP family {family!r}; choose one of {', '.join(DLP_FAMILIES)}")
-    name, fields, optional = DLP_FAMILIES[family]
-    banned = [k for k in params if k in NOT_PARAMETERS]
-    if banned:
-        raise InvalidParameterError(banned[0], NOT_PARAMETERS[banned[0]])
-    check_params(family, params, tuple(fields), optional)
-    printer = printer or profile_printer()
+    fam = cast(PatternFamily, get_family(family, "dlp"))  # every dlp family prints a pattern
+    values = fam.check(params)
+    if printer is not None and (profile is not None or lens is not None):
+        raise InvalidParameterError("printer", "give a printer, or a profile and a lens, not both")
+    source: DLPPrinter | str = printer if printer is not None else (profile or "dlp")
+    printer = printer or profile_printer(profile, lens=lens or "1x")
     if not (isinstance(layers, int | np.integer) and layers >= 1):
         raise InvalidParameterError("layers", f"must be an integer >= 1, got {layers!r}")
     pixels = printer.region_px(size_mm)
-    values: dict[str, float] = {}
-    for key in (*fields, *optional):
-        if params.get(key) is None:
-            continue
-        value = number(key, params[key])
-        if key in _NYQUIST_FIELDS and math.isfinite(value) and 0.0 < value < 2.0 * printer.pitch_um:
+    for key in _NYQUIST_FIELDS:
+        value = values.get(key)
+        if value is not None and value < 2.0 * printer.pitch_um:
             raise InvalidParameterError(
                 key, f"{value:g} um is shorter than two pixels ({2.0 * printer.pitch_um:g} um at the {printer.lens} lens): "
                      "the projector cannot print it (it would alias); use a longer one or the 1x lens")
-        values[key] = value
-    kwargs = {fields.get(k, k.removesuffix("_deg")): (math.radians(v) if k.endswith("_deg") else v) for k, v in values.items()}
-    back = {v: k for k, v in fields.items()} | {"orientation": "orientation_deg"}
-    try:
-        pattern = make_pattern(name, tau_um=printer.tau_um, top=printer.reachable_fraction, **kwargs)
-    except InvalidParameterError as exc:
-        raise InvalidParameterError(back.get(exc.name, exc.name), exc.message) from exc
 
     size = (pixels[0] * printer.pitch_um / 1000.0, pixels[1] * printer.pitch_um / 1000.0)
-    heights = printed_surface(pattern, printer, size).heights_um  # the printer's ground noise is always there
+    # the sweep's own function; the printer's ground noise is always there
+    geometry = fam.geometry(values, source, lens=None if isinstance(source, DLPPrinter) else lens, size_mm=size)
+    heights = geometry.surface.heights_um
     log.info("dlp recipe %s %s: %d x %d px, Sa %.3g um", family, dict(params), *pixels, sa_um(heights))
     return DLPRecipe(
         family=family,
         params=values,
-        pattern=pattern,
-        printer=printer,
+        pattern=geometry.pattern,
+        printer=geometry.printer,
         size_mm=size,
         pixels=pixels,
         layers=int(layers),
         sa_um=sa_um(heights),
         sq_um=sq_um(heights),
         height_range_um=(float(heights.min()), float(heights.max())),
+        geometry=geometry,
     )
 
 

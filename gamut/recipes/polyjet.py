@@ -10,13 +10,13 @@ family                   NDF (:func:`make_ndf`)        parameters
 ``polyjet_anisotropic``  ``ashikhmin-shirley``         ``nu``, ``nv``, ``alpha`` [, ``base_albedo``]
 =======================  ===========================  ===========================================
 
-it rebuilds the dome exactly as the simulation did (:func:`gamut.dome.build_dome`
-with the same NDF, facet count, radius and seed: pass the sweep's dome seed,
-:func:`workers.layout.dome_seed`, to get the simulated dome bit for bit),
-places it on the hexagonal lattice at density ``alpha``
-(:func:`gamut.simulate.geometry.lattice_cell`), takes the materials from the
-printer profile (the base albedo applied where the profile has a coloured
-base), and writes:
+it builds the geometry with the very function the sweep simulated it with,
+:meth:`gamut.families.Family.geometry` (the dome for the NDF with the same
+facet count, radius and seed: pass the sweep's dome seed,
+:func:`workers.layout.dome_seed`, to get the simulated dome bit for bit; the
+profile's materials, the base albedo applied where the profile has a
+coloured base), places it on the hexagonal lattice at density ``alpha``
+(:func:`gamut.simulate.geometry.lattice_cell`), and writes:
 
 * ``dome.stl``, ``dome.3mf``: one closed dome [mm], base on z = 0;
 * ``tile.stl``: whole lattice cells of domes on a 1 mm base plate, about
@@ -41,34 +41,31 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from gamut.dome.build import Dome, build_dome, check_facets
+from gamut.dome.build import Dome
 from gamut.dome.quality import dome_report
 from gamut.errors import InvalidParameterError
+from gamut.families import ALPHA_MAX, FAMILIES, DomeFamily, DomeLattice, get_family
 from gamut.io import write_mesh
 from gamut.io.atomic import atomic_write
 from gamut.io.stl import write_stl
-from gamut.ndf import make_ndf
 from gamut.profiles import load_profile
-from gamut.recipes.params import check_params, number
 from gamut.recipes.tile import TileLayout, check_tile, tile_layout, tile_mesh
-from gamut.simulate.geometry import ALPHA_MAX, check_alpha, lattice_cell
 from gamut.simulate.materials import Material
 
 log = logging.getLogger(__name__)
 
 POLYJET_FAMILIES: dict[str, tuple[str, tuple[str, ...]]] = {
-    "polyjet_isotropic": ("blinn-phong", ("m",)),
-    "polyjet_anisotropic": ("ashikhmin-shirley", ("nu", "nv")),
+    name: (f.ndf, f.ndf_axes) for name, f in FAMILIES.items() if isinstance(f, DomeFamily)
 }
-"""family -> (NDF model, NDF parameters); every family also takes ``alpha`` and, optionally, ``base_albedo``."""
+"""family -> (NDF model, NDF parameters), from :data:`gamut.families.FAMILIES`; every family also takes ``alpha``
+and, optionally, ``base_albedo``."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,7 +84,7 @@ class PolyJetRecipe:
         Its parameters (``m``, or ``nu`` and ``nv``).
     alpha : float
         Density, the covered fraction of the base, as asked (the lattice is built at
-        ``min(alpha, ALPHA_MAX)``, :data:`gamut.simulate.geometry.ALPHA_MAX`).
+        ``min(alpha, ALPHA_MAX)``, :data:`gamut.families.ALPHA_MAX`).
     cell_mm : (float, float) [mm]
         The two-dome rectangular cell ``(Lx, Ly)``.
     spacing_mm : float [mm]
@@ -115,6 +112,9 @@ class PolyJetRecipe:
         ``vanished_facets``, ``watertight``, ``ks_cos_theta``, ``ks_phi``, ``ks_2d``...
     tile : TileLayout
         The printable tile's layout.
+    geometry : DomeLattice
+        What the sweep simulated for this point (:meth:`gamut.families.Family.geometry`); ``geometry.tile()`` is the
+        simulated periodic tile.
     """
 
     family: str
@@ -135,6 +135,7 @@ class PolyJetRecipe:
     dome: Dome = field(repr=False)
     quality: dict[str, Any] = field(repr=False)
     tile: TileLayout = field(repr=False)
+    geometry: DomeLattice = field(repr=False)
 
     @property
     def printer_kind(self) -> str:
@@ -206,7 +207,7 @@ def polyjet_recipe(
     facets: int = 1000,
     radius_mm: float = 2.0,
     seed: int = 0,
-    quantise: bool = False,
+    quantise: bool | None = None,
     tile_mm: float = 20.0,
     plate_mm: float = 1.0,
 ) -> PolyJetRecipe:
@@ -217,9 +218,9 @@ def polyjet_recipe(
     family : str
         A key of :data:`POLYJET_FAMILIES`.
     params : mapping
-        ``m`` (Blinn-Phong exponent, > 0) or ``nu``, ``nv`` (Ashikhmin-Shirley
-        exponents, >= 0), ``alpha`` (density in (0, 0.9069]), and
-        ``base_albedo`` in [0, 1] for profiles with a coloured base.
+        ``m`` (Blinn-Phong exponent, in (0, 1e5]) or ``nu``, ``nv`` (Ashikhmin-Shirley
+        exponents, in [0, 1e5]), ``alpha`` (density in (0, 0.9069]), and
+        ``base_albedo`` in [0, 1] for profiles with a coloured base (:data:`gamut.families.FAMILIES`).
     profile : str
         A PolyJet profile (:func:`gamut.profiles.load_profile`).
     facets : int
@@ -228,8 +229,9 @@ def polyjet_recipe(
         Footprint radius, > 0.
     seed : int
         Seed of the dome's normals; the sweep's is :func:`workers.layout.dome_seed`.
-    quantise : bool
-        Record that the simulation stair-stepped the domes (the files are the same).
+    quantise : bool, optional
+        Record that the simulation stair-stepped the domes (default: the profile's ``dome.quantise``; the files are
+        the same either way).
     tile_mm, plate_mm : float [mm]
         Wanted side of the tile and its plate thickness (:func:`gamut.recipes.tile.tile_layout`).
 
@@ -240,52 +242,42 @@ def polyjet_recipe(
         parameter, a value out of range, a ``base_albedo`` for a profile
         without a coloured base. Everything is checked before the dome is built.
     """
-    if family not in POLYJET_FAMILIES:
-        raise InvalidParameterError("family", f"unknown PolyJet family {family!r}; choose one of {', '.join(POLYJET_FAMILIES)}")
-    model, ndf_names = POLYJET_FAMILIES[family]
-    check_params(family, params, (*ndf_names, "alpha"), ("base_albedo",))
+    fam = cast(DomeFamily, get_family(family, "polyjet"))  # every polyjet family builds domes
+    values = fam.check(params)
     prof = load_profile(profile)
     if prof.printer != "polyjet":
         raise InvalidParameterError("profile", f"{profile} is a {prof.printer} profile; use polyjet-black or polyjet-clear")
-    values = {k: number(k, v) for k, v in params.items() if v is not None}
-    ndf_params = {k: values[k] for k in ndf_names}
-    ndf = make_ndf(model, **ndf_params)
-    alpha = values["alpha"]
-    check_alpha(alpha)
-    albedo = values.get("base_albedo")
-    materials = prof.materials(base_albedo=albedo)
-    check_facets(facets)
-    if not (math.isfinite(radius_mm) and radius_mm > 0.0):
-        raise InvalidParameterError("radius_mm", f"must be > 0 mm, got {radius_mm!r}")
     check_tile(tile_mm, plate_mm)
 
-    dome = build_dome(ndf, facets, radius_mm, seed=seed)
-    lx, ly = lattice_cell(dome, alpha)
+    geometry = fam.geometry(values, prof, seed, facets=facets, radius_mm=radius_mm, quantise=quantise)
+    dome = geometry.dome
+    lx, ly = geometry.cell_mm
     report = dome_report(dome, dome.seconds_sampling + dome.seconds_balancing)
     quality = {k: report[k] for k in ("area_cv", "vanished_facets", "watertight", "ks_cos_theta", "ks_phi", "ks_2d")}
     quality["facets"] = dome.facets
-    layout = tile_layout(dome, alpha, tile_mm=tile_mm, plate_mm=plate_mm)
+    layout = tile_layout(dome, geometry.alpha, tile_mm=tile_mm, plate_mm=plate_mm)
     log.info("polyjet recipe %s %s: cell %.4g x %.4g mm, tile %d x %d cells", family, dict(params), lx, ly, *layout.cells)
     return PolyJetRecipe(
         family=family,
         params=values,
-        ndf=model,
-        ndf_params=ndf_params,
-        alpha=alpha,
+        ndf=fam.ndf,
+        ndf_params={k: values[k] for k in fam.ndf_axes},
+        alpha=geometry.alpha,
         cell_mm=(lx, ly),
         spacing_mm=float(min(lx, np.hypot(0.5 * lx, 0.5 * ly))),
         radius_mm=dome.radius_mm,
-        facets=int(facets),
-        seed=int(seed),
+        facets=geometry.facets,
+        seed=geometry.seed,
         profile=prof.name,
-        materials=materials,
-        base_albedo=None if prof.base_albedo is None else float(prof.base_albedo if albedo is None else albedo),
-        quantise=bool(quantise),
+        materials=geometry.materials,
+        base_albedo=geometry.base_albedo,
+        quantise=geometry.layer_mm is not None,
         layer_um=prof.layer_um,
         dome=dome,
         quality=quality,
         tile=layout,
+        geometry=geometry,
     )
 
 
-__all__ = ["FILES", "POLYJET_FAMILIES", "PolyJetRecipe", "check_params", "number", "polyjet_recipe"]
+__all__ = ["FILES", "POLYJET_FAMILIES", "PolyJetRecipe", "polyjet_recipe"]
