@@ -1,9 +1,14 @@
 """The sweep driver: plan, record, dispatch to Dask, collect; and resume (DESIGN sections 2 and 7).
 
-:func:`run_sweep` validates everything first (spec, shard alignment, the
-store location), then records the sweep and all its units in the catalog in
-one transaction, creates the store's arrays, and submits one Dask task per
-unit. As each task finishes the driver -- never a worker -- commits the
+Recording and executing are apart. :func:`record_sweep` validates
+everything first (spec, shard alignment, the store location), claims the new
+store (:func:`workers.store.claim_store`: of two sweeps into one new store,
+one wins and the other is refused before it records anything), records the
+sweep and all its units in the catalog in one transaction, creates the
+store's arrays and returns the sweep's id. :func:`resume_sweep` executes a
+recorded sweep by id: it submits one Dask task per unit not recorded as
+done (every unit of a new sweep). :func:`run_sweep` is the two in a row;
+the HTTP service records in the request and executes in the background. As each task finishes the driver -- never a worker -- commits the
 unit's catalog row: "done" is a row committed after the write, never the
 existence of a chunk. A task that raises is retried ``spec.retries`` times
 by Dask; one whose worker dies is rescheduled by Dask up to
@@ -41,8 +46,10 @@ from workers.store import (
     FORMAT,
     absolute_location,
     check_new_store,
+    claim_store,
     consolidate_store,
     create_gamut,
+    release_claim,
     remove_partials,
     store_attrs,
 )
@@ -193,34 +200,84 @@ def run_sweep(spec: SweepSpec, *, store: str, db_url: str, scheduler: str | None
               progress: Progress | None = None) -> SweepOutcome:
     """Run a new sweep of ``spec`` into a new store at ``store``, recorded in the catalog at ``db_url``.
 
+    :func:`record_sweep`, then :func:`resume_sweep`; a store that holds this very spec's sweep is resumed.
+
     Raises
     ------
     workers.spec.SpecError
         For a spec whose tasks would not own whole shards (before any write).
     workers.store.StoreError
-        If ``store`` already holds data.
+        If ``store`` already holds data or another sweep claimed it (:class:`~workers.store.StoreClaimedError`).
     SweepError
         If the cluster cannot be reached.
+    """
+    store = absolute_location(store)
+    existing = _same_sweep(spec, store, db_url)
+    if existing is not None:
+        log.info("%s already holds sweep %d of this spec: resuming it", store, existing)
+    sweep_id = existing if existing is not None else record_sweep(spec, store=store, db_url=db_url)
+    return resume_sweep(sweep_id, db_url=db_url, scheduler=scheduler, workers=workers, progress=progress)
+
+
+def record_sweep(spec: SweepSpec, *, store: str, db_url: str) -> int:
+    """Validate a new sweep, claim its store, record it and its units in the catalog and create its arrays.
+
+    Nothing is computed: :func:`resume_sweep` executes the recorded sweep. Either the whole sweep is recorded
+    (its catalog rows, the store's claim, group and empty arrays) or no catalog row of it remains.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    store : str
+        A new store: a folder that does not exist or is empty, or an object-store URL with nothing under it.
+    db_url : str
+        The catalog.
+
+    Returns
+    -------
+    int
+        The new sweep's id (``pending``).
+
+    Raises
+    ------
+    workers.spec.SpecError
+        For a spec whose tasks would not own whole shards.
+    workers.store.StoreError
+        If ``store`` holds anything, or another sweep claimed it first
+        (:class:`~workers.store.StoreClaimedError`, raised before any catalog write).
+    workers.catalog.CatalogError
+        If the catalog refuses the sweep (then the claim is released).
     """
     from workers.catalog import ShardPlan
 
     store = absolute_location(store)  # the catalog records where the store is, whatever folder a later command runs in
     units = work_units(spec)
     check_units_own_shards(spec, units)
-    existing = _same_sweep(spec, store, db_url)
-    if existing is not None:
-        log.info("%s already holds sweep %d of this spec: resuming it", store, existing)
-        return resume_sweep(existing, db_url=db_url, scheduler=scheduler, workers=workers, progress=progress)
     check_new_store(store)
-    catalog = _catalog(db_url)
+    profiles = _profiles(spec)  # a profile that does not load is refused before the claim
+    claim_store(store, spec)
     try:
-        sweep_id = catalog.create_sweep(name=spec.name, spec=spec.to_dict(), spec_hash=spec.spec_hash, seed=spec.seed,
-                                        store_url=store, profiles=_profiles(spec),
-                                        shards=[ShardPlan(u.family, u.index, u.tables) for u in units])
-        create_gamut(store, spec, sweep_id)
-        return _execute(catalog, sweep_id, spec, store, units, scheduler, workers, progress)
+        catalog = _catalog(db_url)
+    except BaseException:
+        release_claim(store)  # nothing but the claim was written
+        raise
+    try:
+        try:
+            sweep_id = catalog.create_sweep(name=spec.name, spec=spec.to_dict(), spec_hash=spec.spec_hash,
+                                            seed=spec.seed, store_url=store, profiles=profiles,
+                                            shards=[ShardPlan(u.family, u.index, u.tables) for u in units])
+        except BaseException:
+            release_claim(store)
+            raise
+        try:
+            create_gamut(store, spec, sweep_id)
+        except BaseException:
+            catalog.delete_sweep(sweep_id)  # no half-made sweep row; the store keeps its claim and what was written
+            raise
     finally:
         catalog.dispose()
+    log.info("recorded sweep %d %r into %s (%d units)", sweep_id, spec.name, store, len(units))
+    return sweep_id
 
 
 def _same_sweep(spec: SweepSpec, store: str, db_url: str) -> int | None:
@@ -251,7 +308,9 @@ def _same_sweep(spec: SweepSpec, store: str, db_url: str) -> int | None:
 
 def resume_sweep(sweep_id: int, *, db_url: str, scheduler: str | None = None, workers: int | None = None,
                  progress: Progress | None = None) -> SweepOutcome:
-    """Compute the units of sweep ``sweep_id`` that are not recorded as done.
+    """Execute a recorded sweep: compute the units of sweep ``sweep_id`` that are not recorded as done.
+
+    Every unit of a sweep just recorded (:func:`record_sweep`); the rest of one interrupted, failed or repaired.
 
     Raises
     ------

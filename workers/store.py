@@ -29,6 +29,13 @@ per chunk, ``shard`` tables per shard; tables not computed yet read as NaN
 (the fill value), never as a black BRDF. Group attributes: ``format =
 "gamut.gamut/1"``, the canonical spec and its hash, the code version.
 
+A new store is claimed before anything else is written to it
+(:func:`claim_store`): the group's ``zarr.json`` is created with
+exclusive-create semantics (``O_EXCL`` on a local folder, a conditional
+``PUT`` with ``If-None-Match: *`` on S3), so of two sweeps started into one
+new store exactly one claims it and the other is refused with
+:class:`StoreClaimedError`; the group attribute ``claim`` keeps who made it.
+
 The client creates every array before any task runs; tasks open their
 array without consolidated metadata and write whole shards; the metadata is
 consolidated once at the end. A local store's writes go through a
@@ -43,8 +50,11 @@ store is ``GAMUT_S3_ENDPOINT_URL`` (credentials as usual for boto:
 
 from __future__ import annotations
 
+import json
 import os
 import re
+import socket
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -68,11 +78,17 @@ FORMAT = "gamut.gamut/1"
 #: what the ``reference`` group holds (its ``description`` attribute)
 IDEAL_PRINTER = ("the DLP families simulated on an ideal printer without its ground noise, for comparison only: no "
                  "printer makes these surfaces, so they are never matched and never become recipes")
+#: the group attribute that names who claimed a store (:func:`claim_store`)
+CLAIM = "claim"
 _URL = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*://")
 
 
 class StoreError(GamutError):
     """The gamut store cannot be opened, or holds something else."""
+
+
+class StoreClaimedError(StoreError):
+    """Another sweep claimed the store first (:func:`claim_store`)."""
 
 
 def is_url(location: str) -> bool:
@@ -139,6 +155,9 @@ def check_new_store(location: str) -> None:
         Naming what is there and what to do.
     """
     attrs = store_attrs(location)
+    if attrs is not None and CLAIM in attrs and "sweep_id" not in attrs:
+        raise StoreClaimedError(f"{location} was claimed by {_claimant(attrs[CLAIM])}, which recorded no sweep in it "
+                                "(yet); choose another --store, or delete the folder if that sweep is gone")
     if attrs is not None:
         sweep = attrs.get("sweep_id")
         hint = f"; resume it with gamut sweep resume {sweep}" if attrs.get("format") == FORMAT and sweep else ""
@@ -154,6 +173,84 @@ def check_new_store(location: str) -> None:
             raise StoreError(f"cannot create folder {parent}: {exc.strerror or exc}") from exc
         if not os.access(parent, os.W_OK):
             raise StoreError(f"folder {parent} is not writable")
+
+
+def _claim_text(spec: SweepSpec) -> bytes:
+    """The group metadata of a claimed store: an empty Zarr v3 group whose attribute :data:`CLAIM` names the claimant."""
+    claim = {"name": spec.name, "spec_hash": spec.spec_hash, "driver": f"{socket.gethostname()}:{os.getpid()}",
+             "claimed_at": datetime.now(UTC).isoformat(timespec="seconds")}
+    return json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {CLAIM: claim}}).encode()
+
+
+def _claimant(claim: Any) -> str:
+    if not isinstance(claim, dict) or not claim:
+        return "a sweep whose claim is being written"
+    return f"sweep {claim.get('name')!r} of {claim.get('driver')} at {claim.get('claimed_at')}"
+
+
+def claim_store(location: str, spec: SweepSpec) -> None:
+    """Claim a new store for a sweep of ``spec``: create its group's ``zarr.json`` unless it exists, atomically.
+
+    Call it after :func:`check_new_store` and before any other write. The group's attribute :data:`CLAIM`
+    names the spec, the driver (``host:pid``) and the time; :func:`create_gamut` then fills the group.
+
+    Raises
+    ------
+    StoreClaimedError
+        If the store is claimed already (another sweep won the race), naming the claimant.
+    StoreError
+        If the claim cannot be written.
+    """
+    data = _claim_text(spec)
+    if is_url(location):
+        try:
+            import fsspec
+
+            fs, root = fsspec.core.url_to_fs(location, **storage_options())
+            fs.pipe_file(f"{root.rstrip('/')}/zarr.json", data, mode="create")  # S3: PUT with If-None-Match: *
+        except FileExistsError:
+            raise _claimed(location) from None
+        except OSError as exc:
+            if "PreconditionFailed" in str(exc) or "412" in str(exc):
+                raise _claimed(location) from None
+            raise StoreError(f"cannot claim {location}: {exc}") from exc
+        except (ImportError, ValueError, TypeError) as exc:
+            raise StoreError(f"cannot claim {location}: {exc} (s3:// needs pip install 'gamut[s3]')") from exc
+        return
+    path = local_path(location)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path / "zarr.json", os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        raise _claimed(location) from None
+    except OSError as exc:
+        raise StoreError(f"cannot claim {location}: {exc.strerror or exc}") from exc
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+
+
+def _claimed(location: str) -> StoreClaimedError:
+    attrs = _try_attrs(location) or {}
+    return StoreClaimedError(f"{location} was claimed by another sweep first ({_claimant(attrs.get(CLAIM))}); nothing "
+                             "of this sweep was written or recorded; choose another --store")
+
+
+def _try_attrs(location: str) -> dict[str, Any] | None:
+    try:
+        return store_attrs(location)
+    except (OSError, StoreError, ValueError):  # being written right now
+        return None
+
+
+def release_claim(location: str) -> None:
+    """Remove the claim of a store in which nothing else was written (its sweep could not be recorded)."""
+    if is_url(location):
+        import fsspec
+
+        fs, root = fsspec.core.url_to_fs(location, **storage_options())
+        fs.rm_file(f"{root.rstrip('/')}/zarr.json")
+        return
+    (local_path(location) / "zarr.json").unlink(missing_ok=True)
 
 
 def _coord(group: Any, name: str, values: np.ndarray, dims: list[str], attrs: dict[str, Any]) -> None:

@@ -228,6 +228,20 @@ class Catalog:
         logger.info("catalog %s: created sweep %d %r with %d shards", self.url, sweep_id, name, len(shards))
         return sweep_id
 
+    def delete_sweep(self, sweep_id: int) -> None:
+        """Delete a sweep with its shards and profile links (its profiles and printers stay), in one transaction.
+
+        For a sweep whose recording could not be completed (:func:`workers.driver.record_sweep`).
+
+        Raises
+        ------
+        NotFoundError
+            For an unknown sweep.
+        """
+        with self._transaction(f"delete sweep {sweep_id}", write=True) as session:
+            session.delete(self._sweep(session, sweep_id))
+        logger.info("catalog %s: deleted sweep %d", self.url, sweep_id)
+
     def start_sweep(self, sweep_id: int, driver: str) -> None:
         """Mark a sweep running under a driver (a restart keeps the first ``started_at``).
 
