@@ -1,4 +1,8 @@
-"""8-bit greyscale PNG images with their physical pixel size (stdlib zlib and struct, no imaging library).
+"""PNG images: gamut's 8-bit greyscale layer images with their physical pixel size, and label maps people draw.
+
+Layer images are written and read here with stdlib zlib and struct (the
+writer and :func:`decode_png`); label maps, which come from users, are read
+by Pillow with a pixel limit (:func:`read_label_map`).
 
 The layout follows the PNG specification (W3C / ISO/IEC 15948): the 8-byte
 signature, then chunks (4-byte big-endian length, 4-byte type, data, CRC-32 of
@@ -22,16 +26,37 @@ The reader accepts what this writer writes and any other non-interlaced
 8-bit greyscale PNG: all five filter types (None, Sub and Up vectorised;
 Average and Paeth are sequential along a row and decoded pixel by pixel, so
 large images using them read slowly), several IDAT chunks, ancillary chunks
-it skips. It checks the signature and every CRC.
+it skips. It checks the signature and every CRC, and never inflates more
+than the header's image size.
+
+Label maps (:func:`read_label_map`): a PNG whose distinct pixel values are
+labels, as image editors save them. The label of a pixel, by PNG mode:
+
+=============================  =====================================================================
+mode                           label
+=============================  =====================================================================
+1-bit greyscale (``1``)        the bit: 0 (black) or 1 (white)
+8-bit greyscale (``L``)        the grey value, 0..255 (2- and 4-bit greyscale are read as Pillow
+                               scales them to 8 bits)
+palette (``P``)                the palette index, 0..255 (two entries of one colour are two labels)
+RGB (``RGB``)                  the colour as the number ``0xRRGGBB`` = 65536 R + 256 G + B
+RGBA (``RGBA``)                as RGB; every pixel must be opaque (alpha 255)
+=============================  =====================================================================
+
+Other modes (16-bit, grey with alpha) and other formats are refused. The
+image may have at most :data:`LABEL_MAP_MAX_PIXELS` pixels, checked from the
+header before anything is inflated.
 """
 
 from __future__ import annotations
 
+import io
 import math
 import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,6 +65,12 @@ from gamut.errors import GamutError, InvalidParameterError
 from gamut.io.atomic import atomic_write
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+#: the largest label map read [pixels]: the DLP projector's raster, 2560 x 1600 (gamut/profiles/data/dlp.json), the
+#: finest a label map need be (one label per projector pixel of the whole frame)
+LABEL_MAP_MAX_PIXELS = 2560 * 1600
+#: Pillow modes a label map may have (module table)
+LABEL_MAP_MODES = ("1", "L", "P", "RGB", "RGBA")
 
 
 class PNGFormatError(GamutError, ValueError):
@@ -211,9 +242,16 @@ def decode_png(data: bytes) -> PNGImage:
     if depth != 8 or colour != 0 or interlace != 0:
         raise PNGFormatError(f"only 8-bit greyscale non-interlaced PNGs are read; this one has bit depth {depth}, "
                              f"colour type {colour}, interlace {interlace}")
-    raw = np.frombuffer(zlib.decompress(b"".join(idat)), dtype=np.uint8)
-    if raw.size != rows * (cols + 1):
-        raise PNGFormatError(f"image data holds {raw.size} bytes, expected {rows * (cols + 1)}")
+    expected = rows * (cols + 1)
+    inflate = zlib.decompressobj()
+    try:
+        raw_bytes = inflate.decompress(b"".join(idat), expected + 1)  # never more than the header's size (and a byte)
+    except zlib.error as exc:
+        raise PNGFormatError(f"image data is not a zlib stream ({exc})") from exc
+    raw = np.frombuffer(raw_bytes, dtype=np.uint8)
+    if raw.size != expected:
+        raise PNGFormatError(f"image data holds {'more than ' if raw.size > expected else ''}{raw.size} bytes, "
+                             f"expected {expected}")
     values = _unfilter(raw, rows, cols)
     pitch: float | None = None
     if "pitch_um" in text:
@@ -228,4 +266,78 @@ def read_png(path: str | Path) -> PNGImage:
     return decode_png(Path(path).read_bytes())
 
 
-__all__ = ["PNGFormatError", "PNGImage", "decode_png", "encode_png", "read_png", "write_png"]
+@dataclass(frozen=True)
+class LabelMap:
+    """A label map read by :func:`read_label_map`.
+
+    Attributes
+    ----------
+    labels : ndarray (rows, columns) of int64
+        The label of each pixel (module table); row 0 is the first (top) row of the file.
+    mode : {"1", "L", "P", "RGB", "RGBA"}
+        The file's mode, which says how pixels map to labels.
+    """
+
+    labels: NDArray[np.int64]
+    mode: str
+
+
+def read_label_map(source: bytes | str | Path | BinaryIO, *, max_pixels: int = LABEL_MAP_MAX_PIXELS) -> LabelMap:
+    """Read a label map PNG with Pillow (module table: the label of a pixel by mode).
+
+    Parameters
+    ----------
+    source : bytes, path or binary file
+        The PNG (a file is read from its start).
+    max_pixels : int
+        The most pixels (width x height) accepted, >= 1; checked from the header before the image is inflated.
+
+    Raises
+    ------
+    PNGFormatError
+        For anything but a PNG, a damaged or truncated one, one of more than ``max_pixels`` pixels (Pillow's
+        decompression bomb guard included), a mode outside :data:`LABEL_MAP_MODES`, or an RGBA map with a pixel that
+        is not opaque.
+    """
+    try:
+        from PIL import Image, UnidentifiedImageError
+    except ImportError as exc:  # pragma: no cover - Pillow comes with the server extra
+        raise ImportError("reading label maps needs Pillow: pip install 'gamut[server]' (or pillow)") from exc
+
+    if isinstance(source, bytes | bytearray | memoryview):
+        source = io.BytesIO(bytes(source))
+    elif not isinstance(source, str | Path):
+        source.seek(0)
+    decode_errors = (OSError, SyntaxError, ValueError, EOFError, struct.error, zlib.error, Image.DecompressionBombError,
+                     Image.DecompressionBombWarning)
+    try:
+        with Image.open(source, formats=["PNG"]) as im:
+            width, height = im.size
+            if width * height > max_pixels:
+                raise PNGFormatError(f"{width} x {height} pixels is more than a label map may have ({max_pixels} pixels, "
+                                     "e.g. 2560 x 1600, the DLP projector's frame); give a smaller map")
+            if im.mode not in LABEL_MAP_MODES:
+                raise PNGFormatError(f"a label map's mode must be 1-bit or 8-bit greyscale, palette, RGB or RGBA; this one "
+                                     f"is {im.mode!r} (convert it, e.g. to a palette image)")
+            im.load()
+            values = np.asarray(im)
+            mode = im.mode
+    except UnidentifiedImageError as exc:
+        raise PNGFormatError("not a PNG file") from exc
+    except PNGFormatError:
+        raise
+    except decode_errors as exc:  # Pillow's decoders: a damaged file, or a decompression bomb past its own limit
+        raise PNGFormatError(f"cannot read the PNG ({type(exc).__name__}: {exc})") from exc
+    if mode in ("RGB", "RGBA"):
+        if mode == "RGBA" and not np.all(values[..., 3] == 255):
+            raise PNGFormatError(f"{int(np.count_nonzero(values[..., 3] != 255))} pixels of the RGBA label map are not "
+                                 "opaque; a label is a colour: flatten the map onto an opaque background")
+        rgb = values[..., :3].astype(np.int64)
+        labels = (rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2]
+    else:
+        labels = values.astype(np.int64)
+    return LabelMap(labels=labels, mode=mode)
+
+
+__all__ = ["LABEL_MAP_MAX_PIXELS", "LABEL_MAP_MODES", "LabelMap", "PNGFormatError", "PNGImage", "decode_png", "encode_png",
+           "read_label_map", "read_png", "write_png"]
