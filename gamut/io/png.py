@@ -308,8 +308,7 @@ def read_label_map(source: bytes | str | Path | BinaryIO, *, max_pixels: int = L
         source = io.BytesIO(bytes(source))
     elif not isinstance(source, str | Path):
         source.seek(0)
-    decode_errors = (OSError, SyntaxError, ValueError, EOFError, struct.error, zlib.error, Image.DecompressionBombError,
-                     Image.DecompressionBombWarning)
+    decode_errors = (OSError, SyntaxError, ValueError, EOFError, struct.error, zlib.error)
     try:
         with Image.open(source, formats=["PNG"]) as im:
             width, height = im.size
@@ -326,7 +325,9 @@ def read_label_map(source: bytes | str | Path | BinaryIO, *, max_pixels: int = L
         raise PNGFormatError("not a PNG file") from exc
     except PNGFormatError:
         raise
-    except decode_errors as exc:  # Pillow's decoders: a damaged file, or a decompression bomb past its own limit
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:  # Pillow's own limit, at open
+        raise PNGFormatError(f"the image has more pixels than a label map may have ({max_pixels}); Pillow: {exc}") from exc
+    except decode_errors as exc:  # Pillow's decoders: a damaged or truncated file
         raise PNGFormatError(f"cannot read the PNG ({type(exc).__name__}: {exc})") from exc
     if mode in ("RGB", "RGBA"):
         if mode == "RGBA" and not np.all(values[..., 3] == 255):

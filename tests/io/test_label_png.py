@@ -144,6 +144,6 @@ def test_a_decompression_bomb_is_refused_at_once_without_inflating(tmp_path, bit
     out = subprocess.run([sys.executable, "-c", _MEASURE, str(path)], cwd=ROOT, capture_output=True, text=True, timeout=120,
                          check=True).stdout
     seconds, grown_kib, outcome = out.strip().split("\t")
-    assert "pixels" in outcome or "decompression bomb" in outcome.lower(), outcome
+    assert "more pixels than a label map may have" in outcome, outcome
     assert float(seconds) < 1.0
     assert int(grown_kib) < 20 * 1024, f"peak RSS grew by {int(grown_kib) / 1024:.0f} MiB"
