@@ -132,11 +132,13 @@ def read_brdf(source: bytes | str | os.PathLike[str], *, name: str = "") -> BRDF
 
     Notes
     -----
-    Nothing is written to disk. Memory: the bytes, plus for MERL three float64
-    copies of the table while the missing cells are filled (about 4 times the
-    file's 35 MB at the peak), for RGL a float64 copy of each field and the
-    CDFs of its warp (linear in the file's size); time is linear in the
-    file's size.
+    Nothing is written to disk, and the cost is bounded by the file's size
+    (which the caller bounds): every array is backed by the file's bytes
+    before it is allocated, so beside the bytes themselves reading allocates
+    at most 3 times the file's size for MERL (the scaled table, its filled
+    copy and boolean masks; 2.25 x measured) and 8 times for RGL (float64
+    copies of the float32 fields and the CDFs of the warp), in time linear in
+    the file's size (a 35 MB MERL file: about 0.2 s).
     """
     if isinstance(source, (bytes, bytearray, memoryview)):
         data = source
