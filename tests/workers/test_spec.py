@@ -243,3 +243,31 @@ def test_a_key_given_twice_is_refused_naming_it(tmp_path, text, field):
 def test_the_presets_have_no_duplicate_keys():
     for name in preset_names():
         assert load_preset(name).name == name
+
+
+def test_base_albedo_is_an_axis_of_the_polyjet_families_only() -> None:
+    """A coloured polyjet base is no axis of a DLP family (its geometry takes no base albedo)."""
+    fams = {"dlp_noise": {"A": [1.0], "B": [16], "base_albedo": [0.5]}}
+    with pytest.raises(SpecError) as info:
+        parse_spec(_spec(profiles={"polyjet": "polyjet-clear"}, families=fams))
+    assert info.value.name == "families.dlp_noise.base_albedo" and "not an axis of dlp_noise" in info.value.message
+    ok = parse_spec(_spec(profiles={"polyjet": "polyjet-clear"},
+                          families={"polyjet_isotropic": {"m": [10], "alpha": [0.5], "base_albedo": [0.5]}}))
+    assert dict(ok.family("polyjet_isotropic").axes)["base_albedo"] == (0.5,)
+
+
+def test_ridges_are_checked_against_the_spec_s_own_dlp_printer(tmp_path) -> None:
+    """A shallower-curing dlp profile (alpha_um 9: a full exposure cures 9.1 um) cannot print ridges the published one can."""
+    from gamut.families import profile_printer
+    from gamut.profiles import load_profile
+
+    data = load_profile("dlp").data
+    path = tmp_path / "thin.json"
+    path.write_text(json.dumps({**data, "name": "dlp-thin", "dlp": {**data["dlp"], "alpha_um": 9.0}}), encoding="utf-8")
+    ridges = {"dlp_ridges": {"pitch_um": [80], "inclination_deg": [15]}}  # (80 / 2) tan 15 deg = 10.7 um high
+    height = 40.0 * math.tan(math.radians(15.0))
+    assert profile_printer(str(path)).reachable_height_um < height < profile_printer("dlp").reachable_height_um
+    parse_spec(_spec(families=ridges))  # the published printer cures 17.8 um
+    with pytest.raises(SpecError) as info:
+        parse_spec(_spec(profiles={"dlp": str(path)}, families=ridges))
+    assert info.value.name == "families.dlp_ridges.inclination_deg[0]" and "pitch_um 80" in info.value.message
