@@ -69,7 +69,13 @@ def get_sweep(sweep_id: Annotated[int, PathParam(ge=1, le=2**31 - 1, description
 
 
 @router.post("", response_model=SweepStarted, status_code=202,
-             responses={422: ERRORS[422], 409: {"description": "the store already exists"}})
+             responses={422: ERRORS[422], 409: {"description": "the store name is taken under the store root"},
+                        429: {"description": "as many sweeps as the service runs at once (max_sweeps) are running"},
+                        503: {"description": "the catalog could not record the sweep"}})
 def post_sweep(query: SweepRequest, settings: SettingsDep) -> SweepStarted:
-    """Validate a sweep spec (or preset) and run it in the background; follow it with GET /v1/sweeps/{id}."""
-    return start_sweep(query, settings)
+    """Record a sweep of a spec (or preset) into a new store named under the store root, and run it in the background.
+
+    Answers with the new sweep's id as soon as it is recorded; follow it with GET /v1/sweeps/{id}.
+    """
+    return start_sweep(query, db_url=settings.db_url, store_root=settings.store_root, max_sweeps=settings.max_sweeps,
+                       max_workers=settings.sweep_workers)
