@@ -1,5 +1,7 @@
 # default: the papers' ranges (Rouiller et al. 2013 for the domes, Luongo et al. 2020 for DLP), at the
-# simulation's production settings; hours on a few cores, meant for a cluster (README: "Sweeps").
+# simulation's production settings; hours on a few cores, meant for a cluster (docs/sweeps.md, "Presets").
+# Every field: docs/sweeps.md ("A spec"); the families' axes, units and valid ranges: docs/sweeps.md
+# ("Families and axes"), defined once in gamut/families.py.
 name: default
 description: The PolyJet and DLP gamuts over the papers' parameter ranges.
 seed: 2013

@@ -1,5 +1,6 @@
-# quickstart: the main job's gamut, made for matching in a few minutes on 2 cores: the production grid (64 x 64 bins,
-# 300k paths) and every family, with the axes the example targets fall on sampled finer than `small`
+# quickstart: the main job's gamut (gamut quickstart, docs/cli.md), made for matching in a few minutes on 2 cores: the
+# production grid (64 x 64 bins, 300k paths) and every family, with the axes the example targets fall on sampled finer
+# than `small` (docs/sweeps.md, "Presets"; its cost: docs/benchmarks.md, "The main job and the tests").
 name: quickstart
 description: Every family of both printers, sampled for matching the main job's example targets (plastics, resins, brushed).
 seed: 2013

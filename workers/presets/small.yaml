@@ -1,4 +1,5 @@
-# small: every family on a coarse grid, a few minutes on 2 cores (the README's figure is measured with it).
+# small: every family on a coarse grid, a few minutes on 2 cores: a quick look at the gamut and the benchmarks'
+# store (docs/sweeps.md, "Presets"; docs/benchmarks.md).
 name: small
 description: Every family of both printers on a coarse grid; a quick look at the gamut and the benchmarks' store (the main job matches on the quickstart preset).
 seed: 2013
