@@ -38,6 +38,8 @@ _CODES = {dt: code for code, dt in TENSOR_DTYPES.items()}
 _ALIGN = 8
 
 
+#: Most axes of a field (numpy allows 64; the RGL materials use at most 5).
+MAX_RANK = 32
 #: Bytes of the fixed part of a field's header (u16 name length, u16 rank, u8 dtype code, u64 offset).
 _FIELD_HEADER_BYTES = 13
 
@@ -62,9 +64,10 @@ def tensor_file_from_bytes(data: bytes, *, name: str = "") -> dict[str, np.ndarr
     FormatError
         For a wrong magic or version, an unknown dtype code, a duplicated field
         name, a field table or data that runs past the end of the file
-        (truncated), more than 7 bytes after the last field's data, or a field
-        count that the file's size cannot hold. Each message gives the byte
-        counts.
+        (truncated), more than 7 bytes after the last field's data, a field
+        count that the file's size cannot hold, or a field of more than
+        :data:`MAX_RANK` axes or with an axis longer than the file's size in
+        bytes (even beside an empty axis). Each message gives the byte counts.
 
     Notes
     -----
@@ -104,6 +107,9 @@ def tensor_file_from_bytes(data: bytes, *, name: str = "") -> dict[str, np.ndarr
                 raise FormatError(f"{label}: field {k} ({field!r}) has dtype code {code}; known codes are 1 to 11")
             if field in out:
                 raise FormatError(f"{label}: field {field!r} appears twice")
+            if rank > MAX_RANK or any(n > size for n in shape):
+                raise FormatError(f"{label}: field {field!r} has extents {tuple(shape)}; a field has at most "
+                                  f"{MAX_RANK} axes, none longer than the file's {size} bytes")
             dtype = TENSOR_DTYPES[code]
             count = math.prod(shape)  # Python integers: no overflow
             nbytes = count * dtype.itemsize
@@ -193,4 +199,4 @@ def write_tensor_file(path: str | os.PathLike[str], fields: Mapping[str, ArrayLi
     return out
 
 
-__all__ = ["MAGIC", "TENSOR_DTYPES", "read_tensor_file", "tensor_file_from_bytes", "write_tensor_file"]
+__all__ = ["MAGIC", "MAX_RANK", "TENSOR_DTYPES", "read_tensor_file", "tensor_file_from_bytes", "write_tensor_file"]

@@ -8,6 +8,8 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from gamut.errors import InvalidParameterError
 from gamut.io import BRDFFile, read_brdf
@@ -176,13 +178,21 @@ def tensor_with_extents(extents, dtype_code=10, payload=b"\0" * 64):
 @pytest.mark.parametrize("extents", [(2**40, 2**40), (2**32, 2**32), (2**64 - 1,), (2**63, 2, 1), (17,)])
 def test_extents_that_overflow_or_exceed_the_file_are_refused(tmp_path, extents):
     data = tensor_with_extents(extents)  # 64 bytes of data: room for 16 float32
-    with pytest.raises(FormatError, match=r"needs bytes .* but the file has \d+"):
+    too_big = rf"needs bytes .* but the file has {len(data)}|none longer than the file's {len(data)} bytes"
+    with pytest.raises(FormatError, match=too_big):
         tensor_file_from_bytes(data, name="huge.bsdf")
     (tmp_path / "huge.bsdf").write_bytes(data)
     with pytest.raises(FormatError, match=r"huge\.bsdf"):  # the path reader too (it raised a bare ValueError)
         read_rgl_bsdf(tmp_path / "huge.bsdf")
-    message = refused(data, r"needs bytes", name="huge.bsdf")
-    assert str(len(data)) in message
+    refused(data, too_big, name="huge.bsdf")
+
+
+@pytest.mark.parametrize("extents", [(0, 2**40), (0, 2**63, 2**63), (2**64 - 1, 0), (0,) * 300])
+def test_empty_fields_with_impossible_extents_are_refused(extents):
+    data = tensor_with_extents(extents, payload=b"")  # no data needed: the field is empty
+    with pytest.raises(FormatError, match="none longer than the file's"):
+        tensor_file_from_bytes(data, name="odd.bsdf")
+    refused(data, "at most 32 axes", name="odd.bsdf")
 
 
 def test_a_field_count_the_file_cannot_hold_is_refused_at_once():
@@ -335,3 +345,22 @@ def test_merl_objects_read_by_read_brdf_are_merl_brdfs(merl_path):
     f = read_brdf(merl_path)
     assert isinstance(f.brdf, MerlBRDF) and f.brdf.name == "glossy" and not np.any(np.isnan(f.brdf.table))
     assert f.missing_fraction == pytest.approx(read_merl(merl_path).missing_fraction)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_damaged_rgl_files_are_refused_or_read_never_crash(rgl_path, data):
+    """Random bytes of the header (where the extents and offsets live) replaced, or the file cut: either a clean
+    refusal naming the file, or a material whose luminance is finite."""
+    good = bytearray(rgl_path.read_bytes())
+    header = 18 + 9 * (2 + 12 + 11 + 8 * 5)  # nine fields, names up to 12 bytes, ranks up to 5
+    for _ in range(data.draw(st.integers(1, 8))):
+        good[data.draw(st.integers(0, header))] = data.draw(st.integers(0, 255))
+    cut = data.draw(st.sampled_from([len(good), data.draw(st.integers(0, len(good)))]))
+    try:
+        f = read_brdf(bytes(good[:cut]), name="damaged.bsdf")
+    except InvalidParameterError as exc:
+        assert exc.name == "file" and "damaged.bsdf" in exc.message
+        return
+    wi, wo = random_pairs(7, 50)
+    assert np.all(np.isfinite(f.luminance(wi, wo)))
