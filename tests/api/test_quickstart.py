@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import socket
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -55,6 +57,21 @@ def test_quickstart_writes_recipes_files_and_plots_for_both_printers(tmp_path: P
     assert alive == []
     assert [p for p in psutil.Process().children(recursive=True) if "spawn_main" in " ".join(p.cmdline())] == []
     assert [c for c in psutil.Process().net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN] == []
+
+
+def test_cluster_info_logs_stay_off_a_quiet_console() -> None:
+    """What `gamut quickstart` prints: the CLI's root handler at WARNING, as `gamut` without -v sets it up."""
+    code = (
+        "import logging, sys\n"
+        "logging.basicConfig(level=logging.WARNING, stream=sys.stdout, format='%(levelname)s %(name)s: %(message)s')\n"
+        "import distributed\n"  # as the sweep's LocalCluster imports it: its logger is at INFO from then on
+        "from api.quickstart import quiet_cluster_logs\n"
+        "quiet_cluster_logs()\n"
+        "logging.getLogger('distributed.scheduler').info('State start')\n"
+        "logging.getLogger('distributed.scheduler').warning('a real warning')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120).stdout
+    assert out == "WARNING distributed.scheduler: a real warning\n"
 
 
 def test_limited_by_names_the_gamut_only_where_a_limit_applies() -> None:
