@@ -19,6 +19,14 @@ written before ground noise became part of the dlp profile has a boolean
 warning saying how to re-sweep; a store holding only ``ground = false``
 tables is refused.
 
+A damaged shard does not stop the reader. A family's array is read whole;
+if that fails to decode (a chunk whose CRC-32C checksum no longer matches
+its bytes, a damaged chunk header or shard index), it is read again shard
+by shard, every shard that fails is left NaN -- so the matcher never offers
+its tables, and the rest of the gamut is served -- and each is logged as an
+error naming the array, the shard's axis ranges and the error, with the
+command that repairs it (``gamut sweep verify ID --repair``).
+
 Reading loads every table into memory (float32, as stored): a 64 x 64 grid
 with 3 incidences is 48 KiB a table. Consolidated metadata (written at the
 end of a sweep) is used where present, so an object store answers with one
@@ -27,6 +35,7 @@ request for the whole hierarchy.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Sequence
 from typing import Any
@@ -138,12 +147,42 @@ def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, 
         if arr.shape[-1] != grid.size or arr.shape[-2] != len(wi_dir) or arr.shape[:-2] != tuple(len(v) for _, v in axes):
             raise GamutStoreError(f"{location}: array {name!r} of shape {arr.shape} disagrees with its coordinates "
                                   f"(axes {[len(v) for _, v in axes]}, {wi_dim} {len(wi_dir)}, wo {grid.size} = {bins}^2)")
-        tables = np.asarray(arr[...])
-        stderr = np.asarray(group[f"{name}_stderr"][...]) if with_stderr and f"{name}_stderr" in group else None
+        tables = read_array(arr, location, attrs.get("sweep_id"))
+        stderr = (read_array(group[f"{name}_stderr"], location, attrs.get("sweep_id"))
+                  if with_stderr and f"{name}_stderr" in group else None)
         if LEGACY_GROUND in axis_names:
             axes, tables, stderr = _printable_slice(location, name, axes, tables, stderr)
         out.append(FamilyTables(name, printer, profile, axes, tables, wi_dir, stderr))
     return Gamut(tuple(out), grid)
+
+
+def read_array(arr: Any, location: str, sweep_id: object = None) -> np.ndarray:
+    """Return a whole array; where it fails to decode, every shard that decodes and NaN for each one that does not.
+
+    Each shard left out is logged as an error (module notes). ``sweep_id`` (the store's attribute) names the
+    sweep in the repair command.
+    """
+    try:
+        return np.asarray(arr[...])
+    except Exception as exc:  # a decoding error somewhere in the array: find the shards it is in
+        log.warning("%s: array %s fails to decode (%s: %s); reading it shard by shard", location, arr.path,
+                    type(exc).__name__, exc)
+    out = np.full(arr.shape, np.nan, dtype=arr.dtype)
+    step = arr.shards or arr.chunks
+    dims = list(getattr(arr.metadata, "dimension_names", None) or [f"dim{k}" for k in range(arr.ndim)])
+    repair = f"gamut sweep verify {sweep_id} --repair" if isinstance(sweep_id, int) else "gamut sweep verify ID --repair"
+    bad = 0
+    for corner in itertools.product(*(range(0, n, s) for n, s in zip(arr.shape, step, strict=True))):
+        region = tuple(slice(a, min(a + s, n)) for a, s, n in zip(corner, step, arr.shape, strict=True))
+        try:
+            out[region] = arr[region]
+        except Exception as exc:  # this shard is damaged: left out (NaN), named in the log
+            bad += 1
+            where = ", ".join(f"{d}[{r.start}:{r.stop}]" for d, r in zip(dims[:-2], region, strict=False))
+            log.error("%s: shard %s of %s is damaged and left out of the gamut (%s: %s); %s rewrites it", location,
+                      where or "0", arr.path, type(exc).__name__, exc, repair)
+    log.error("%s: %d shard(s) of %s left out; the rest of it is served", location, bad, arr.path)
+    return out
 
 
 def _printable_slice(location: str, name: str, axes: tuple[tuple[str, np.ndarray], ...], tables: np.ndarray,

@@ -24,8 +24,10 @@ coordinates of its own; arrays there carry ``printable = false`` and are
 never read by the gamut reader, so they are never matched nor become recipes.
 
 The BRDF arrays are float32 (a Monte Carlo table's relative error is 1e-3
-or more, float32 resolves 1e-7), Blosc-zstd with byte shuffle, one table
-per chunk, ``shard`` tables per shard; tables not computed yet read as NaN
+or more, float32 resolves 1e-7), Blosc-zstd with byte shuffle and a CRC-32C
+checksum per chunk (zarr's ``crc32c`` codec: a chunk whose bytes changed
+fails to decode instead of reading as wrong numbers; the shard index has
+one too), one table per chunk, ``shard`` tables per shard; tables not computed yet read as NaN
 (the fill value), never as a black BRDF. Group attributes: ``format =
 "gamut.gamut/1"``, the canonical spec and its hash, the code version.
 
@@ -43,6 +45,11 @@ consolidated once at the end. A local store's writes go through a
 writer can leave such files behind: :func:`remove_partials` deletes them
 before a resume. Object stores replace whole objects and leave nothing.
 
+Checking what was written: :func:`check_unit` reads a unit's block back
+and says whether a shard object is missing, fails to decode (a checksum or
+a damaged header) or holds NaN (a table never written); stores written
+before the checksum codec was added detect only the latter two of these.
+
 ``s3://`` URLs go through fsspec (s3fs); the endpoint of an S3-compatible
 store is ``GAMUT_S3_ENDPOINT_URL`` (credentials as usual for boto:
 ``AWS_ACCESS_KEY_ID``, ``AWS_SECRET_ACCESS_KEY``).
@@ -50,6 +57,7 @@ store is ``GAMUT_S3_ENDPOINT_URL`` (credentials as usual for boto:
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
@@ -287,15 +295,15 @@ def _coordinates(group: Any, spec: SweepSpec, families: tuple[FamilySpec, ...]) 
 
 def _family_arrays(group: Any, spec: SweepSpec, fam: FamilySpec, attrs: dict[str, Any]) -> None:
     """Create the (empty) arrays ``<family>`` and ``<family>_stderr`` in ``group``."""
-    from zarr.codecs import BloscCodec
+    from zarr.codecs import BloscCodec, Crc32cCodec
 
-    compressor = BloscCodec(cname="zstd", clevel=5, shuffle="shuffle", typesize=4)
+    compressors = [BloscCodec(cname="zstd", clevel=5, shuffle="shuffle", typesize=4), Crc32cCodec()]
     dim = wi_dimension(fam)
     suffix = "" if dim == WI else "_aniso"
     dims = [a for a, _ in fam.axes] + [dim, "wo"]
     for name, long in ((fam.name, "cosine-weighted bin-average BRDF"), (f"{fam.name}_stderr", "standard error")):
         a = group.create_array(name, shape=array_shape(spec, fam), dtype="float32", chunks=chunk_shape(spec, fam),
-                               shards=shard_shape(spec, fam), compressors=[compressor], fill_value=np.nan,
+                               shards=shard_shape(spec, fam), compressors=compressors, fill_value=np.nan,
                                dimension_names=dims, overwrite=True)
         a.attrs.update({"units": "1/sr", "long_name": long, "printer": fam.definition.printer,
                         "profile": spec.profiles[fam.definition.printer],
@@ -337,6 +345,78 @@ def write_block(location: str, family: str, start: tuple[int, ...], stop: tuple[
         arr = zarr.open_array(store, path=name, mode="r+")
         arr[region] = np.asarray(values, dtype=np.float32)
     return int(brdf.size * 4 * 2)
+
+
+def _unit_arrays(location: str, family: str) -> list[tuple[str, Any]]:
+    import zarr
+
+    store = open_store(location, read_only=True)
+    return [(name, zarr.open_array(store, path=name, mode="r")) for name in (family, f"{family}_stderr")]
+
+
+def unit_objects(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...]) -> list[str]:
+    """Return the keys (paths in the store) of the shard objects that hold a block of ``family``'s two arrays."""
+    keys = []
+    for name, arr in _unit_arrays(location, family):
+        shards = arr.shards or arr.chunks
+        grid = [range(a // s, -(-b // s)) for a, b, s in zip(start, stop, shards, strict=False)]
+        for coords in itertools.product(*grid):
+            keys.append(f"{name}/{arr.metadata.encode_chunk_key((*coords, *([0] * (arr.ndim - len(coords)))))}")
+    return keys
+
+
+def _object_exists(location: str, key: str) -> bool:
+    if not is_url(location):
+        return (local_path(location) / key).is_file()
+    import fsspec
+
+    fs, root = fsspec.core.url_to_fs(location, **storage_options())
+    return bool(fs.exists(f"{root.rstrip('/')}/{key}"))
+
+
+def missing_objects(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...]) -> list[str]:
+    """Return the shard objects of a block that the store lacks (deleted, or never written)."""
+    return [k for k in unit_objects(location, family, start, stop) if not _object_exists(location, k)]
+
+
+def check_unit(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...]) -> str | None:
+    """Read a block of ``family``'s two arrays back; return what is wrong with it, or None if it is whole.
+
+    Returns
+    -------
+    str or None
+        ``missing: <keys>`` (shard objects absent), ``damaged: <array>: <error>`` (a chunk or shard index
+        fails to decode: its checksum, or a damaged header), ``incomplete: <array> holds N NaN values`` (a
+        table never written); None when every value decodes and is finite.
+    """
+    missing = missing_objects(location, family, start, stop)
+    if missing:
+        return f"missing: {', '.join(missing)}"
+    region = tuple(slice(a, b) for a, b in zip(start, stop, strict=True))
+    for name, arr in _unit_arrays(location, family):
+        try:
+            values = np.asarray(arr[region])
+        except Exception as exc:  # any decoding error of this block is the finding (zarr and codecs raise several kinds)
+            return f"damaged: {name}: {type(exc).__name__}: {exc}"
+        bad = int(np.count_nonzero(~np.isfinite(values)))
+        if bad:
+            return f"incomplete: {name} holds {bad} NaN values"
+    return None
+
+
+def delete_unit(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...]) -> None:
+    """Delete the shard objects of a block (before it is written again: a damaged shard index is not read)."""
+    keys = unit_objects(location, family, start, stop)
+    if not is_url(location):
+        for key in keys:
+            (local_path(location) / key).unlink(missing_ok=True)
+        return
+    import fsspec
+
+    fs, root = fsspec.core.url_to_fs(location, **storage_options())
+    for key in keys:
+        if fs.exists(f"{root.rstrip('/')}/{key}"):
+            fs.rm_file(f"{root.rstrip('/')}/{key}")
 
 
 def consolidate_store(location: str) -> None:

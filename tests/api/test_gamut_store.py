@@ -223,3 +223,63 @@ def test_the_service_offers_no_ideal_printer_entry(compared, tmp_path):
         assert matches[0]["error"] > 1e-3  # the ideal table itself is not there to be found
         recipe = client.get(f"/v1/recipes/{matches[0]['recipe_id']}").json()
         assert recipe["profile"]["ground_octaves"] and "ground" not in recipe["params"]
+
+
+# -- damaged data -------------------------------------------------------------------------------------
+
+
+def _copy(store: str, tmp_path) -> str:
+    import shutil
+
+    return str(shutil.copytree(store, tmp_path / "copy"))
+
+
+def _shard(location: str, family: str, *coords: int) -> "Path":
+    from pathlib import Path
+
+    path = Path(location, family, "c", *map(str, coords), "0", "0")
+    assert path.is_file(), path
+    return path
+
+
+def test_flipped_bytes_in_one_shard_never_reach_a_match_and_the_rest_is_served(store, tmp_path, caplog):
+    location = _copy(store, tmp_path)
+    clean = load_gamut(store)
+    path = _shard(location, "polyjet_isotropic", 2, 4)  # the table at m = 100, alpha = 0.9
+    data = bytearray(path.read_bytes())
+    # 64 bytes inside the chunk's compressed data, past the blosc header (the shard index is at the end): without a
+    # checksum these decode without an error into other numbers
+    for k in range(64):
+        data[160 + k] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with caplog.at_level(logging.ERROR, logger="api.gamut_store"):
+        gamut = load_gamut(location)
+    fam, ref = gamut.families[0], clean.families[0]
+    assert fam.family == "polyjet_isotropic"
+    assert np.all(np.isnan(fam.tables[2, 4])) and not fam.complete[2, 4]  # not served
+    keep = np.ones(fam.shape, bool)
+    keep[2, 4] = False
+    np.testing.assert_array_equal(fam.tables[keep], ref.tables[keep])  # every other table is, bit for bit
+    for other, other_ref in zip(gamut.families[1:], clean.families[1:], strict=True):
+        np.testing.assert_array_equal(other.tables, other_ref.tables)
+    assert any("m[2:3], alpha[4:5] of polyjet_isotropic is damaged" in r.getMessage()
+               and "gamut sweep verify 1 --repair" in r.getMessage() for r in caplog.records), caplog.text
+    # the damaged table's own BRDF, asked for, is answered by another table of the gamut
+    (best,) = Matcher(gamut).match(table_target(ref.tables[2, 4].astype(float)))
+    assert best.params != {"m": 100.0, "alpha": 0.9} and best.error > 0
+
+
+def test_a_damaged_chunk_header_does_not_stop_the_service(store, tmp_path):
+    from tests.api.gamut_fixture import gamut_client
+
+    location = _copy(store, tmp_path)
+    path = _shard(location, "dlp_noise", 1, 3)
+    data = bytearray(path.read_bytes())
+    data[:16] = b"\x00" * 16  # the blosc header of the shard's first chunk
+    path.write_bytes(bytes(data))
+    with gamut_client(location, tmp_path) as client:
+        r = client.get("/v1/gamut")
+        assert r.status_code == 200, r.text
+    gamut = load_gamut(location)
+    dlp = next(f for f in gamut.families if f.family == "dlp_noise")
+    assert int((~dlp.complete).sum()) == 1 and not dlp.complete[1, 3]
