@@ -20,12 +20,16 @@ footprint ``(X, Y) = size_mm``, row 0 at y = 0 (the layer image convention of
 that holds it (nearest neighbour).
 
 DLP. The footprint is ``printer.region_px(size_mm)`` projector pixels; each
-projector pixel takes the label at its centre. Every recipe's pattern is
-evaluated over the whole footprint (:func:`gamut.dlp.layer_image`, origin at
-the footprint's corner), then masked to its region, so a region's pixels are
-exactly those of the single-recipe layer image at the same positions (the
-patterns are continuous across the footprint; at a region boundary the grey
-level jumps from one pattern to the other). All recipes must be for the same
+projector pixel takes the label at its centre. Each recipe's pattern is
+evaluated at its own region's pixel centres, the positions
+:func:`gamut.dlp.layer_image` takes over the whole footprint (origin at the
+footprint's corner), so a region's pixels are those of the single-recipe
+layer image at the same positions (the patterns are continuous across the
+footprint; at a region boundary the grey level jumps from one pattern to the
+other). Deviation: the noise patterns are evaluated in float32 in groups of
+points (:func:`gamut.dlp.noise.noise_plane`), so a point evaluated among
+other points can round to the next grey level: measured, 1 pixel in about
+500,000 differs from the whole-footprint image, by one level. All recipes must be for the same
 printer profile (pitch and calibration). The stack is ``max(layers)`` of the
 recipes: full layers over the footprint, then the composite top layer.
 
@@ -44,6 +48,26 @@ footprint half-widths ``(ax, ay)`` from the plate's corner). Boundary handling:
 Region ``l``'s covered fraction ``n_l A_fp / area_l`` is therefore its
 recipe's alpha up to these bands: the relative deficit is at most about
 ``perimeter_l (ax + max(Lx, Ly)) / area_l``.
+
+Bounds. A job's cost is bounded before it is built (``InvalidParameterError``
+naming the input):
+
+==================  ===================================================================================
+input               bound
+==================  ===================================================================================
+``labels``          at most :data:`MAX_LABELS` (256) distinct labels: a match and a recipe per label
+``size_mm`` (DLP)   the projector frame at the recipes' pitch (2560 x 1600 pixels: 19.3 x 12.1 mm at the
+                    1x lens, 38.6 x 24.1 mm at 2x; :meth:`gamut.dlp.DLPPrinter.region_px`)
+``size_mm``         the tray, :data:`POLYJET_TRAY_MM` (490 x 390 mm, the Stratasys Objet500 Connex's net
+(PolyJet)           build size), and at most :data:`MAX_TRIANGLES` triangles in ``job.stl`` (a binary
+                    STL of 50 bytes per triangle: 50 MB), counted from the placement before the mesh is
+                    made
+==================  ===================================================================================
+
+:func:`footprint_limit_mm` gives the footprint bound of a printer before any
+recipe is known (for DLP the coarsest lens's frame). Each DLP pattern is
+evaluated only at its own region's projector pixels, so a DLP job costs one
+frame's evaluation whatever the number of labels.
 """
 
 from __future__ import annotations
@@ -58,8 +82,8 @@ from typing import Any, Literal, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from gamut.dlp import layer_image
 from gamut.dlp.layers import in_frame
+from gamut.dlp.printer import LENS_PITCH_UM, DLPPrinter, grey_to_bytes
 from gamut.errors import InvalidParameterError
 from gamut.io.atomic import atomic_write
 from gamut.io.layerstack import write_sl1
@@ -75,6 +99,55 @@ Recipe = PolyJetRecipe | DLPRecipe
 
 FILES: dict[str, tuple[str, ...]] = {"dlp": ("layer.png", "stack.zip", "job.json"), "polyjet": ("job.stl", "placement.json")}
 """printer -> the files :meth:`SVJob.write_files` writes."""
+
+MAX_LABELS = 256
+"""The most distinct labels of a job's label map (each costs a match and a recipe)."""
+
+POLYJET_TRAY_MM = (490.0, 390.0)
+"""The PolyJet tray (x, y) [mm]: the Stratasys Objet500 Connex's net build size, 490 x 390 x 200 mm."""
+
+MAX_TRIANGLES = 1_000_000
+"""The most triangles of a PolyJet job's ``job.stl`` (50 MB as binary STL; module notes)."""
+
+PLATE_TRIANGLES = 12
+"""Triangles of the base plate (a box) of a PolyJet job."""
+
+
+def footprint_limit_mm(printer: str, dlp: DLPPrinter | None = None) -> tuple[float, float]:
+    """Return the largest footprint (x, y) [mm] of a job on ``printer`` (module notes).
+
+    Parameters
+    ----------
+    printer : {"dlp", "polyjet"}
+    dlp : DLPPrinter, optional
+        DLP: the profile whose projector frame bounds the job; default the largest frame of any lens (2560 x 1600
+        pixels at the coarsest pitch), a bound to check before the recipes are known.
+    """
+    if printer == "polyjet":
+        return POLYJET_TRAY_MM
+    if printer != "dlp":
+        raise InvalidParameterError("printer", f"unknown printer {printer!r}; choose one of {', '.join(FILES)}")
+    if dlp is not None:
+        return dlp.projector_mm
+    return max((DLPPrinter(lens=lens).projector_mm for lens in LENS_PITCH_UM), key=lambda xy: xy[0] * xy[1])
+
+
+def check_footprint(printer: str, size_mm: tuple[float, float], dlp: DLPPrinter | None = None) -> None:
+    """Refuse a footprint of two lengths > 0 [mm] that is larger than :func:`footprint_limit_mm` (``size_mm``).
+
+    Raises
+    ------
+    InvalidParameterError
+        ``size_mm``, saying the bound.
+    """
+    if len(size_mm) != 2 or not all(np.isfinite(v) and v > 0.0 for v in size_mm):
+        raise InvalidParameterError("size_mm", f"must be two lengths (x, y) > 0 mm, got {size_mm!r}")
+    fx, fy = footprint_limit_mm(printer, dlp)
+    if size_mm[0] > fx or size_mm[1] > fy:
+        where = "the PolyJet tray (Stratasys Objet500 Connex)" if printer == "polyjet" else (
+            "the DLP projector's frame (2560 x 1600 pixels" + (f" of {dlp.pitch_um:g} um)" if dlp else " at the 2x lens)"))
+        raise InvalidParameterError("size_mm", f"{size_mm[0]:g} x {size_mm[1]:g} mm is larger than {where}, "
+                                               f"{fx:.4g} x {fy:.4g} mm")
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,10 +286,16 @@ def _dlp_job(labels: NDArray[np.int64], recipes: dict[int, DLPRecipe], size_mm: 
     y = (np.arange(ny) + 0.5) * pitch_mm
     grid = _label_at(labels, size, x[None, :], y[:, None])
     top = np.zeros((ny, nx), dtype=np.uint8)
+    x_um = (np.arange(nx, dtype=np.float64) + 0.5) * printer.pitch_um  # the pixel centres of gamut.dlp.layer_image
+    y_um = (np.arange(ny, dtype=np.float64) + 0.5) * printer.pitch_um
+    order = np.argsort(grid, axis=None, kind="stable")  # the pixels grouped by label, one sort for all regions
+    ordered = grid.ravel()[order]
     for label, recipe in recipes.items():
-        mask = grid == label
-        if np.any(mask):
-            top[mask] = layer_image(recipe.pattern, printer, size).values[mask]
+        region = order[np.searchsorted(ordered, label, "left"):np.searchsorted(ordered, label, "right")]
+        if len(region):  # the layer image's values at the region's pixels, nowhere else
+            rows, cols = np.divmod(region, nx)
+            height = recipe.pattern.relative_height(x_um[cols], y_um[rows])
+            top[rows, cols] = grey_to_bytes(printer.exposure(height))
     log.info("svbrdf dlp job: %d regions on %d x %d px", len(recipes), nx, ny)
     return SVJob("dlp", size, labels, dict(recipes), pixels, grid, top=top)
 
@@ -238,6 +317,13 @@ def _polyjet_job(labels: NDArray[np.int64], recipes: dict[int, PolyJetRecipe], s
         pts = pts[_label_at(labels, size_mm, pts[:, 0], pts[:, 1]) == label]
         centres.append(pts)
         owners.append(np.full(len(pts), label, dtype=np.int64))
+    triangles = PLATE_TRIANGLES + sum(len(c) * len(recipes[label].dome.triangles) for label, c in zip(recipes, centres,
+                                                                                                      strict=True))
+    if triangles > MAX_TRIANGLES:
+        domes = sum(len(c) for c in centres)
+        raise InvalidParameterError("size_mm", f"{width:g} x {depth:g} mm places {domes} domes, {triangles} triangles: more "
+                                               f"than a job may have ({MAX_TRIANGLES}, a {50 * MAX_TRIANGLES / 1e6:.0f} MB "
+                                               "STL); give a smaller footprint")
     plate = next(iter(recipes.values())).tile.plate_mm
     log.info("svbrdf polyjet job: %d regions, %d domes", len(recipes), sum(len(c) for c in centres))
     return SVJob("polyjet", size_mm, labels, dict(recipes), pixels, labels, centres_mm=np.concatenate(centres),
@@ -256,25 +342,30 @@ def svbrdf_job(labels: NDArray[np.integer[Any]], recipes: Mapping[int, Recipe], 
         label -> recipe (:class:`~gamut.recipes.DLPRecipe` or :class:`~gamut.recipes.PolyJetRecipe`), one for every
         label of the map; recipes of labels absent from the map are ignored.
     size_mm : (float, float) [mm]
-        The footprint (x, y) the map covers, > 0; for DLP at most the projector frame.
+        The footprint (x, y) the map covers, > 0, within the bounds of the module notes.
     printer : {"dlp", "polyjet"}
         The printer; every recipe must be for it.
 
     Raises
     ------
     InvalidParameterError
-        ``labels`` for a map that is not a 2-D integer array; ``recipes.<label>`` for a label without a recipe or with
-        one for another printer (or, DLP, another profile); ``size_mm``; ``printer``.
+        ``labels`` for a map that is not a 2-D integer array or has more than :data:`MAX_LABELS` labels;
+        ``recipes.<label>`` for a label without a recipe or with
+        one for another printer (or, DLP, another profile); ``size_mm`` outside the bounds; ``printer``.
     """
     arr = np.asarray(labels)
     if arr.ndim != 2 or arr.size == 0 or not np.issubdtype(arr.dtype, np.integer):
         raise InvalidParameterError("labels", f"must be a non-empty 2-D integer array, got shape {arr.shape} of {arr.dtype}")
     if printer not in FILES:
         raise InvalidParameterError("printer", f"unknown printer {printer!r}; choose one of {', '.join(FILES)}")
-    if len(size_mm) != 2 or not all(np.isfinite(v) and v > 0.0 for v in size_mm):
+    if printer == "polyjet":
+        check_footprint(printer, size_mm)
+    elif len(size_mm) != 2 or not all(np.isfinite(v) and v > 0.0 for v in size_mm):
         raise InvalidParameterError("size_mm", f"must be two lengths (x, y) > 0 mm, got {size_mm!r}")
     arr = arr.astype(np.int64)
     present, counts = np.unique(arr, return_counts=True)
+    if len(present) > MAX_LABELS:
+        raise InvalidParameterError("labels", f"the map has {len(present)} distinct labels; a job takes at most {MAX_LABELS}")
     kind = DLPRecipe if printer == "dlp" else PolyJetRecipe
     chosen: dict[int, Any] = {}
     for label in present.tolist():
@@ -292,4 +383,5 @@ def svbrdf_job(labels: NDArray[np.integer[Any]], recipes: Mapping[int, Recipe], 
     return _polyjet_job(arr, chosen, size, pixels)
 
 
-__all__ = ["FILES", "SVJob", "svbrdf_job"]
+__all__ = ["FILES", "MAX_LABELS", "MAX_TRIANGLES", "POLYJET_TRAY_MM", "SVJob", "check_footprint", "footprint_limit_mm",
+           "svbrdf_job"]

@@ -17,6 +17,7 @@ from gamut.dlp import layer_image
 from gamut.io.png import decode_png, encode_png
 from gamut.recipes import make_recipe
 from tests.api.gamut_fixture import assert_error, dlp_entry, gamut_client, polyjet_entry, write_store
+from tests.recipes.test_svbrdf import assert_same_grey_levels
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,7 @@ def test_a_dlp_job_matches_each_region_and_holds_its_patterns(client):
         recipe = make_recipe("dlp", recipe_json["family"], recipe_json["params"])
         size = (top.shape[1] * recipe.printer.pitch_um / 1000, top.shape[0] * recipe.printer.pitch_um / 1000)
         single = layer_image(recipe.pattern, recipe.printer, size).values
-        np.testing.assert_array_equal(top[:, cols], single[:, cols])
+        assert_same_grey_levels(top[:, cols], single[:, cols])
     r = client.get(f"/v1/jobs/{body['job_id']}/files/stack.zip")
     assert r.status_code == 200 and r.headers["content-type"] == "application/zip"
 
