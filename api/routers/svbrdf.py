@@ -1,38 +1,48 @@
-"""``POST /v1/svbrdf`` (a label map and per-label targets -> one print job) and ``/v1/jobs`` (the job's files)."""
+"""``POST /v1/svbrdf`` (a label map and per-label targets -> one print job) and ``/v1/jobs`` (the job's files).
+
+The form is parsed by python-multipart through FastAPI's ``UploadFile`` and ``Form`` (files over 1 MB spool to
+disk); the label map is decoded and the job built in worker threads, bounded per process (:mod:`api.svbrdf`).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, File, Form, UploadFile
 from fastapi.responses import FileResponse
 from starlette.concurrency import run_in_threadpool
 
 from api.deps import JobsDep, MatchingDep, RecipesDep
 from api.routers.common import ERRORS
 from api.routers.match import match_out
-from api.svbrdf import SVJobOut, SVRegionOut, form_parts, make_job, parse_request
+from api.svbrdf import SVJobOut, SVRegionOut, make_job, parse_request
 
 router = APIRouter(tags=["svbrdf"])
 
-_FORM = {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": {
-    "type": "object", "required": ["labels", "targets", "printer", "size_mm"],
-    "properties": {"labels": {"type": "string", "format": "binary"}, "targets": {"type": "string"},
-                   "printer": {"type": "string", "enum": ["polyjet", "dlp"]}, "size_mm": {"type": "string"}}}}}}}
 
-
-@router.post("/v1/svbrdf", response_model=SVJobOut, responses={**ERRORS, 404: {"description": "unknown target_id"}},
-             openapi_extra=_FORM)
-async def post_svbrdf(request: Request, service: MatchingDep, recipes: RecipesDep, jobs: JobsDep) -> SVJobOut:
+@router.post("/v1/svbrdf", response_model=SVJobOut, operation_id="svbrdf",
+             responses={**ERRORS, 404: {"description": "unknown target_id"},
+                        503: {"description": "the gamut store cannot be read, or other print jobs hold the job slot "
+                                             "(with Retry-After)"}})
+async def post_svbrdf(
+    labels: Annotated[UploadFile, File(description="the label map: a PNG, 1-bit or 8-bit greyscale, palette, RGB or "
+                                                   "opaque RGBA, at most 2560 x 1600 pixels and 256 labels")],
+    targets: Annotated[str, Form(description='JSON text {"<label>": target, ...}; an RGB colour may be keyed "#rrggbb"')],
+    printer: Annotated[Literal["polyjet", "dlp"], Form()],
+    size_mm: Annotated[str, Form(description='"x,y": the footprint the label map covers [mm]')],
+    service: MatchingDep, recipes: RecipesDep, jobs: JobsDep,
+) -> SVJobOut:
     """Match every label of a label map to its target and return one print job with a recipe per region."""
-    parts = form_parts(request.headers.get("content-type", ""), await request.body())
-    query = parse_request(parts)
-    job_id, job, found = await run_in_threadpool(make_job, query, service, recipes, jobs)
+    query = await jobs.decode(parse_request, labels.file, labels.filename, targets, printer, size_mm)
+    async with jobs.turn():
+        job_id, job, found = await run_in_threadpool(make_job, query, service, recipes, jobs)
     gamut = service.gamut()
-    regions = [SVRegionOut(label=label, pixels=job.pixels[label], match=match_out(m, gamut, rid))
-               for label, (m, rid) in found.items()]
-    return SVJobOut(job_id=job_id, printer=job.printer, regions=regions, files=list(job.files))
+    regions = [SVRegionOut(label=label, target_key=query.keys[label], pixels=job.pixels[label],
+                           match=match_out(m, gamut, rid)) for label, (m, rid) in found.items()]
+    return SVJobOut(job_id=job_id, printer=job.printer, label_map=query.label_map, regions=regions, files=list(job.files))
 
 
-@router.get("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse,
+@router.get("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse, operation_id="job_file",
             responses={404: {"description": "unknown job or file"}})
 def get_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
     """Download one file of a spatially varying job (PNG, layer archive, STL, JSON)."""
@@ -40,7 +50,7 @@ def get_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
     return FileResponse(path, media_type=media_type, filename=name)
 
 
-@router.head("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse,
+@router.head("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse, operation_id="job_file_head",
              responses={404: {"description": "unknown job or file"}})
 def head_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
     """Return the headers of a job file's download (type, length) without its body."""
