@@ -31,8 +31,9 @@ one body of :mod:`api.errors`; the guards of
 :mod:`api.guards` (body limit, API key when deployed, rate limit) sit in
 front of everything. The OpenAPI documentation is at ``/docs``.
 
-Run it with ``uvicorn api.app:app`` (settings from ``GAMUT_*`` variables, see
-:mod:`api.settings`). Building the app opens no database: the catalog is
+Run it with ``uvicorn api.app:app`` or ``uvicorn api.app:app_from_environment
+--factory`` (settings from ``GAMUT_*`` variables, read once, see
+:mod:`api.settings`), or ``gamut serve`` (:mod:`api.cli`). Building the app opens no database: the catalog is
 opened at the first request that needs it (and again after a failure). In the
 embedded mode that first request also migrates the schema; a deployed service
 expects it migrated (``python -m workers.catalog URL``).
@@ -42,9 +43,11 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
@@ -52,7 +55,7 @@ from starlette.concurrency import run_in_threadpool
 from api.connections import RecycleConnections
 from api.deps import LazyCatalog, Services
 from api.errors import install_error_handlers
-from api.guards import DEFAULT_MAX_BODY_BYTES, DEFAULT_RATE, ApiKeyMiddleware, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
+from api.guards import ApiKeyMiddleware, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
 from api.matching import MatchService
 from api.recipes import RecipeStore
 from api.routers import gamut, health, match, svbrdf, sweeps
@@ -63,26 +66,33 @@ from gamut import __version__
 
 logger = logging.getLogger(__name__)
 
-_DEFAULT_STORE = object()
+_UNSET: Any = object()
 
 
-def create_app(settings: Settings | None = None, *, store: str | object | None = _DEFAULT_STORE,
-               recipes_dir: str | Path | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
-               rate: RateLimit | None = DEFAULT_RATE, preload: bool = False) -> FastAPI:
-    """Build the gamut HTTP service.
+def process_rate(settings: Settings) -> RateLimit | None:
+    """Return one process's token bucket: ``rate / processes`` per second, bursts of ``ceil(burst / processes)``.
+
+    ``None`` when ``settings.rate`` is 0 (no limit). See :mod:`api.settings` for what the limit counts.
+    """
+    if settings.rate <= 0:
+        return None
+    n = settings.processes
+    return RateLimit(per_second=settings.rate / n, burst=max(1, math.ceil(settings.rate_burst / n)))
+
+
+def create_app(settings: Settings | None = None, *, store: str | None = _UNSET, recipes_dir: str | Path | None = None,
+               max_body_bytes: int | None = None, rate: RateLimit | None = _UNSET, preload: bool = False) -> FastAPI:
+    """Build the gamut HTTP service from one settings object.
 
     Parameters
     ----------
     settings : Settings, optional
-        Its settings; the process's (:func:`api.settings.get_settings`) by default.
-    store : str or None, optional
-        The gamut store to match against (default ``settings.store``); ``None``: no store (matching answers 503).
-    recipes_dir : path, optional
-        Where issued recipes and their files live (default a temporary folder, removed at shutdown).
-    max_body_bytes : int
-        Request body limit [bytes] (:class:`api.guards.BodyLimitMiddleware`).
-    rate : RateLimit or None
-        Token bucket per client address (:class:`api.guards.RateLimitMiddleware`); ``None`` turns it off.
+        Its settings; the process's (:func:`api.settings.get_settings`) by default. Rate limit, body limit, store
+        and recipes folder all come from here.
+    store, recipes_dir, max_body_bytes, rate : optional
+        Overrides of the settings fields of the same meaning, for tests and embedding: ``store`` (``None``: no
+        store, matching answers 503), ``recipes_dir``, ``max_body_bytes`` [bytes], ``rate`` (one process's token
+        bucket; ``None`` turns the limit off).
     preload : bool
         Read the gamut and build the log matcher at startup (before the first request is served), not lazily.
 
@@ -92,10 +102,20 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
         The app. No database is touched until a request needs it, and no store unless ``preload``.
     """
     settings = settings or get_settings()
+    update: dict[str, Any] = {}
+    if store is not _UNSET:
+        update["store"] = store
+    if recipes_dir is not None:
+        update["recipes_dir"] = str(recipes_dir)
+    if max_body_bytes is not None:
+        update["max_body_bytes"] = max_body_bytes
+    if rate is not _UNSET:
+        update.update({"rate": 0.0} if rate is None else {"rate": rate.per_second, "rate_burst": rate.burst, "processes": 1})
+    if update:
+        settings = settings.model_copy(update=update)
     lazy = LazyCatalog(settings)
-    recipes = RecipeStore(recipes_dir if recipes_dir is not None else settings.recipes_dir, catalog=lazy.get)
-    service = MatchService(settings.store if store is _DEFAULT_STORE else store if isinstance(store, str) else None,
-                           uploads_dir=lambda: recipes.folder / "targets")
+    recipes = RecipeStore(settings.recipes_dir, catalog=lazy.get)
+    service = MatchService(settings.store, uploads_dir=lambda: recipes.folder / "targets")
     services = Services(settings=settings, catalog=lazy, matching=service, recipes=recipes, jobs=JobStore(recipes))
 
     @asynccontextmanager
@@ -113,11 +133,12 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
                   docs_url="/docs")
     app.state.services = services
     install_error_handlers(app)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=max_body_bytes)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     if settings.environment == "deployed":
         app.add_middleware(ApiKeyMiddleware, api_key=settings.api_key.get_secret_value())
-    if rate is not None:
-        app.add_middleware(RateLimitMiddleware, rate=rate)
+    limit = process_rate(settings)
+    if limit is not None:
+        app.add_middleware(RateLimitMiddleware, rate=limit)
     if settings.keepalive_requests:  # outermost: every answer counts, a 429 or 413 too
         app.add_middleware(RecycleConnections, every=settings.keepalive_requests)
     for router in (health.router, sweeps.router, gamut.router, match.router, recipes_router.router, svbrdf.router):
@@ -126,14 +147,14 @@ def create_app(settings: Settings | None = None, *, store: str | object | None =
 
 
 def app_from_environment() -> FastAPI:
-    """Return the app as ``gamut serve --workers N`` starts it in each worker process.
-
-    Settings, rate limit and recipes folder come from the ``GAMUT_*`` environment (:mod:`api.settings`); the gamut is
-    read at startup.
-    """
-    settings = get_settings()
-    rate = RateLimit(per_second=settings.rate, burst=settings.rate_burst) if settings.rate > 0 else None
-    return create_app(settings, rate=rate, preload=True)
+    """Return the app of ``uvicorn api.app:app_from_environment --factory``: settings from ``GAMUT_*``, gamut read at startup."""
+    return create_app(get_settings(), preload=True)
 
 
-app = create_app()
+def __getattr__(name: str) -> Any:
+    """``api.app.app`` (what ``uvicorn api.app:app`` serves): built from the process's settings at the first access."""
+    if name == "app":
+        global app
+        app = create_app()
+        return app
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

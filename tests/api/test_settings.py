@@ -59,3 +59,60 @@ def test_get_settings_is_one_object_per_process(monkeypatch):
     monkeypatch.setenv("GAMUT_STORE", "second.zarr")
     assert get_settings() is first
     assert first.store == "first.zarr"
+
+
+# -- one settings object per process: what create_app and gamut serve take from it ------------------------------
+
+
+def test_sweep_fields_defaults_and_bounds(monkeypatch, tmp_path):
+    s = Settings(store=str(tmp_path / "gamut.zarr"))
+    assert s.store_root == tmp_path / "stores" and s.store_root.is_absolute()
+    assert (s.max_sweeps, s.sweep_workers) == (1, 1)
+    assert Settings(store="s3://bucket/gamut.zarr").store_root.name == "stores"
+    monkeypatch.setenv("GAMUT_STORE_ROOT", str(tmp_path / "elsewhere"))
+    monkeypatch.setenv("GAMUT_SWEEP_WORKERS", "8")
+    s = Settings()
+    assert (s.store_root, s.sweep_workers) == (tmp_path / "elsewhere", 8)
+    for field, value in (("sweep_workers", 0), ("sweep_workers", 65), ("max_sweeps", 0), ("processes", 0)):
+        with pytest.raises(ValidationError, match=field):
+            Settings(**{field: value})
+
+
+def test_uvicorn_app_takes_the_rate_limit_from_the_environment(monkeypatch, tmp_path):
+    """``uvicorn api.app:app`` builds the app from the process's settings: GAMUT_RATE and GAMUT_RATE_BURST apply."""
+    import api.app
+    from tests.api.test_app import serve
+
+    monkeypatch.setenv("GAMUT_DB_URL", f"sqlite:///{tmp_path / 'c.db'}")
+    monkeypatch.setenv("GAMUT_RATE", "0.001")
+    monkeypatch.setenv("GAMUT_RATE_BURST", "2")
+    monkeypatch.delitem(api.app.__dict__, "app", raising=False)
+    with serve(api.app.app) as client:
+        assert [client.get("/v1/sweeps").status_code for _ in range(3)] == [200, 200, 429]
+    monkeypatch.delitem(api.app.__dict__, "app", raising=False)
+
+
+def test_the_rate_is_divided_among_the_processes():
+    from api.app import process_rate
+
+    limit = process_rate(Settings(rate=30.0, rate_burst=5, processes=2))
+    assert limit is not None and (limit.per_second, limit.burst) == (15.0, 3)
+    assert process_rate(Settings(rate=0.0)) is None
+
+
+def test_serve_hands_its_settings_to_the_workers_without_the_environment(monkeypatch, tmp_path):
+    """The worker factory is bound to the settings object (pickled by spawn); os.environ is left as it was."""
+    import os
+    import pickle
+
+    from api.cli import uvicorn_config
+
+    monkeypatch.setenv("GAMUT_RATE", "99")
+    settings = Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}", store=None, rate=4.0, processes=2, api_key="s3cret")
+    before = dict(os.environ)
+    config = uvicorn_config(settings, host="127.0.0.1", port=8000, workers=2)
+    worker_app = pickle.loads(pickle.dumps(config.app))()  # what a spawned worker builds
+    assert dict(os.environ) == before
+    given = worker_app.state.services.settings
+    assert given == settings and given.api_key.get_secret_value() == "s3cret"
+    assert config.workers == 2 and config.factory
