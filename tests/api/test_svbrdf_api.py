@@ -6,12 +6,15 @@ the job's top layer must hold, per region, that region's recipe's own layer imag
 
 from __future__ import annotations
 
+import io
 import json
+import time
 from collections.abc import Iterator
 
 import httpx
 import numpy as np
 import pytest
+from PIL import Image
 
 from gamut.dlp import layer_image
 from gamut.io.png import decode_png, encode_png
@@ -95,3 +98,67 @@ def test_errors_name_the_field(client, tmp_path):
     assert_error(post(client, png, good, size_mm="-1,2"), 422, "size_mm")
     assert_error(post(client, png, good, printer="sla"), 422, "printer")
     assert_error(client.get("/v1/jobs/j_nope/files/layer.png"), 404)
+
+
+def saved(image: Image.Image) -> bytes:
+    out = io.BytesIO()
+    image.save(out, "PNG")
+    return out.getvalue()
+
+
+def test_a_filename_with_a_semicolon_survives(client):
+    targets = {"3": dlp_entry(1.0, 10.0), "9": dlp_entry(3.0, 50.0)}
+    for filename in ("my;labels.png", "a; name=targets.png"):  # the hand-made parser cut the first, renamed the second
+        r = client.post("/v1/svbrdf", files={"labels": (filename, encode_png(two_regions()), "image/png")},
+                        data={"targets": json.dumps(targets), "printer": "dlp", "size_mm": "2,1.5"}, timeout=120)
+        assert r.status_code == 200, r.text
+        assert r.json()["label_map"] == {"filename": filename, "mode": "L", "width": 30, "height": 20}
+
+
+def test_palette_rgb_and_1_bit_maps_label_by_index_colour_and_bit(client):
+    index = two_regions()  # labels 3 (left) and 9 (right)
+    palette = Image.fromarray(index, mode="L").convert("P")
+    palette.putpalette([0] * 9 + [200, 30, 30] + [0] * 15 + [30, 30, 200] + [0] * (768 - 30))
+    rgb = np.zeros((*index.shape, 3), np.uint8)
+    rgb[index == 3], rgb[index == 9] = (255, 0, 0), (0, 0, 255)
+    bits = index == 9
+    cases = [(saved(palette), {"3": dlp_entry(1.0, 10.0), "9": dlp_entry(3.0, 50.0)}, {3: "3", 9: "9"}),
+             (saved(Image.fromarray(rgb)), {"#FF0000": dlp_entry(1.0, 10.0), str(0x0000FF): dlp_entry(3.0, 50.0)},
+              {0xFF0000: "#ff0000", 0x0000FF: "255"}),
+             (saved(Image.fromarray(bits)), {"0": dlp_entry(1.0, 10.0), "1": dlp_entry(3.0, 50.0)}, {0: "0", 1: "1"})]
+    for png, targets, keys in cases:
+        r = post(client, png, targets)
+        assert r.status_code == 200, r.text
+        regions = {reg["label"]: reg for reg in r.json()["regions"]}
+        assert {k: v["target_key"] for k, v in regions.items()} == keys
+        left, right = sorted(keys, key=lambda k: k != next(iter(keys)))
+        assert regions[left]["pixels"] == regions[right]["pixels"] == 300
+        assert regions[left]["match"]["params"] == {"A": 1.0, "B": 10.0}
+        assert regions[right]["match"]["params"] == {"A": 3.0, "B": 50.0}
+    r = post(client, cases[1][0], {"#ff0000": dlp_entry(1.0, 10.0)})
+    assert_error(r, 422, "targets.#0000ff")
+    assert "255 = #0000ff" in r.json()["error"]["message"]
+
+
+def test_a_footprint_larger_than_the_build_area_or_the_mesh_bound_is_refused_at_once(client):
+    start = time.perf_counter()
+    r = post(client, encode_png(np.zeros((1, 1), np.uint8)), {"0": polyjet_entry(30.0, 0.9)}, printer="polyjet",
+             size_mm="300,300")  # 6438 domes: 11 s and a 490 MiB STL before
+    err = assert_error(r, 422, "size_mm")
+    assert "triangles: more than a job may have (1000000" in err["message"]
+    assert time.perf_counter() - start < 5.0
+    err = assert_error(post(client, encode_png(two_regions()), {"3": polyjet_entry(30.0, 0.3), "9": polyjet_entry(30.0, 0.3)},
+                            printer="polyjet", size_mm="500,100"), 422, "size_mm")
+    assert "490 x 390 mm" in err["message"]
+    err = assert_error(post(client, encode_png(two_regions()), {"3": dlp_entry(1.0, 10.0), "9": dlp_entry(1.0, 10.0)},
+                            size_mm="40,10"), 422, "size_mm")
+    assert "projector" in err["message"]
+
+
+def test_more_labels_than_a_job_takes_are_refused(client):
+    rgb = np.zeros((1, 257, 3), np.uint8)
+    rgb[0, :, 2] = np.arange(257) % 256
+    rgb[0, 256, 1] = 1
+    targets = {str(k): dlp_entry(1.0, 10.0) for k in range(257)}  # 0x000000..0x0000ff and 0x000100
+    err = assert_error(post(client, saved(Image.fromarray(rgb)), targets), 422, "labels")
+    assert "257 distinct labels" in err["message"]
