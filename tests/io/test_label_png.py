@@ -27,9 +27,12 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
 
-def bomb(width: int, height: int, bit_depth: int = 1) -> bytes:
-    """A valid greyscale PNG of ``width`` x ``height`` black pixels, compressed row by row (never held inflated)."""
-    row = b"\x00" * (1 + (width * bit_depth + 7) // 8)  # filter type 0, then the packed samples
+def bomb(width: int, height: int, bit_depth: int = 1, filter_type: int = 0) -> bytes:
+    """A valid greyscale PNG of ``width`` x ``height`` black pixels, compressed row by row (never held inflated).
+
+    Every row has the filter ``filter_type`` (0 None ... 4 Paeth): of zeros, each decodes to zeros.
+    """
+    row = bytes([filter_type]) + b"\x00" * ((width * bit_depth + 7) // 8)  # the filter type, then the packed samples
     deflate = zlib.compressobj(9)
     idat = b"".join(deflate.compress(row) for _ in range(height)) + deflate.flush()
     header = struct.pack(">IIBBBBB", width, height, bit_depth, 0, 0, 0, 0)
