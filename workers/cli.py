@@ -1,4 +1,4 @@
-"""``gamut sweep run|status|resume|list``: distributed sweeps on the command line.
+"""``gamut sweep run|status|resume|verify|list``: distributed sweeps on the command line.
 
 The ``gamut`` console script finds this app through the ``gamut.cli`` entry
 point (gamut itself imports neither workers nor api). Bad input -- a spec
@@ -7,6 +7,9 @@ unknown sweep -- exits 2 with ``error: FIELD: message`` before anything is
 written. Runtime failures (a scheduler that cannot be reached, Mitsuba that
 cannot load) exit 1; a sweep that ends with failed units exits 1 after
 printing its summary, and ``gamut sweep resume ID`` retries them.
+``gamut sweep verify ID`` reads every unit recorded done back from the
+store and exits 1 if any is missing or damaged; ``--repair`` computes those
+again, as a resume does.
 
 Defaults come from the environment: ``GAMUT_DB_URL`` (else
 ``sqlite:///gamut.db``), ``GAMUT_STORE`` (else ``<spec name>.zarr``) and
@@ -152,6 +155,14 @@ def _db_flag(url: str) -> str:
     return "" if url == _db(None) else f" --db {url}"
 
 
+def _preset_names() -> str:
+    """The shipped presets (``workers/presets/*.yaml``), for the help of ``--preset``."""
+    from importlib.resources import files
+
+    return ", ".join(sorted(p.name.removesuffix(".yaml") for p in files("workers.presets").iterdir()
+                            if p.name.endswith(".yaml")))
+
+
 def _run_and_report(work: Callable[[Any], Any], label: str, db_url: str) -> None:
     from workers.catalog import CatalogError, NotFoundError
     from workers.driver import SweepError
@@ -186,7 +197,8 @@ def _run_and_report(work: Callable[[Any], Any], label: str, db_url: str) -> None
 @sweep_app.command("run")
 def run_command(
     spec_file: Annotated[Path | None, typer.Argument(help="Sweep spec (YAML).", show_default=False)] = None,
-    preset: Annotated[str | None, typer.Option("--preset", help="A shipped spec instead of a file: small or default.")] = None,
+    preset: Annotated[str | None, typer.Option("--preset", help=f"A shipped spec instead of a file: {_preset_names()}.")
+                      ] = None,
     store: Annotated[str | None, typer.Option("--store", help="Zarr store: a new folder or an s3:// URL "
                                                              "(env GAMUT_STORE; default <name>.zarr).")] = None,
     db: DbOpt = None,
@@ -270,6 +282,15 @@ def status_command(
     finally:
         catalog.dispose()
     d = _record_dict(record, shards)
+    missing = _missing_units(record, shards)
+    if missing:
+        gone = {(f, i) for f, i, _ in missing}
+        lost = [s for s in shards if (s.family, s.index) in gone]
+        d["units"] = d["units"] | {"done": d["units"]["done"] - len(lost), "missing": len(lost)}
+        d["tables_done"] -= sum(s.tables for s in lost)
+        d["missing"] = [{"family": f, "index": i, "problem": p} for f, i, p in missing]
+        if d["status"] == "completed":
+            d["status"] = "incomplete"
     import socket
 
     from workers.driver import driver_alive
@@ -285,14 +306,115 @@ def status_command(
     console.print(f"tables {d['tables_done']}/{d['tables']}  units " + ", ".join(f"{k} {v}" for k, v in d["units"].items()))
     if "note" in d:
         console.print(d["note"], markup=False)
-    families = Table("family", "done", "failed", "pending/running", "tables")
+    if missing:
+        console.print(f"{len(missing)} units recorded done have no data in the store: `gamut sweep verify {record.id}"
+                      f"{_db_flag(url)} --repair` computes them again", markup=False)
+    absent = {(f, i) for f, i, _ in missing}
+    families = Table("family", "done", "failed", "pending/running", "missing", "tables")
     for fam in sorted({s.family for s in shards}):
         rows = [s for s in shards if s.family == fam]
-        families.add_row(fam, str(sum(s.status == "done" for s in rows)), str(sum(s.status == "failed" for s in rows)),
-                         str(sum(s.status in ("pending", "running") for s in rows)), str(sum(s.tables for s in rows)))
+        lost = sum((s.family, s.index) in absent for s in rows)
+        families.add_row(fam, str(sum(s.status == "done" for s in rows) - lost),
+                         str(sum(s.status == "failed" for s in rows)),
+                         str(sum(s.status in ("pending", "running") for s in rows)), str(lost),
+                         str(sum(s.tables for s in rows)))
     console.print(families)
     for f in d["failed"]:
         console.print(f"failed {f['family']}/{f['index']} (attempts {f['attempts']}): {f['error']}", markup=False)
+
+
+def _units_by_key(record: Any) -> dict[tuple[str, int], Any]:
+    from workers.layout import work_units
+    from workers.spec import parse_spec
+
+    return {u.key: u for u in work_units(parse_spec(record.spec))}
+
+
+def _missing_units(record: Any, shards: list[Any]) -> list[tuple[str, int, str]]:
+    """Units recorded done whose shard objects the store lacks: ``(family, index, what is missing)``.
+
+    One listing of the store, no data read (``gamut sweep verify`` reads the data).
+    """
+    from workers.store import missing_objects, store_attrs, stored_objects
+
+    done = [s for s in shards if s.status == "done"]
+    if not done:
+        return []
+    if store_attrs(record.store_url) is None:
+        return [(s.family, s.index, f"the store {record.store_url} is gone") for s in done]
+    units, present = _units_by_key(record), stored_objects(record.store_url)
+    out = []
+    for s in done:
+        u = units[(s.family, s.index)]
+        try:
+            lost = missing_objects(record.store_url, u.family, u.start, u.stop, present)
+        except Exception as exc:  # the array's metadata is gone or unreadable
+            lost = [f"{u.family} ({type(exc).__name__})"]
+        if lost:
+            out.append((s.family, s.index, "missing: " + ", ".join(lost)))
+    return out
+
+
+@sweep_app.command("verify")
+def verify_command(
+    sweep_id: Annotated[int, typer.Argument(metavar="ID", help="The sweep.")],
+    repair: Annotated[bool, typer.Option("--repair", help="Compute the missing and damaged units again (as resume "
+                                                          "does, with the sweep's own spec).")] = False,
+    db: DbOpt = None,
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+) -> None:
+    """Read every unit recorded done back from the store; report missing and damaged ones (exit 1 if any).
+
+    A unit is bad when a shard object is missing, fails to decode (its checksum or header) or holds a value
+    that is not finite. With --repair those units are marked pending, their shard objects deleted, and the
+    sweep resumed; the exit status is then the resume's.
+    """
+    _require_workers_extra()
+    from workers.catalog import NotFoundError
+    from workers.driver import resume_sweep
+    from workers.store import check_unit, delete_unit, store_attrs, stored_objects
+
+    if workers is not None and workers < 1:
+        _fail("--workers", f"must be >= 1, got {workers}")
+    url = _db(db)
+    catalog = _open_catalog(url, existing=True)
+    try:
+        try:
+            record = catalog.get_sweep(sweep_id)
+        except NotFoundError as exc:
+            _fail("ID", str(exc))
+        done = catalog.shards(sweep_id, status="done")
+        store = record.store_url
+        if store_attrs(store) is None:
+            bad = [(s.family, s.index, f"missing: the store {store} is gone") for s in done]
+        else:
+            units, present = _units_by_key(record), stored_objects(store)
+            bad = []
+            for s in done:
+                u = units[(s.family, s.index)]
+                problem = check_unit(store, u.family, u.start, u.stop, present)
+                if problem:
+                    bad.append((s.family, s.index, problem))
+        report = {"sweep_id": sweep_id, "store": store, "units_checked": len(done),
+                  "bad": [{"family": f, "index": i, "problem": p} for f, i, p in bad]}
+        typer.echo(json.dumps(report, indent=2))
+        if not bad:
+            return
+        if not repair:
+            typer.echo(f"{len(bad)} of {len(done)} units recorded done are missing or damaged: `gamut sweep verify "
+                       f"{sweep_id}{_db_flag(url)} --repair` computes them again", err=True)
+            raise typer.Exit(1)
+        catalog.reopen_shards(sweep_id, [(f, i) for f, i, _ in bad], "gamut sweep verify found it missing or damaged")
+        if store_attrs(store) is not None:
+            for f, i, _ in bad:
+                u = units[(f, i)]
+                delete_unit(store, u.family, u.start, u.stop)
+    finally:
+        catalog.dispose()
+    typer.echo(f"repairing {len(bad)} units of sweep {sweep_id}", err=True)
+    _run_and_report(lambda progress: resume_sweep(sweep_id, db_url=url, scheduler=scheduler, workers=workers,
+                                                  progress=progress), f"repair {sweep_id}", url)
 
 
 @sweep_app.command("list")

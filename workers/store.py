@@ -365,31 +365,47 @@ def unit_objects(location: str, family: str, start: tuple[int, ...], stop: tuple
     return keys
 
 
-def _object_exists(location: str, key: str) -> bool:
+def stored_objects(location: str) -> set[str]:
+    """Return the keys of every object in a store (one listing; empty for a store that is gone)."""
     if not is_url(location):
-        return (local_path(location) / key).is_file()
+        root = local_path(location)
+        return {str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()} if root.is_dir() else set()
     import fsspec
 
     fs, root = fsspec.core.url_to_fs(location, **storage_options())
-    return bool(fs.exists(f"{root.rstrip('/')}/{key}"))
+    prefix = root.rstrip("/") + "/"
+    try:
+        return {k.removeprefix(prefix) for k in fs.find(prefix)}
+    except FileNotFoundError:
+        return set()
 
 
-def missing_objects(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...]) -> list[str]:
-    """Return the shard objects of a block that the store lacks (deleted, or never written)."""
-    return [k for k in unit_objects(location, family, start, stop) if not _object_exists(location, k)]
+def missing_objects(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...],
+                    present: set[str] | None = None) -> list[str]:
+    """Return the shard objects of a block that the store lacks (deleted, or never written).
+
+    ``present``: the store's keys (:func:`stored_objects`), listed once for many blocks.
+    """
+    present = stored_objects(location) if present is None else present
+    return [k for k in unit_objects(location, family, start, stop) if k not in present]
 
 
-def check_unit(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...]) -> str | None:
+def check_unit(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...],
+               present: set[str] | None = None) -> str | None:
     """Read a block of ``family``'s two arrays back; return what is wrong with it, or None if it is whole.
 
     Returns
     -------
     str or None
-        ``missing: <keys>`` (shard objects absent), ``damaged: <array>: <error>`` (a chunk or shard index
+        ``missing: <keys>`` (shard objects absent; ``present`` as for :func:`missing_objects`),
+        ``damaged: <array>: <error>`` (a chunk or shard index
         fails to decode: its checksum, or a damaged header), ``incomplete: <array> holds N NaN values`` (a
         table never written); None when every value decodes and is finite.
     """
-    missing = missing_objects(location, family, start, stop)
+    try:
+        missing = missing_objects(location, family, start, stop, present)
+    except Exception as exc:  # the array's own metadata is gone or unreadable
+        return f"missing: {family} cannot be opened ({type(exc).__name__}: {exc})"
     if missing:
         return f"missing: {', '.join(missing)}"
     region = tuple(slice(a, b) for a, b in zip(start, stop, strict=True))
@@ -415,8 +431,10 @@ def delete_unit(location: str, family: str, start: tuple[int, ...], stop: tuple[
 
     fs, root = fsspec.core.url_to_fs(location, **storage_options())
     for key in keys:
-        if fs.exists(f"{root.rstrip('/')}/{key}"):
+        try:
             fs.rm_file(f"{root.rstrip('/')}/{key}")
+        except FileNotFoundError:
+            pass
 
 
 def consolidate_store(location: str) -> None:

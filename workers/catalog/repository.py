@@ -363,6 +363,41 @@ class Catalog:
             shard.error = error
             shard.worker = worker
 
+    def reopen_shards(self, sweep_id: int, keys: list[tuple[str, int]], reason: str) -> None:
+        """Mark shards pending again with ``reason`` as their error, and their sweep failed, in one transaction.
+
+        For shards recorded done whose data turned out missing or damaged (``gamut sweep verify --repair``):
+        a resume computes them again. A sweep being run is left running.
+
+        Raises
+        ------
+        NotFoundError
+            For an unknown sweep or shard (then nothing is changed).
+        """
+        wanted = set(keys)
+        with self._transaction(f"reopen shards of sweep {sweep_id}", write=True) as session:
+            sweep = self._sweep(session, sweep_id)
+            if not wanted:
+                return
+            found = session.execute(
+                select(Shard.id, Shard.family, Shard.index).where(
+                    Shard.sweep_id == sweep_id, tuple_(Shard.family, Shard.index).in_(sorted(wanted))
+                )
+            ).all()
+            missing = wanted - {(family, index) for _, family, index in found}
+            if missing:
+                listed = ", ".join(f"{f}[{i}]" for f, i in sorted(missing))
+                raise NotFoundError(f"no shard {listed} in sweep {sweep_id} in {self.url}")
+            session.execute(
+                update(Shard)
+                .where(Shard.id.in_([shard_id for shard_id, _, _ in found]))
+                .values(status="pending", finished_at=None, seconds=None, worker=None, error=reason),
+                execution_options={"synchronize_session": False},
+            )
+            if sweep.status != "running":
+                sweep.status = "failed"
+                sweep.error = f"{len(found)} units to compute again: {reason}"
+
     def finish_sweep(self, sweep_id: int, status: str, error: str | None = None) -> None:
         """End a sweep: ``completed``, ``failed`` or ``interrupted``, ``finished_at`` now.
 
