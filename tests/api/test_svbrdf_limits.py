@@ -75,15 +75,17 @@ def test_decompression_bombs_get_a_prompt_422_and_leave_the_service_s_memory_alo
             small = np.zeros((40, 40), np.uint8)
             assert post(client, encode_png(small), {"0": dlp_entry(1.0, 10.0)}).status_code == 200
             before = peak_rss_kib(proc.pid)
-            # 20000 x 20000 1-bit (50 MB of pixels) and 10000 x 10000 8-bit (100 MB, 800 MB as labels before)
-            for png in (bomb(20_000, 20_000, 1), bomb(10_000, 10_000, 8)):
+            # 10000 x 10000 8-bit (100 MB of pixels, 800 MB as labels before) and 20000 x 20000 1-bit (50 MB)
+            for png in (bomb(10_000, 10_000, 8), bomb(20_000, 20_000, 1)):
                 assert len(png) < 200_000
                 start = time.perf_counter()
-                err = assert_error(post(client, png, {"0": dlp_entry(1.0, 10.0)}), 422, "labels")
-                assert time.perf_counter() - start < 3.0
+                r = post(client, png, {"0": dlp_entry(1.0, 10.0)})
+                took = time.perf_counter() - start
+                grown = peak_rss_kib(proc.pid) - before
+                assert grown < 64 * 1024, f"the service's peak RSS grew by {grown / 1024:.0f} MiB"
+                assert took < 3.0
+                err = assert_error(r, 422, "labels")
                 assert "more pixels than a label map may have" in err["message"] or "is more than a label map" in err["message"]
-            grown = peak_rss_kib(proc.pid) - before
-            assert grown < 64 * 1024, f"the service's peak RSS grew by {grown / 1024:.0f} MiB"
             assert client.get("/health").status_code == 200
     finally:
         stop(proc)
@@ -112,10 +114,10 @@ def test_a_slow_job_stalls_no_other_request(store, tmp_path):
             time.sleep(0.05)
         took = time.perf_counter() - start
         worker.join()
-    assert answer["job"].status_code == 200, answer["job"].text
-    assert answer["job"].json()["label_map"] == {"filename": "labels.png", "mode": "L", "width": 2560, "height": 1600}
     assert took > 1.0 and len(waits) >= 5  # the job took a while, and /health was asked all along
     assert max(waits) < 1.0, f"/health waited {max(waits):.2f} s beside a {took:.1f} s job"
+    assert answer["job"].status_code == 200, answer["job"].text
+    assert answer["job"].json()["label_map"] == {"filename": "labels.png", "mode": "L", "width": 2560, "height": 1600}
 
 
 @pytest.fixture
