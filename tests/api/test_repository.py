@@ -165,6 +165,37 @@ def test_done_and_failed_transitions(catalog):
     assert (again.status, again.attempts, again.error, again.finished_at) == ("running", 2, None, None)
 
 
+def test_reopened_shards_are_pending_with_the_reason_and_their_sweep_failed(catalog):
+    sweep_id = new_sweep(catalog)
+    keys = [("polyjet_isotropic", 0), ("dlp_noise", 0)]
+    catalog.shards_dispatched(sweep_id, keys)
+    for family, index in keys:
+        catalog.shard_done(sweep_id, family, index, seconds=1.0, worker="w")
+    catalog.finish_sweep(sweep_id, "completed")
+    with pytest.raises(NotFoundError, match=r"dlp_noise\[7\]"):
+        catalog.reopen_shards(sweep_id, [("dlp_noise", 0), ("dlp_noise", 7)], "damaged")
+    assert catalog.get_sweep(sweep_id).counts["done"] == 2  # nothing changed
+    catalog.reopen_shards(sweep_id, [("dlp_noise", 0)], "damaged: checksum")
+    s = catalog.get_sweep(sweep_id)
+    assert (s.status, s.error, s.counts["done"], s.counts["pending"]) == ("failed", "1 units to compute again: damaged: "
+                                                                          "checksum", 1, 3)
+    (row,) = [r for r in catalog.shards(sweep_id) if (r.family, r.index) == ("dlp_noise", 0)]
+    assert (row.status, row.error, row.seconds, row.worker, row.finished_at, row.attempts) == (
+        "pending", "damaged: checksum", None, None, None, 1)
+
+
+def test_delete_sweep_removes_its_rows_and_keeps_profiles(catalog, raw):
+    keep, gone = new_sweep(catalog, "keep"), new_sweep(catalog, "gone")
+    before = row_counts(raw)
+    catalog.delete_sweep(gone)
+    after = row_counts(raw)
+    assert after == before | {"sweeps": before["sweeps"] - 1, "shards": before["shards"] - len(SHARDS),
+                              "sweep_profiles": before["sweep_profiles"] - len(PROFILES)}
+    assert [r.id for r in catalog.list_sweeps()] == [keep]
+    with pytest.raises(NotFoundError):
+        catalog.delete_sweep(gone)
+
+
 def test_sweep_start_finish_and_restart(catalog):
     sweep_id = new_sweep(catalog)
     catalog.start_sweep(sweep_id, "host-a:101")

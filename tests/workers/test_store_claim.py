@@ -113,3 +113,32 @@ def test_a_claim_without_a_sweep_is_named_and_a_refused_recording_leaves_no_row(
     with pytest.raises(StoreError, match="was claimed by"):
         record_sweep(spec, store=str(store), db_url=f"sqlite:///{tmp_path / 'c.db'}")
     assert os.listdir(store) == ["zarr.json"]
+
+
+def test_an_s3_store_is_claimed_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On S3 the claim is a conditional PUT (If-None-Match: *): the second claim of one URL is refused."""
+    pytest.importorskip("s3fs")
+    import socket
+
+    import boto3
+    from moto.server import ThreadedMotoServer
+
+    from workers.store import StoreClaimedError, claim_store
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=port)
+    server.start()
+    try:
+        endpoint = f"http://127.0.0.1:{port}"
+        for k, v in {"AWS_ACCESS_KEY_ID": "test", "AWS_SECRET_ACCESS_KEY": "test", "AWS_DEFAULT_REGION": "us-east-1",
+                     "GAMUT_S3_ENDPOINT_URL": endpoint}.items():
+            monkeypatch.setenv(k, v)
+        boto3.client("s3", endpoint_url=endpoint, region_name="us-east-1").create_bucket(Bucket="gamut")
+        claim_store("s3://gamut/g.zarr", parse_spec(TINY))
+        with pytest.raises(StoreClaimedError, match="was claimed by another sweep first"):
+            claim_store("s3://gamut/g.zarr", parse_spec({**TINY, "seed": 4}))
+        assert store_attrs("s3://gamut/g.zarr")[CLAIM]["spec_hash"] == parse_spec(TINY).spec_hash
+    finally:
+        server.stop()
