@@ -156,7 +156,7 @@ def _db_flag(url: str) -> str:
 
 
 def _preset_names() -> str:
-    """The shipped presets (``workers/presets/*.yaml``), for the help of ``--preset``."""
+    """Return the shipped presets (``workers/presets/*.yaml``) as a list for the help of ``--preset``."""
     from importlib.resources import files
 
     return ", ".join(sorted(p.name.removesuffix(".yaml") for p in files("workers.presets").iterdir()

@@ -8,8 +8,10 @@ sweep and all its units in the catalog in one transaction, creates the
 store's arrays and returns the sweep's id. :func:`resume_sweep` executes a
 recorded sweep by id: it submits one Dask task per unit not recorded as
 done (every unit of a new sweep). :func:`run_sweep` is the two in a row;
-the HTTP service records in the request and executes in the background. As each task finishes the driver -- never a worker -- commits the
-unit's catalog row: "done" is a row committed after the write, never the
+the HTTP service records in the request and executes in the background.
+
+As each task finishes the driver -- never a worker -- commits the unit's
+catalog row: "done" is a row committed after the write, never the
 existence of a chunk. A task that raises is retried ``spec.retries`` times
 by Dask; one whose worker dies is rescheduled by Dask up to
 ``distributed.scheduler.allowed-failures`` times, then ends as
@@ -115,8 +117,8 @@ def _catalog(db_url: str) -> Any:
 
 def _profiles(spec: SweepSpec) -> list[Any]:
     """Return the catalog's records of the spec's profiles: the whole profile, its content hash and provenance."""
-    from workers.catalog import ProfileInfo
     from gamut.profiles import load_profile
+    from workers.catalog import ProfileInfo
 
     printers = {f.definition.printer for f in spec.families}
     out = []

@@ -184,7 +184,7 @@ def check_new_store(location: str) -> None:
 
 
 def _claim_text(spec: SweepSpec) -> bytes:
-    """The group metadata of a claimed store: an empty Zarr v3 group whose attribute :data:`CLAIM` names the claimant."""
+    """Return the metadata of a claimed store's group: empty, its attribute :data:`CLAIM` naming the claimant."""
     claim = {"name": spec.name, "spec_hash": spec.spec_hash, "driver": f"{socket.gethostname()}:{os.getpid()}",
              "claimed_at": datetime.now(UTC).isoformat(timespec="seconds")}
     return json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {CLAIM: claim}}).encode()

@@ -7,6 +7,7 @@ with a ``ground`` axis only its ``ground = true`` slice.
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -234,9 +235,7 @@ def _copy(store: str, tmp_path) -> str:
     return str(shutil.copytree(store, tmp_path / "copy"))
 
 
-def _shard(location: str, family: str, *coords: int) -> "Path":
-    from pathlib import Path
-
+def _shard(location: str, family: str, *coords: int) -> Path:
     path = Path(location, family, "c", *map(str, coords), "0", "0")
     assert path.is_file(), path
     return path

@@ -16,9 +16,9 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 import workers.catalog.repository as repository
+from tests.api.sample import PROFILES, SEED, SHARDS, new_sweep, row_counts
 from workers.catalog import Catalog, CatalogError, NotFoundError, ProfileInfo, ShardPlan, SweepRecord
 from workers.catalog.models import Printer, Profile, Sweep
-from tests.api.sample import PROFILES, SEED, SHARDS, new_sweep, row_counts
 
 ROOT = Path(__file__).resolve().parents[2]
 NO_ROWS = {"printers": 0, "profiles": 0, "sweeps": 0, "sweep_profiles": 0, "shards": 0, "recipes": 0}

@@ -24,7 +24,7 @@ SHARDS = 150
 
 
 def _sweep(catalog: Catalog, name: str) -> int:
-    return catalog.create_sweep(name=name, spec={"name": name}, spec_hash="b" * 64, seed=1, store_url=f"/tmp/{name}.zarr",
+    return catalog.create_sweep(name=name, spec={"name": name}, spec_hash="b" * 64, seed=1, store_url=f"file:///stores/{name}.zarr",
                                 profiles=PROFILES, shards=[ShardPlan("dlp_noise", i, 1) for i in range(SHARDS)])
 
 
