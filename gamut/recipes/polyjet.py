@@ -32,9 +32,11 @@ regular hexagonal lattice, all six neighbours at ``d = Lx`` and
 ``alpha = A_fp / ((sqrt 3 / 2) d^2)``; the recipe reports the nearest-neighbour
 distance ``min(Lx, |(Lx/2, Ly/2)|)``.
 
-Stair-stepping. ``quantise`` only records that the simulation stair-stepped
-the domes at the profile's layer thickness (DESIGN section 4.2): the printer
-does that itself, so the files hold the smooth dome either way.
+Stair-stepping. ``quantise`` (default: the profile's ``dome.quantise``) only
+records that the simulation stair-stepped the domes at the profile's layer
+thickness (DESIGN section 4.2; ``geometry.tile()`` is the stepped tile the
+sweep traced): the printer does that itself, so the files hold the smooth
+dome either way.
 """
 
 from __future__ import annotations
