@@ -37,6 +37,23 @@ frame with the normal +z and the anisotropy axis u = +x):
 :class:`FunctionTarget`
     any callable ``f(wi, wo)``, e.g. a measured BRDF's evaluator.
 
+Fresnel. Every analytic target takes ``fresnel="none"`` (the default: ``ks``
+is a constant reflectance, as in :mod:`gamut.simulate.fit`'s models) or
+``fresnel="schlick"``: the lobe is multiplied by Schlick's approximation
+``F(c) = ks + (1 - ks)(1 - c)^5``, ``c = h.wi`` [Schlick1994]_, in place of
+``ks``, so that ``ks`` is the reflectance at normal incidence and the lobe
+brightens towards grazing angles as a dielectric's does (a plastic or resin:
+``ks`` about 0.04 for a refractive index of 1.5). For the Ashikhmin-Shirley
+target this is the paper's own model [Ashikhmin2000]_ Eq. 4 (``Rs = ks``).
+The diffuse part stays ``kd / pi``: it is exact in every bin and the BRDF
+reciprocal (``h.wi = h.wo``). Deviation: the energy condition below is checked
+at normal incidence (``F = ks``); towards grazing ``F`` rises to 1 and a bright
+diffuse target can exceed an albedo of 1 there (GGX ``kd = 0.9, ks = 0.1,
+alpha = 0.1``: about 1.2 at 80 degrees), since a physical dielectric's
+diffuse part would lose the ``1 - F`` it reflects. The dark plastics and
+resins the printers make stay far below (``kd = 0.02, ks = 0.04``: 0.26 at
+80 degrees for GGX ``alpha = 0.1``).
+
 The validity conditions are energy conservation (albedo <= 1 at every
 incidence). ``a(m)`` is :func:`gamut.simulate.materials.blinn_phong_albedo`, the
 largest albedo of the Blinn-Phong lobe (1.075 at m = 10). The Blinn-Phong and
@@ -46,6 +63,8 @@ parameters give the same numbers.
 
 References
 ----------
+.. [Schlick1994] C. Schlick, "An inexpensive BRDF model for physically-based
+   rendering", Computer Graphics Forum 13(3), 233-246, 1994 (Eq. 15).
 .. [Heitz2014] E. Heitz, "Understanding the masking-shadowing function in
    microfacet-based BRDFs", Journal of Computer Graphics Techniques 3(2),
    2014: the anisotropic GGX and Beckmann distributions and their Smith
@@ -73,6 +92,9 @@ from gamut.simulate.materials import blinn_phong_albedo
 
 BoolArray = NDArray[np.bool_]
 MicrofacetModel = Literal["ggx", "beckmann"]
+#: the Fresnel factor of an analytic target's lobe: ``"none"`` (``ks`` a constant reflectance) or ``"schlick"``
+FresnelModel = Literal["none", "schlick"]
+FRESNEL_MODELS = ("none", "schlick")
 
 #: exponents of the Phong-type targets, as in :mod:`gamut.simulate.materials`
 MAX_EXPONENT = 1.0e5
@@ -110,6 +132,28 @@ def _above(wi: FloatArray, wo: FloatArray) -> BoolArray:
     return np.asarray((wi[..., 2] > 0.0) & (wo[..., 2] > 0.0))
 
 
+def _check_fresnel(value: str) -> None:
+    if value not in FRESNEL_MODELS:
+        raise InvalidParameterError("fresnel", f"must be one of {', '.join(map(repr, FRESNEL_MODELS))}, got {value!r}")
+
+
+def schlick_fresnel(wi: FloatArray, wo: FloatArray, f0: float) -> FloatArray:
+    """Schlick's Fresnel factor ``F = f0 + (1 - f0)(1 - h.wi)^5`` [dimensionless] at the half vector of ``wi``, ``wo``.
+
+    [Schlick1994]_ Eq. 15; ``f0`` is the reflectance at normal incidence. Symmetric in ``wi`` and ``wo``
+    (``h.wi = h.wo``); ``f0`` where ``wi + wo`` vanishes (the two directions opposite).
+    """
+    wi, wo = np.asarray(wi, float), np.asarray(wo, float)
+    h = wi + wo
+    norm = np.sqrt(np.sum(h * h, axis=-1))
+    c = np.clip(np.sum(h * wi, axis=-1) / np.where(norm > 0.0, norm, 1.0), 0.0, 1.0)
+    return np.asarray(np.where(norm > 0.0, f0 + (1.0 - f0) * (1.0 - c) ** 5, f0))
+
+
+def _diffuse(wi: FloatArray, wo: FloatArray, kd: float) -> FloatArray:
+    return np.asarray(np.where(_above(np.asarray(wi, float), np.asarray(wo, float)), kd / np.pi, 0.0))
+
+
 @runtime_checkable
 class AnalyticTarget(Protocol):
     """A target that can be evaluated at any pair of directions."""
@@ -139,7 +183,8 @@ class BlinnPhongTarget:
 
     ``f = kd / pi + ks (m + 8) / (8 pi) (n.h)^m``, ``h`` the half vector; the
     lobe's albedo is largest at normal incidence, ``a(m)`` of
-    :func:`~gamut.simulate.materials.blinn_phong_albedo`.
+    :func:`~gamut.simulate.materials.blinn_phong_albedo`. With
+    ``fresnel="schlick"``, ``ks`` is replaced by ``F(h.wi)`` (:func:`schlick_fresnel`).
 
     Parameters
     ----------
@@ -149,6 +194,8 @@ class BlinnPhongTarget:
         Specular weight, ``kd + ks a(m) <= 1``.
     m : float [dimensionless]
         Exponent, in [1, 1e5].
+    fresnel : {"none", "schlick"}
+        The lobe's Fresnel factor (module notes); the energy condition is checked at normal incidence.
     """
 
     #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
@@ -157,19 +204,25 @@ class BlinnPhongTarget:
     kd: float
     ks: float
     m: float
+    fresnel: FresnelModel = "none"
 
     def __post_init__(self) -> None:
         _check_fraction("kd", self.kd)
         _check_fraction("ks", self.ks)
         _check_range("m", self.m, 1.0, MAX_EXPONENT)
+        _check_fresnel(self.fresnel)
         _check_energy(self.kd, self.ks * blinn_phong_albedo(self.m), "ks a(m)")
 
     def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return the lobe ``ks (m + 8) / (8 pi) (n.h)^m`` [1/sr] (:func:`gamut.simulate.fit.blinn_phong_brdf`, ``kd = 0``)."""
+        if self.fresnel == "schlick":
+            return np.asarray(blinn_phong_brdf(wi, wo, 0.0, 1.0, self.m) * schlick_fresnel(wi, wo, self.ks))
         return blinn_phong_brdf(wi, wo, 0.0, self.ks, self.m)
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return ``f(wi, wo)`` [1/sr] (:func:`gamut.simulate.fit.blinn_phong_brdf`)."""
+        if self.fresnel == "schlick":
+            return np.asarray(_diffuse(wi, wo, self.kd) + self.specular(wi, wo))
         return blinn_phong_brdf(wi, wo, self.kd, self.ks, self.m)
 
     @property
@@ -185,7 +238,8 @@ class AshikhminShirleyTarget:
     ``f = kd / pi + ks sqrt((nu + 1)(nv + 1)) / (8 pi) (n.h)^e / ((h.wi) max(cos theta_i, cos theta_o))``,
     ``e = (nu h_x^2 + nv h_y^2) / (1 - (n.h)^2)``, u = +x. Deviations from the
     paper, shared with :func:`gamut.simulate.fit.ashikhmin_shirley_brdf`
-    which this evaluates: ``ks`` replaces Schlick's Fresnel factor, and the
+    which this evaluates: ``ks`` replaces Schlick's Fresnel factor (unless
+    ``fresnel="schlick"``, the paper's lobe with ``Rs = ks``), and the
     diffuse part is Lambertian. The lobe's albedo is at most 1 (the paper's
     normalisation; checked by quadrature in the tests), so
     ``kd + ks <= 1`` conserves energy.
@@ -196,6 +250,8 @@ class AshikhminShirleyTarget:
         Diffuse albedo and specular weight, each in [0, 1], ``kd + ks <= 1``.
     nu, nv : float [dimensionless]
         Exponents along u (+x) and v (+y), in [1, 1e5].
+    fresnel : {"none", "schlick"}
+        The lobe's Fresnel factor (module notes); the energy condition is checked at normal incidence.
     """
 
     #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
@@ -205,20 +261,27 @@ class AshikhminShirleyTarget:
     ks: float
     nu: float
     nv: float
+    fresnel: FresnelModel = "none"
 
     def __post_init__(self) -> None:
         _check_fraction("kd", self.kd)
         _check_fraction("ks", self.ks)
         _check_range("nu", self.nu, 1.0, MAX_EXPONENT)
         _check_range("nv", self.nv, 1.0, MAX_EXPONENT)
+        _check_fresnel(self.fresnel)
         _check_energy(self.kd, self.ks, "ks")
 
     def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return the lobe [1/sr] (:func:`gamut.simulate.fit.ashikhmin_shirley_brdf`, ``kd = 0``)."""
+        if self.fresnel == "schlick":
+            lobe = ashikhmin_shirley_brdf(wi, wo, 0.0, 1.0, self.nu, self.nv)
+            return np.asarray(lobe * schlick_fresnel(wi, wo, self.ks))
         return ashikhmin_shirley_brdf(wi, wo, 0.0, self.ks, self.nu, self.nv)
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return ``f(wi, wo)`` [1/sr] (:func:`gamut.simulate.fit.ashikhmin_shirley_brdf`)."""
+        if self.fresnel == "schlick":
+            return np.asarray(_diffuse(wi, wo, self.kd) + self.specular(wi, wo))
         return ashikhmin_shirley_brdf(wi, wo, self.kd, self.ks, self.nu, self.nv)
 
     @property
@@ -287,7 +350,7 @@ def smith_lambda(w: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_v:
 class MicrofacetTarget:
     """Lambert plus a Cook-Torrance microfacet lobe in the form of Walter et al. [Walter2007]_ Eq. 20.
 
-    ``f = kd / pi + ks D(h) G(wi, wo) / (4 cos theta_i cos theta_o)``, ``D`` of
+    ``f = kd / pi + F D(h) G(wi, wo) / (4 cos theta_i cos theta_o)`` (``F = ks`` or Schlick's), ``D`` of
     :func:`microfacet_ndf`, ``G = G1(wi) G1(wo)``, ``G1 = 1 / (1 + Lambda)``
     (:func:`smith_lambda`): the separable Smith form, as Mitsuba's
     ``roughconductor`` uses. Reciprocal by construction.
@@ -299,12 +362,15 @@ class MicrofacetTarget:
         Diffuse albedo and specular weight, each in [0, 1], ``kd + ks <= 1``.
     alpha_u, alpha_v : float [dimensionless]
         Roughness along u (+x) and v (+y), in [0.002, 1]; equal values give the isotropic model.
+    fresnel : {"none", "schlick"}
+        ``"none"``: ``ks`` is a constant Fresnel reflectance; ``"schlick"``: ``F(h.wi)`` of
+        :func:`schlick_fresnel` with ``F(1) = ks``, Walter et al.'s ``F`` in the Schlick form.
 
     Notes
     -----
-    Fresnel: ``ks`` stands for a constant Fresnel reflectance ``F``, as in
+    Fresnel: by default ``ks`` stands for a constant Fresnel reflectance ``F``, as in
     :mod:`gamut.simulate.fit`'s models, so that ``kd`` and ``ks`` mean the
-    same in every target; a Schlick or dielectric ``F(h.wi)`` would rise
+    same in every target; ``fresnel="schlick"`` makes ``F(h.wi)`` rise
     towards grazing angles. With ``F`` constant the single-scattering lobe's
     albedo is at most ``ks`` (``int D G1(wo) max(0, wo.h) dh = cos theta_o``
     bounds it), which is why ``kd + ks <= 1`` conserves energy.
@@ -318,6 +384,7 @@ class MicrofacetTarget:
     ks: float
     alpha_u: float
     alpha_v: float
+    fresnel: FresnelModel = "none"
 
     def __post_init__(self) -> None:
         if self.model not in ("ggx", "beckmann"):
@@ -326,12 +393,14 @@ class MicrofacetTarget:
         _check_fraction("ks", self.ks)
         _check_range("alpha_u", self.alpha_u, *ALPHA_RANGE)
         _check_range("alpha_v", self.alpha_v, *ALPHA_RANGE)
+        _check_fresnel(self.fresnel)
         _check_energy(self.kd, self.ks, "ks")
 
     @classmethod
-    def isotropic(cls, model: MicrofacetModel, kd: float, ks: float, alpha: float) -> MicrofacetTarget:
+    def isotropic(cls, model: MicrofacetModel, kd: float, ks: float, alpha: float,
+                  fresnel: FresnelModel = "none") -> MicrofacetTarget:
         """Return the isotropic target (``alpha_u = alpha_v = alpha``)."""
-        return cls(model, kd, ks, alpha, alpha)
+        return cls(model, kd, ks, alpha, alpha, fresnel)
 
     def ndf(self, h: FloatArray) -> FloatArray:
         """``D(h)`` [1/sr] for micro-normals of any length (:func:`microfacet_ndf`)."""
@@ -348,7 +417,8 @@ class MicrofacetTarget:
         ci = np.where(wi[..., 2] > 0.0, wi[..., 2], 1.0)
         co = np.where(wo[..., 2] > 0.0, wo[..., 2], 1.0)
         spec = self.ndf(wi + wo) * (self.g1(wi) / (4.0 * ci)) * (self.g1(wo) / co)  # D of the unnormalised half vector
-        return np.asarray(np.where(ok, self.ks * spec, 0.0))
+        f = schlick_fresnel(wi, wo, self.ks) if self.fresnel == "schlick" else self.ks
+        return np.asarray(np.where(ok, f * spec, 0.0))
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return ``f(wi, wo)`` [1/sr] for local unit vectors (..., 3)."""
