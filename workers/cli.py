@@ -96,6 +96,16 @@ def _open_catalog(url: str, *, existing: bool = False) -> Any:
         _fail("--db", str(exc))
 
 
+def _get_sweep(catalog: Any, sweep_id: int) -> Any:
+    """Return sweep ``sweep_id``'s record; exit 2 naming ID for an unknown sweep."""
+    from workers.catalog import NotFoundError
+
+    try:
+        return catalog.get_sweep(sweep_id)
+    except NotFoundError as exc:
+        _fail("ID", str(exc))
+
+
 PLAIN_PROGRESS_SECONDS = 5.0
 """How often a progress line is printed when stderr is not a terminal (a log file, CI)."""
 
@@ -269,15 +279,10 @@ def status_command(
     from rich.console import Console
     from rich.table import Table
 
-    from workers.catalog import NotFoundError
-
     url = _db(db)
     catalog = _open_catalog(url, existing=True)
     try:
-        try:
-            record = catalog.get_sweep(sweep_id)
-        except NotFoundError as exc:
-            _fail("ID", str(exc))
+        record = _get_sweep(catalog, sweep_id)
         shards = catalog.shards(sweep_id)
     finally:
         catalog.dispose()
@@ -371,7 +376,6 @@ def verify_command(
     sweep resumed; the exit status is then the resume's.
     """
     _require_workers_extra()
-    from workers.catalog import NotFoundError
     from workers.driver import resume_sweep
     from workers.store import check_unit, delete_unit, store_attrs, stored_objects
 
@@ -380,10 +384,7 @@ def verify_command(
     url = _db(db)
     catalog = _open_catalog(url, existing=True)
     try:
-        try:
-            record = catalog.get_sweep(sweep_id)
-        except NotFoundError as exc:
-            _fail("ID", str(exc))
+        record = _get_sweep(catalog, sweep_id)
         done = catalog.shards(sweep_id, status="done")
         store = record.store_url
         if store_attrs(store) is None:

@@ -152,6 +152,19 @@ class Catalog:
             raise NotFoundError(f"no shard {family}[{index}] in sweep {sweep_id} in {self.url}")
         return shard
 
+    def _shard_ids(self, session: Session, sweep_id: int, keys: set[tuple[str, int]]) -> list[int]:
+        """Return the row ids of a sweep's shards ``(family, index)``; NotFoundError naming any the sweep lacks."""
+        found = session.execute(
+            select(Shard.id, Shard.family, Shard.index).where(
+                Shard.sweep_id == sweep_id, tuple_(Shard.family, Shard.index).in_(sorted(keys))
+            )
+        ).all()
+        missing = keys - {(family, index) for _, family, index in found}
+        if missing:
+            listed = ", ".join(f"{f}[{i}]" for f, i in sorted(missing))
+            raise NotFoundError(f"no shard {listed} in sweep {sweep_id} in {self.url}")
+        return [shard_id for shard_id, _, _ in found]
+
     def ping(self) -> None:
         """Check that the database answers and holds the catalog's tables.
 
@@ -286,18 +299,10 @@ class Catalog:
             self._sweep(session, sweep_id)
             if not wanted:
                 return
-            found = session.execute(
-                select(Shard.id, Shard.family, Shard.index).where(
-                    Shard.sweep_id == sweep_id, tuple_(Shard.family, Shard.index).in_(sorted(wanted))
-                )
-            ).all()
-            missing = wanted - {(family, index) for _, family, index in found}
-            if missing:
-                listed = ", ".join(f"{f}[{i}]" for f, i in sorted(missing))
-                raise NotFoundError(f"no shard {listed} in sweep {sweep_id} in {self.url}")
+            ids = self._shard_ids(session, sweep_id, wanted)
             session.execute(
                 update(Shard)
-                .where(Shard.id.in_([shard_id for shard_id, _, _ in found]))
+                .where(Shard.id.in_(ids))
                 .values(
                     status="running",
                     attempts=Shard.attempts + 1,
@@ -379,24 +384,16 @@ class Catalog:
             sweep = self._sweep(session, sweep_id)
             if not wanted:
                 return
-            found = session.execute(
-                select(Shard.id, Shard.family, Shard.index).where(
-                    Shard.sweep_id == sweep_id, tuple_(Shard.family, Shard.index).in_(sorted(wanted))
-                )
-            ).all()
-            missing = wanted - {(family, index) for _, family, index in found}
-            if missing:
-                listed = ", ".join(f"{f}[{i}]" for f, i in sorted(missing))
-                raise NotFoundError(f"no shard {listed} in sweep {sweep_id} in {self.url}")
+            ids = self._shard_ids(session, sweep_id, wanted)
             session.execute(
                 update(Shard)
-                .where(Shard.id.in_([shard_id for shard_id, _, _ in found]))
+                .where(Shard.id.in_(ids))
                 .values(status="pending", finished_at=None, seconds=None, worker=None, error=reason),
                 execution_options={"synchronize_session": False},
             )
             if sweep.status != "running":
                 sweep.status = "failed"
-                sweep.error = f"{len(found)} units to compute again: {reason}"
+                sweep.error = f"{len(ids)} units to compute again: {reason}"
 
     def finish_sweep(self, sweep_id: int, status: str, error: str | None = None) -> None:
         """End a sweep: ``completed``, ``failed`` or ``interrupted``, ``finished_at`` now.
