@@ -250,8 +250,8 @@ def decode_png(data: bytes) -> PNGImage:
         raise PNGFormatError(f"image data is not a zlib stream ({exc})") from exc
     raw = np.frombuffer(raw_bytes, dtype=np.uint8)
     if raw.size != expected:
-        raise PNGFormatError(f"image data holds {'more than ' if raw.size > expected else ''}{raw.size} bytes, "
-                             f"expected {expected}")
+        held = f"more than {expected}" if raw.size > expected else str(raw.size)
+        raise PNGFormatError(f"image data holds {held} bytes, expected {expected}")
     values = _unfilter(raw, rows, cols)
     pitch: float | None = None
     if "pitch_um" in text:

@@ -11,6 +11,7 @@ import io
 import struct
 import subprocess
 import sys
+import time
 import zlib
 from pathlib import Path
 
@@ -150,3 +151,14 @@ def test_a_decompression_bomb_is_refused_at_once_without_inflating(tmp_path, bit
     assert "more pixels than a label map may have" in outcome, outcome
     assert float(seconds) < 1.0
     assert int(grown_kib) < 20 * 1024, f"peak RSS grew by {int(grown_kib) / 1024:.0f} MiB"
+
+
+def test_the_layer_image_reader_inflates_no_more_than_its_header_says():
+    # a 10 x 10 header over 400 MB of zeros: zlib.decompress inflated all of it before
+    bombed = bomb(20_000, 20_000, 8)
+    header = struct.pack(">IIBBBBB", 10, 10, 8, 0, 0, 0, 0)
+    data = bombed[:8] + _chunk(b"IHDR", header) + bombed[8 + 25:]
+    start = time.perf_counter()
+    with pytest.raises(PNGFormatError, match="image data holds more than 110 bytes, expected 110"):
+        decode_png(data)
+    assert time.perf_counter() - start < 0.5
