@@ -242,6 +242,11 @@ class JobStore:
             self._limiters = (anyio.CapacityLimiter(self._sizes[0]), anyio.CapacityLimiter(self._sizes[1]))
         return self._limiters[which]
 
+    @property
+    def building(self) -> int:
+        """Jobs being built now (holding the job slot)."""
+        return 0 if self._limiters is None else int(self._limiters[0].borrowed_tokens)
+
     async def decode(self, fn: Callable[..., _T], *args: Any) -> _T:
         """Run ``fn(*args)`` in a worker thread, at most ``decode_concurrency`` at once."""
         return await anyio.to_thread.run_sync(fn, *args, limiter=self._limiter(1))

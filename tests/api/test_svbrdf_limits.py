@@ -132,7 +132,7 @@ def limited(store, tmp_path) -> Iterator[tuple[httpx.Client, JobStore]]:
 
 
 def test_a_request_that_finds_the_job_slot_taken_gets_503_after_its_wait(limited):
-    client, _jobs = limited
+    client, jobs = limited
     answer: dict[str, httpx.Response] = {}
 
     def slow() -> None:
@@ -142,14 +142,16 @@ def test_a_request_that_finds_the_job_slot_taken_gets_503_after_its_wait(limited
     worker = threading.Thread(target=slow)
     worker.start()
     try:
-        time.sleep(1.5)  # the slow job is past its decode (a few ms) and holds the slot for seconds
-        assert worker.is_alive()
+        deadline = time.monotonic() + 60.0
+        while jobs.building == 0 and worker.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert jobs.building == 1  # the slow job holds the slot (for seconds: a full frame's patterns and stack)
         start = time.perf_counter()
         r = post(client, encode_png(np.zeros((4, 4), np.uint8)), {"0": dlp_entry(1.0, 10.0)})
         waited = time.perf_counter() - start
         assert_error(r, 503)
         assert r.headers["retry-after"] == "10"
-        assert 0.4 < waited < 3.0
+        assert 0.5 <= waited < 3.0  # its wait, then the answer
     finally:
         worker.join()
     assert answer["slow"].status_code == 200, answer["slow"].text
