@@ -3,12 +3,13 @@
 ============================  ==============================================================
 endpoint                      answer
 ============================  ==============================================================
-``GET /health``               ``{"status": "ok", "version": ..., "db": "ok"}``; 503 with the
-                              reason when the catalog cannot be reached
+``GET /health``               ``{"status": "ok", "version": ..., "db": "ok"}``; 503 with
+                              ``catalog unreachable`` (the reason is logged)
 ``GET /v1/sweeps``            every sweep with its progress, newest first
 ``GET /v1/sweeps/{sweep_id}`` one sweep: status, shard counts, tables done, fraction done,
                               failed shards with their errors, timings (404 if unknown)
-``GET /v1/health``            ``{"status", "version", "gamut": Gamut.summary() or null, "reason"}``
+``GET /v1/health``            ``{"status": "ok" | "degraded", "version", "gamut", "reason"}``;
+                              ``gamut`` (the summary) and ``reason`` only with the API key
 ``GET /v1/printers``          the gamut's printers with their profiles and families
 ``GET /v1/gamut``             ``Gamut.summary()`` (503 without a readable store)
 ``POST /v1/match``            the ``k`` printable settings nearest a target (:mod:`api.schemas`),
@@ -26,14 +27,18 @@ endpoint                      answer
 
 The routes live in :mod:`api.routers`, one router per resource; what they
 depend on (settings, catalog, matcher, recipes, jobs) is built here once and
-handed to them as FastAPI dependencies (:mod:`api.deps`). Every error has the
-one body of :mod:`api.errors`; the guards of
-:mod:`api.guards` (body limit, API key when deployed, rate limit) sit in
-front of everything. The OpenAPI documentation is at ``/docs``.
+handed to them as FastAPI dependencies (:mod:`api.deps`), the API key among
+them (a security scheme, required on every route but the health routes
+wherever one is set). Every error has the one body of :mod:`api.errors`,
+documented on every route; the guards of :mod:`api.guards` (body limit, rate
+limit) sit in front of everything. Operation ids are chosen (``match``,
+``upload_target``, ``recipe``...; elsewhere the route function's name). The
+OpenAPI documentation is at ``/docs``.
 
 Run it with ``uvicorn api.app:app`` or ``uvicorn api.app:app_from_environment
 --factory`` (settings from ``GAMUT_*`` variables, read once, see
-:mod:`api.settings`), or ``gamut serve`` (:mod:`api.cli`). Building the app opens no database: the catalog is
+:mod:`api.settings`), or ``gamut serve`` (:mod:`api.cli`). Building the app
+opens no database: the catalog is
 opened at the first request that needs it (and again after a failure). In the
 embedded mode that first request also migrates the schema; a deployed service
 expects it migrated (``python -m workers.catalog URL``).
@@ -41,7 +46,6 @@ expects it migrated (``python -m workers.catalog URL``).
 
 from __future__ import annotations
 
-import gc
 import logging
 import math
 from collections.abc import AsyncIterator
@@ -50,16 +54,17 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
 
-from api.connections import RecycleConnections
-from api.deps import LazyCatalog, Services
-from api.errors import install_error_handlers
-from api.guards import ApiKeyMiddleware, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
+from api.deps import ApiKeyDep, LazyCatalog, Services
+from api.errors import ErrorBody, install_error_handlers, responses
+from api.guards import HEALTH_PATHS, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
 from api.matching import MatchService
 from api.recipes import RecipeStore
 from api.routers import gamut, health, match, svbrdf, sweeps
 from api.routers import recipes as recipes_router
+from api.schemas import MatchRequest
 from api.settings import Settings, get_settings
 from api.svbrdf import JobStore
 from gamut import __version__
@@ -122,28 +127,52 @@ def create_app(settings: Settings | None = None, *, store: str | None = _UNSET, 
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         if preload:
             await run_in_threadpool(service.preload)
-            # what startup made (the gamut, its matcher, the modules) lives as long as the process: out of the
-            # collector's sight, so that its full collections walk only what requests leave behind
-            gc.freeze()
         yield
-        recipes.close()  # first: it writes its queue of issued recipes to the catalog
+        recipes.close()
         lazy.close()
 
     app = FastAPI(title="gamut", version=__version__, summary="The realisable BRDF gamut of 3D printers", lifespan=lifespan,
-                  docs_url="/docs")
+                  docs_url="/docs", generate_unique_id_function=lambda route: route.name)
     app.state.services = services
     install_error_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
-    if settings.environment == "deployed":
-        app.add_middleware(ApiKeyMiddleware, api_key=settings.api_key.get_secret_value())
     limit = process_rate(settings)
     if limit is not None:
         app.add_middleware(RateLimitMiddleware, rate=limit)
-    if settings.keepalive_requests:  # outermost: every answer counts, a 429 or 413 too
-        app.add_middleware(RecycleConnections, every=settings.keepalive_requests)
-    for router in (health.router, sweeps.router, gamut.router, match.router, recipes_router.router, svbrdf.router):
-        app.include_router(router)
+    app.include_router(health.router, responses=responses(429, 500))  # open: probes call them without a key
+    for router in (sweeps.router, gamut.router, match.router, recipes_router.router, svbrdf.router):
+        app.include_router(router, dependencies=[ApiKeyDep], responses=responses(401, 429, 500))
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """Return the app's OpenAPI schema (made once): FastAPI's, with what it cannot know.
+
+    The body of ``POST /v1/match`` is validated by the route itself (in a worker thread), so its schema
+    (:class:`~api.schemas.MatchRequest`) is added to the components here; and every error answer a route documents
+    without a body (``responses=`` of a router not written with :func:`api.errors.responses`) gets the one error
+    body, :class:`~api.errors.ErrorBody`.
+    """
+    if app.openapi_schema is not None:
+        return app.openapi_schema
+    schema = get_openapi(title=app.title, version=app.version, summary=app.summary, routes=app.routes)
+    components = schema.setdefault("components", {}).setdefault("schemas", {})
+    ref = "#/components/schemas/{model}"
+    for model in (MatchRequest, ErrorBody):
+        found = model.model_json_schema(ref_template=ref)
+        components.update(found.pop("$defs", {}))
+        components.setdefault(model.__name__, found)
+    error = {"application/json": {"schema": {"$ref": ref.format(model="ErrorBody")}}}
+    for path, operations in schema.get("paths", {}).items():
+        for operation in operations.values():
+            if path in HEALTH_PATHS and "security" in operation:  # the key is optional there: it shows more
+                operation["security"] = [{}, *operation["security"]]
+            for status, answer in operation.get("responses", {}).items():
+                if status[:1] in ("4", "5") and "content" not in answer:
+                    answer["content"] = error
+    app.openapi_schema = schema
+    return schema
 
 
 def app_from_environment() -> FastAPI:

@@ -3,21 +3,34 @@
 A route asks for what it needs by type (``settings: SettingsDep``, ``catalog: CatalogDep``, ...); FastAPI
 hands it the object of the app that serves the request (``request.app.state.services``). Nothing here reads the
 environment: the settings are read once per process and passed down.
+
+The API key is a security scheme (:data:`api_key_header`, the ``X-API-Key`` header, in the OpenAPI schema):
+:func:`require_api_key` guards every route but the health routes and the documentation, and enforces it where
+``settings.requires_key`` (deployed, or a key other than the placeholder set).
 """
 
 from __future__ import annotations
 
+import hmac
 import threading
 from dataclasses import dataclass, field
 from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, Request, Security
+from fastapi.security import APIKeyHeader
 
+from api.errors import ApiError
 from api.matching import MatchService
 from api.recipes import RecipeStore
 from api.settings import Settings
 from api.svbrdf import JobStore
 from workers.catalog import Catalog
+
+#: the header that carries the API key
+API_KEY_HEADER = "X-API-Key"
+
+api_key_header = APIKeyHeader(name=API_KEY_HEADER, scheme_name="ApiKey", auto_error=False,
+                              description="The service's secret (GAMUT_API_KEY); required when the service sets one.")
 
 
 class LazyCatalog:
@@ -29,12 +42,14 @@ class LazyCatalog:
         self._catalog: Catalog | None = None
 
     def get(self) -> Catalog:
+        """Return the catalog, opening it (and migrating it when embedded) at the first call."""
         with self._lock:
             if self._catalog is None:
                 self._catalog = Catalog(self._settings.db_url, migrate=self._settings.environment == "embedded")
             return self._catalog
 
     def close(self) -> None:
+        """Close the catalog's connections, if it was opened."""
         with self._lock:
             if self._catalog is not None:
                 self._catalog.dispose()
@@ -55,6 +70,7 @@ class Services:
 
 
 def services(request: Request) -> Services:
+    """Return the services of the app serving ``request``."""
     return request.app.state.services  # type: ignore[no-any-return]
 
 
@@ -89,3 +105,28 @@ LazyCatalogDep = Annotated[LazyCatalog, Depends(_lazy_catalog)]
 MatchingDep = Annotated[MatchService, Depends(_matching)]
 RecipesDep = Annotated[RecipeStore, Depends(_recipes)]
 JobsDep = Annotated[JobStore, Depends(_jobs)]
+
+
+def key_is_valid(settings: Settings, given: str | None) -> bool:
+    """Whether ``given`` opens the protected routes: always when no key is required, else the key itself."""
+    if not settings.requires_key:
+        return True
+    return given is not None and hmac.compare_digest(given.encode(), settings.api_key.get_secret_value().encode())
+
+
+def require_api_key(settings: SettingsDep, given: Annotated[str | None, Security(api_key_header)]) -> None:
+    """Answer 401 (``WWW-Authenticate: ApiKey``) unless the ``X-API-Key`` header holds the key, where one is required."""
+    if key_is_valid(settings, given):
+        return
+    message = ("missing API key: send it in the X-API-Key header" if given is None
+               else "wrong API key in the X-API-Key header")
+    raise ApiError(401, message, headers={"WWW-Authenticate": "ApiKey"})
+
+
+def api_key_given(settings: SettingsDep, given: Annotated[str | None, Security(api_key_header)]) -> bool:
+    """Whether the request carries a valid key (or none is required); for the open routes that say more with one."""
+    return key_is_valid(settings, given)
+
+
+ApiKeyDep = Depends(require_api_key)
+KeyGivenDep = Annotated[bool, Depends(api_key_given)]

@@ -1,20 +1,20 @@
 """The one error body of the HTTP service, and the handlers that turn every failure into it.
 
-Every error answer, whatever raised it, has the body::
+Every error answer, whatever raised it, has the body :class:`ErrorBody`::
 
-    {"error": {"status": 422, "code": "validation_error", "message": "...", "field": "target.m"},
-     "detail": ...}
+    {"error": {"status": 422, "code": "validation_error", "message": "...", "field": "target.m"}}
 
 ``field`` names the request field at fault (dotted, list indices in brackets:
-``target.samples[0].wi``) or is ``null``. ``detail`` repeats the message
-(FastAPI's historical key; for a validation error the list of pydantic
-errors) so that clients of the first API version keep working; new clients
-read ``error``.
+``target.samples[0].wi``) or is ``null``; ``message`` says what is wrong and
+what to do next. Every route documents the statuses it may answer with this
+schema in OpenAPI (:func:`responses`). Whatever the service raises to answer
+an error is an :class:`ApiError`; the handlers below turn the library's and
+the framework's exceptions into the same body.
 
 =========  ======================  ==============================================================
 status     code                    raised by
 =========  ======================  ==============================================================
-401        ``unauthorized``        :mod:`api.guards` (deployed, no or a wrong ``X-API-Key``)
+401        ``unauthorized``        :func:`api.deps.require_api_key` (no or a wrong ``X-API-Key``)
 404        ``not_found``           an unknown route, sweep, recipe, recipe file or uploaded target
 405        ``method_not_allowed``  a known route with another method
 413        ``payload_too_large``   :mod:`api.guards` (the request body limit)
@@ -24,7 +24,8 @@ status     code                    raised by
                                    or a file it cannot read
 422        ``no_candidates``       no computed table for the printer asked
 429        ``rate_limited``        :mod:`api.guards` (with ``Retry-After`` seconds)
-503        ``unavailable``         the catalog or the gamut store cannot be reached or read
+503        ``unavailable``         the catalog or the gamut store cannot be reached or read (the reason is
+                                   logged, never answered: it may hold a URL or a password)
 500        ``internal_error``      anything else; logged with its traceback, answered without internals
 =========  ======================  ==============================================================
 """
@@ -39,11 +40,12 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from workers.catalog import CatalogError
 from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.gamut import NoCandidatesError
+from workers.catalog import CatalogError
 
 logger = logging.getLogger(__name__)
 
@@ -53,6 +55,40 @@ STATUS_CODES = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: 
 
 #: tags of the target union (:mod:`api.schemas`): pydantic puts them in an error's location; a field name never has them
 UNION_TAGS = frozenset({"blinn-phong", "ashikhmin-shirley", "ggx", "beckmann", "tabulated", "uploaded"})
+
+
+#: what each status means on every route that documents it (:func:`responses`)
+DESCRIPTIONS = {401: "no or a wrong API key in the X-API-Key header", 404: "an unknown id or file, named in the message",
+                409: "a conflict with what exists, named in the message", 413: "the request body is over the limit",
+                422: "an invalid request, naming the field", 429: "the client's rate limit is spent; retry after Retry-After s",
+                503: "the catalog or the gamut store cannot be reached (a transient failure: retry)",
+                500: "an internal error (logged by the service)"}
+
+
+class ErrorDetail(BaseModel):
+    """What went wrong."""
+
+    status: int = Field(description="the HTTP status")
+    code: str = Field(description="machine-readable: validation_error, invalid_parameter, not_found, rate_limited...")
+    message: str = Field(description="what is wrong and what to do next")
+    field: str | None = Field(description="the request field at fault (dotted: target.samples[0].wi), or null")
+
+
+class ErrorBody(BaseModel):
+    """The one body of every error answer."""
+
+    error: ErrorDetail
+
+
+def responses(*statuses: int, **described: str) -> dict[int | str, dict[str, Any]]:
+    """Return the ``responses=`` of a route: each status with :class:`ErrorBody` and its description.
+
+    ``described`` overrides a description by status (``_404="unknown recipe"``).
+    """
+    out: dict[int | str, dict[str, Any]] = {}
+    for status in statuses:
+        out[status] = {"model": ErrorBody, "description": described.get(f"_{status}", DESCRIPTIONS[status])}
+    return out
 
 
 class ApiError(GamutError):
@@ -82,16 +118,15 @@ class ApiError(GamutError):
         self.headers = dict(headers or {})
 
 
-def error_body(status: int, code: str, message: str, field: str | None = None, detail: Any = None) -> dict[str, Any]:
-    """Return the one error body (module docstring); ``detail`` defaults to the message."""
-    return {"error": {"status": status, "code": code, "message": message, "field": field},
-            "detail": message if detail is None else detail}
+def error_body(status: int, code: str, message: str, field: str | None = None) -> dict[str, Any]:
+    """Return the one error body (module docstring, :class:`ErrorBody`)."""
+    return {"error": {"status": status, "code": code, "message": message, "field": field}}
 
 
-def error_response(status: int, message: str, *, code: str | None = None, field: str | None = None, detail: Any = None,
+def error_response(status: int, message: str, *, code: str | None = None, field: str | None = None,
                    headers: Mapping[str, str] | None = None) -> JSONResponse:
     """Return a JSON response with the one error body."""
-    body = error_body(status, code or STATUS_CODES.get(status, "error"), message, field, detail)
+    body = error_body(status, code or STATUS_CODES.get(status, "error"), message, field)
     return JSONResponse(status_code=status, content=body, headers=dict(headers or {}))
 
 
@@ -153,8 +188,7 @@ def install_error_handlers(app: FastAPI) -> None:
             message = f"{field}: {first.get('msg')}" if field else str(first.get("msg"))
         if len(errors) > 1:
             message += f" (and {len(errors) - 1} more error{'s' if len(errors) > 2 else ''})"
-        detail = [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in errors]
-        return error_response(422, message, field=field, detail=detail)
+        return error_response(422, message, field=field)
 
     @app.exception_handler(InvalidParameterError)
     async def _invalid(_request: Request, exc: InvalidParameterError) -> JSONResponse:
@@ -165,9 +199,9 @@ def install_error_handlers(app: FastAPI) -> None:
         return error_response(422, str(exc), code="no_candidates", field="printer")
 
     @app.exception_handler(CatalogError)
-    async def _catalog(_request: Request, exc: CatalogError) -> JSONResponse:
-        logger.warning("catalog error: %s", exc)
-        return error_response(503, str(exc))
+    async def _catalog(request: Request, exc: CatalogError) -> JSONResponse:
+        logger.warning("catalog error on %s %s: %s", request.method, request.url.path, exc)
+        return error_response(503, "the catalog cannot be reached; retry later (the service log says why)")
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -177,8 +211,7 @@ def install_error_handlers(app: FastAPI) -> None:
             cause = exc.__cause__
             reason = f"not UTF-8 text: {cause.reason} at byte {cause.start}" if isinstance(cause, UnicodeDecodeError) else (
                 str(cause or exc.detail))
-            message = f"the request body is not valid JSON ({reason})"
-            return error_response(422, message, detail=[{"loc": ["body"], "msg": message, "type": "json_invalid"}])
+            return error_response(422, f"the request body is not valid JSON ({reason})")
         message = exc.detail if isinstance(exc.detail, str) else STATUS_CODES.get(exc.status_code, "error").replace("_", " ")
         return error_response(exc.status_code, message, headers=getattr(exc, "headers", None))
 

@@ -1,20 +1,20 @@
-"""Guards in front of the HTTP service: a request body limit, API keys when deployed, a rate limit per client.
+"""Guards in front of the HTTP service: a request body limit and a rate limit per client address.
 
-All three are plain ASGI middleware, so they answer before FastAPI reads or
+Both are plain ASGI middleware, so they answer before FastAPI reads or
 parses anything, with the one error body of :mod:`api.errors`:
 
 ================  =================================================================  ==========================================
-guard             rule                                                               default
+guard             rule                                                               setting (:mod:`api.settings`)
 ================  =================================================================  ==========================================
-body limit        413 as soon as ``Content-Length`` exceeds the limit, or the        :data:`DEFAULT_MAX_BODY_BYTES` (64 MiB: a
-                  streamed (chunked) body passes it: the body is never read whole    MERL ``.binary`` is 35 MB)
-API key           deployed (``settings.environment == "deployed"``): the header      on when deployed, off when embedded
-                  ``X-API-Key`` must equal ``settings.api_key``, else 401;
-                  :data:`OPEN_PATHS` stay open
-rate limit        a token bucket per client address: ``burst`` requests at once,     on in both modes: :data:`DEFAULT_RATE`
-                  refilled at ``per_second``; 429 with ``Retry-After`` [s] when       (20 per second, bursts of 200); ``None``
-                  empty; the health paths are not counted                            turns it off
+body limit        413 as soon as ``Content-Length`` exceeds the limit, or the        ``max_body_bytes`` (64 MiB: a MERL
+                  streamed (chunked) body passes it: the body is never read whole    ``.binary`` is 35 MB)
+rate limit        a token bucket per client address: ``burst`` requests at once,     ``rate``, ``rate_burst`` and
+                  refilled at ``per_second``; 429 with ``Retry-After`` [s] when       ``processes`` (each process meters
+                  empty; the health paths are not counted                            ``rate / processes``); 0 turns it off
 ================  =================================================================  ==========================================
+
+The API key is not a guard here but a FastAPI security dependency
+(:func:`api.deps.require_api_key`), declared in the OpenAPI schema.
 
 The client address is the socket's peer (``scope["client"]``); behind a proxy
 run uvicorn with ``--proxy-headers`` and ``--forwarded-allow-ips`` so that it
@@ -24,7 +24,6 @@ here or in :mod:`api.app` opens a connection to it.
 
 from __future__ import annotations
 
-import hmac
 import math
 import threading
 import time
@@ -42,13 +41,8 @@ Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 
-#: largest request body by default [bytes]
-DEFAULT_MAX_BODY_BYTES = 64 * 1024 * 1024
-#: paths open without an API key and not rate limited (liveness probes), and the API's documentation
+#: paths not rate limited (liveness probes)
 HEALTH_PATHS = frozenset({"/health", "/v1/health"})
-OPEN_PATHS = HEALTH_PATHS | {"/docs", "/docs/oauth2-redirect", "/openapi.json"}
-#: header that carries the API key
-API_KEY_HEADER = "x-api-key"
 #: client buckets kept (least recently seen dropped first: a full bucket is what a new client gets anyway)
 MAX_CLIENTS = 10_000
 
@@ -75,14 +69,6 @@ class RateLimit:
             raise InvalidParameterError("burst", f"must be an integer >= 1, got {self.burst!r}")
 
 
-#: the default rate limit: generous for people and scripts, a brake on floods
-DEFAULT_RATE = RateLimit(per_second=20.0, burst=200)
-
-
-class _TooLarge(Exception):
-    pass
-
-
 class BodyLimitMiddleware:
     """Answer 413 for a request body over ``max_bytes``, declared (``Content-Length``) or streamed, before it is read whole.
 
@@ -93,7 +79,7 @@ class BodyLimitMiddleware:
         The limit [bytes], >= 0.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int = DEFAULT_MAX_BODY_BYTES) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
         if not (isinstance(max_bytes, int) and not isinstance(max_bytes, bool) and max_bytes >= 0):
             raise InvalidParameterError("max_body_bytes", f"must be an integer >= 0 [bytes], got {max_bytes!r}")
         self.app = app
@@ -144,38 +130,6 @@ class BodyLimitMiddleware:
             await send(message)
 
         await self.app(scope, limited_receive, guarded_send)
-
-
-class ApiKeyMiddleware:
-    """Answer 401 unless the header ``X-API-Key`` equals ``api_key``; :data:`OPEN_PATHS` stay open.
-
-    Parameters
-    ----------
-    app : ASGI app
-    api_key : str
-        The secret (compared in constant time), non-empty.
-    """
-
-    def __init__(self, app: ASGIApp, api_key: str) -> None:
-        if not api_key:
-            raise InvalidParameterError("api_key", "must be a non-empty secret (GAMUT_API_KEY)")
-        self.app = app
-        self._key = api_key.encode()
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        """Pass the request on, or answer 401 (no or a wrong key)."""
-        if scope["type"] != "http" or scope.get("path") in OPEN_PATHS:
-            await self.app(scope, receive, send)
-            return
-        given = next((v for k, v in scope.get("headers", ()) if k == API_KEY_HEADER.encode()), None)
-        if given is None:
-            await send_error(send, 401, "missing API key: send it in the X-API-Key header",
-                             headers=[("www-authenticate", "ApiKey")])
-            return
-        if not hmac.compare_digest(given, self._key):
-            await send_error(send, 401, "wrong API key in the X-API-Key header", headers=[("www-authenticate", "ApiKey")])
-            return
-        await self.app(scope, receive, send)
 
 
 class TokenBuckets:

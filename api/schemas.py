@@ -11,7 +11,8 @@ uploaded file is referred to by ``target_id`` instead):
 ``ggx``, ``beckmann``  ``kd``, ``ks``, and ``alpha`` or both ``alpha_u``, ``alpha_v`` in        MicrofacetTarget
                        [0.002, 1]
 ``tabulated``          ``samples``: ``[{"wi": [x, y, z], "wo": [x, y, z], "value": f}]``,       TabulatedTarget
-                       ``f`` [1/sr] >= 0, directions in the local frame (DESIGN section 3)
+                       at most 200,000, ``f`` [1/sr] in [0, 1e5], directions in the local
+                       frame (DESIGN section 3), finite
 (none)                 ``target_id`` from ``POST /v1/targets``                                  FunctionTarget
 =====================  ======================================================================  ==================
 
@@ -35,6 +36,9 @@ Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3, descrip
 
 #: most samples a tabulated target may carry
 MAX_SAMPLES = 200_000
+#: largest BRDF value a tabulated sample may give [1/sr] (a Blinn-Phong lobe of exponent 1e5, the largest accepted,
+#: peaks near (m + 8) / (8 pi) = 4e3; measured materials stay far below)
+MAX_BRDF_VALUE = 1.0e5
 
 
 class _Strict(BaseModel):
@@ -76,7 +80,7 @@ class Sample(_Strict):
 
     wi: Vector3 = Field(description="incident direction (toward the light)")
     wo: Vector3 = Field(description="exit direction (toward the viewer)")
-    value: FiniteFloat = Field(description="BRDF value [1/sr], >= 0")
+    value: float = Field(ge=0.0, le=MAX_BRDF_VALUE, allow_inf_nan=False, description="BRDF value [1/sr], in [0, 1e5]")
 
 
 class TabulatedSpec(_Strict):
@@ -215,10 +219,11 @@ class PrintersResponse(BaseModel):
 class HealthV1(BaseModel):
     """Liveness and the gamut the service matches against."""
 
-    status: str = Field(description="`ok`, or `degraded` when the gamut store cannot be read")
+    status: Literal["ok", "degraded"] = Field(description="`ok`, or `degraded` when the gamut store cannot be read")
     version: str
-    gamut: dict[str, Any] | None = Field(description="Gamut.summary(), or null without a readable store")
-    reason: str | None = Field(None, description="why the gamut is null")
+    gamut: dict[str, Any] | None = Field(description="Gamut.summary() (GET /v1/gamut), or null without a readable store "
+                                                     "or without the API key where one is required")
+    reason: str | None = Field(None, description="why the store cannot be read (null without the API key)")
 
 
 class RecipeOut(BaseModel):
@@ -236,9 +241,9 @@ class RecipeOut(BaseModel):
 class Health(BaseModel):
     """Liveness of the service and reachability of its catalog."""
 
-    status: str = Field(description="`ok`, or `unavailable` when the catalog cannot be reached")
+    status: Literal["ok", "unavailable"] = Field(description="`ok`, or `unavailable` when the catalog cannot be reached")
     version: str = Field(description="gamut's version")
-    db: str = Field(description="`ok`, or why the catalog cannot be reached")
+    db: Literal["ok", "catalog unreachable"] = Field(description="`ok` or `catalog unreachable` (the service log says why)")
 
 
 class SweepTimings(BaseModel):

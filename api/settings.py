@@ -83,8 +83,6 @@ class Settings(BaseSettings):
         Worker processes serving these settings, 1..64; each meters ``rate / processes`` (module notes).
     max_body_bytes : int
         The largest request body [bytes], >= 1.
-    keepalive_requests : int
-        Requests a keep-alive connection serves before the answer closes it, >= 0; 0: never (:mod:`api.connections`).
 
     Raises
     ------
@@ -107,7 +105,6 @@ class Settings(BaseSettings):
     rate_burst: int = Field(default=200, ge=1)
     processes: int = Field(default=1, ge=1, le=MAX_PARALLEL)
     max_body_bytes: int = Field(default=DEFAULT_MAX_BODY_BYTES, ge=1)
-    keepalive_requests: int = Field(default=25, ge=0)
 
     @model_validator(mode="after")
     def _defaults(self) -> Settings:

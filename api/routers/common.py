@@ -1,9 +1,10 @@
-"""What several routers share: the error answers every /v1 route documents."""
+"""What several routers share: the error answers the /v1 routes document (:func:`api.errors.responses`)."""
 
 from __future__ import annotations
 
 from typing import Any
 
-#: error answers documented on every /v1 route
-ERRORS: dict[int | str, dict[str, Any]] = {422: {"description": "invalid request, naming the field"},
-                                           503: {"description": "the gamut store cannot be read"}}
+from api.errors import responses
+
+#: error answers documented on every route that matches against the gamut or validates a body
+ERRORS: dict[int | str, dict[str, Any]] = responses(422, 503, _503="the gamut store cannot be read")

@@ -74,7 +74,7 @@ def profile_provenance(gamut: Gamut, service: MatchService, catalog: Callable[[]
     return out
 
 
-@router.get("/printers", response_model=PrintersResponse, responses={503: ERRORS[503]})
+@router.get("/printers", operation_id="printers", response_model=PrintersResponse, responses={503: ERRORS[503]})
 def printers(services: ServicesDep) -> PrintersResponse:
     """List the printers of the gamut with their profiles and families, and the profiles' provenance."""
     gamut = services.matching.gamut()
@@ -89,7 +89,7 @@ def printers(services: ServicesDep) -> PrintersResponse:
     return _printers(gamut, cache[key])
 
 
-@router.get("/gamut", responses={503: ERRORS[503]})
+@router.get("/gamut", operation_id="gamut", responses={503: ERRORS[503]})
 def gamut_summary(service: MatchingDep) -> dict[str, Any]:
     """Describe the gamut: per family its printer, profile, axes, tables and missing ones (Gamut.summary())."""
     return service.gamut().summary()

@@ -4,34 +4,37 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
+from starlette.concurrency import run_in_threadpool
 
 from api.deps import RecipesDep
+from api.errors import responses
 from api.schemas import RecipeOut
 
 router = APIRouter(prefix="/v1/recipes", tags=["recipes"])
 
 _FILE_TYPES = ("model/stl", "model/3mf", "image/png", "application/zip", "application/json")
+_UNKNOWN = responses(404, 422, 503, _404="unknown recipe or file")
 
 
-@router.get("/{recipe_id}", response_model=RecipeOut, responses={404: {"description": "unknown recipe"}})
-def get_recipe(recipe_id: str, recipes: RecipesDep) -> RecipeOut:
+@router.get("/{recipe_id}", operation_id="recipe", response_model=RecipeOut, responses=_UNKNOWN)
+async def get_recipe(recipe_id: str, recipes: RecipesDep) -> RecipeOut:
     """Return the recipe (printer, family, parameters, geometry or pattern, profile) and the names of its files."""
-    data = recipes.recipe(recipe_id).to_dict()
+    data = await run_in_threadpool(recipes.to_dict, recipe_id)
     data["recipe_id"] = recipe_id
     return RecipeOut(**data)
 
 
-@router.get("/{recipe_id}/files/{name}", response_class=FileResponse,
-            responses={404: {"description": "unknown recipe or file"}, 200: {"content": {t: {} for t in _FILE_TYPES}}})
-def get_recipe_file(recipe_id: str, name: str, recipes: RecipesDep) -> FileResponse:
+@router.get("/{recipe_id}/files/{name}", operation_id="recipe_file", response_class=FileResponse,
+            responses={**_UNKNOWN, 200: {"content": {t: {} for t in _FILE_TYPES}, "description": "the file"}})
+async def get_recipe_file(recipe_id: str, name: str, recipes: RecipesDep) -> FileResponse:
     """Download one file of a recipe (STL, 3MF, PNG, layer archive, JSON), written at the first request."""
-    path, media_type = recipes.file(recipe_id, name)
+    path, media_type = await run_in_threadpool(recipes.file, recipe_id, name)
     return FileResponse(path, media_type=media_type, filename=name)
 
 
-@router.head("/{recipe_id}/files/{name}", response_class=FileResponse,
-             responses={404: {"description": "unknown recipe or file"}})
-def head_recipe_file(recipe_id: str, name: str, recipes: RecipesDep) -> FileResponse:
+@router.head("/{recipe_id}/files/{name}", operation_id="recipe_file_head", response_class=FileResponse,
+             responses=_UNKNOWN)
+async def head_recipe_file(recipe_id: str, name: str, recipes: RecipesDep) -> FileResponse:
     """Return the headers of a recipe file's download (type, length) without its body."""
-    path, media_type = recipes.file(recipe_id, name)
+    path, media_type = await run_in_threadpool(recipes.file, recipe_id, name)
     return FileResponse(path, media_type=media_type, filename=name)

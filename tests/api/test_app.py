@@ -56,18 +56,18 @@ def test_health_ok(client):
     assert r.json() == {"status": "ok", "version": gamut.__version__, "db": "ok"}
 
 
-def test_health_503_when_the_catalog_is_unreachable():
+def test_health_503_when_the_catalog_is_unreachable(caplog):
+    """The answer says only that the catalog is unreachable; the reason (with the URL) goes to the log."""
     app = create_app(Settings(db_url="postgresql+psycopg://gamut:s3cret-pw@127.0.0.1:1/gamut"))
-    with serve(app) as client:
+    with caplog.at_level("WARNING"), serve(app) as client:
         r = client.get("/health")
         assert r.status_code == 503
-        body = r.json()
-        assert (body["status"], body["version"]) == ("unavailable", gamut.__version__)
-        assert "127.0.0.1:1" in body["db"] and "Connection refused" in body["db"]
-        assert "s3cret-pw" not in r.text
+        assert r.json() == {"status": "unavailable", "version": gamut.__version__, "db": "catalog unreachable"}
         r = client.get("/v1/sweeps")
-        assert r.status_code == 503
-        assert "s3cret-pw" not in r.text
+        assert r.status_code == 503 and r.json()["error"]["code"] == "unavailable"
+        assert "127.0.0.1" not in r.text and "s3cret-pw" not in r.text and "postgresql" not in r.text
+    logged = "\n".join(rec.getMessage() for rec in caplog.records)
+    assert "127.0.0.1:1" in logged and "Connection refused" in logged and "s3cret-pw" not in logged
 
 
 def test_list_sweeps(client, sweeps):
@@ -106,13 +106,13 @@ def test_sweep_progress(client, sweeps):
 def test_unknown_sweep_is_404_naming_it(client, sweeps):
     r = client.get("/v1/sweeps/987654")
     assert r.status_code == 404
-    assert "sweep_id 987654" in r.json()["detail"]
+    assert "sweep_id 987654" in r.json()["error"]["message"] and "detail" not in r.json()
 
 
 def test_non_integer_sweep_id_is_422(client):
     r = client.get("/v1/sweeps/abc")
     assert r.status_code == 422
-    assert r.json()["detail"][0]["loc"] == ["path", "sweep_id"]
+    assert r.json()["error"]["field"] == "sweep_id"
 
 
 def test_first_request_migrates_an_embedded_catalog(tmp_path):

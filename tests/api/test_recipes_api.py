@@ -94,7 +94,7 @@ def test_the_same_match_issues_the_same_recipe_and_it_survives_a_restart(served)
     a = best(client, polyjet_entry(100.0, 0.7))
     b = best(client, polyjet_entry(100.0, 0.7))
     assert a["recipe_id"] == b["recipe_id"]
-    assert not (tmp / "recipes" / a["recipe_id"] / "request.json").exists()  # the catalog holds it, not a file
+    assert not (tmp / "recipes" / "recipes" / a["recipe_id"]).exists()  # the catalog holds it; nothing is built yet
     catalog = Catalog(f"sqlite:///{tmp / 'catalog.db'}")  # the served app's
     fresh = RecipeStore(tmp / "recipes", catalog=lambda: catalog)  # a restarted service reads it back from the catalog
     try:
@@ -106,22 +106,22 @@ def test_the_same_match_issues_the_same_recipe_and_it_survives_a_restart(served)
 
 def test_unknown_recipes_and_files_are_404_naming_them(served):
     client, _ = served
-    err = assert_error(client.get("/v1/recipes/r_000000000000000000000000"), 404)
+    err = assert_error(client.get("/v1/recipes/r_000000000000000000000000"), 404, "recipe_id")
     assert "r_000000000000000000000000" in err["message"]
     assert_error(client.get("/v1/recipes/..%2F..%2Fetc"), 404)
     m = best(client, polyjet_entry(10.0, 0.3))
-    err = assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/layer.png"), 404)
+    err = assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/layer.png"), 404, "name")
     assert client.head(f"/v1/recipes/{m['recipe_id']}/files/layer.png").status_code == 404
     assert "layer.png" in err["message"] and "dome.stl" in err["message"]
-    assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/..%2Frequest.json"), 404)
+    assert_error(client.get(f"/v1/recipes/{m['recipe_id']}/files/..%2Frecipe.json"), 404)
 
 
 def test_an_internal_error_has_the_error_body_without_internals(served):
     client, tmp = served
-    broken = tmp / "recipes" / "r_0123456789abcdef01234567"
-    broken.mkdir(parents=True)
-    (broken / "request.json").write_text('{"printer": "polyjet", "family"')  # a torn write by an earlier version
-    err = assert_error(client.get(f"/v1/recipes/{broken.name}"), 500)
+    m = best(client, polyjet_entry(10.0, 0.5))
+    assert client.get(f"/v1/recipes/{m['recipe_id']}").status_code == 200  # its files are written
+    (tmp / "recipes" / "recipes" / m["recipe_id"] / "files" / "recipe.json").write_text('{"printer": "polyjet", "fam')
+    err = assert_error(client.get(f"/v1/recipes/{m['recipe_id']}"), 500)
     assert err["code"] == "internal_error" and "JSONDecodeError" not in err["message"] and str(tmp) not in err["message"]
 
 
@@ -133,7 +133,6 @@ def test_a_recorded_ideal_printer_request_is_refused_and_a_printable_one_built(s
     try:
         ideal = older.issue("dlp", "dlp_noise", {"A": 1.0, "B": 10.0, "ground": False}, {"size_mm": [0.5, 0.5]})
         printable = older.issue("dlp", "dlp_noise", {"A": 1.0, "B": 10.0, "ground": True}, {"size_mm": [0.5, 0.5]})
-        assert older.flush()
     finally:
         older.close()
         catalog.dispose()

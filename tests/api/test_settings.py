@@ -111,7 +111,7 @@ def test_serve_hands_its_settings_to_the_workers_without_the_environment(monkeyp
     settings = Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}", store=None, rate=4.0, processes=2, api_key="s3cret")
     before = dict(os.environ)
     config = uvicorn_config(settings, host="127.0.0.1", port=8000, workers=2)
-    worker_app = pickle.loads(pickle.dumps(config.app))()  # what a spawned worker builds
+    worker_app = pickle.loads(pickle.dumps(config.app))()  # noqa: S301 - what a spawned worker builds
     assert dict(os.environ) == before
     given = worker_app.state.services.settings
     assert given == settings and given.api_key.get_secret_value() == "s3cret"
