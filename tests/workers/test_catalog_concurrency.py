@@ -140,3 +140,58 @@ def test_two_first_migrations_of_a_postgresql_catalog_at_once_both_succeed(attem
         pytest.skip(SKIP_REASON)
     with postgres_schema(POSTGRES_URL) as url:
         _assert_both_migrated(url, _migrate_twice_at_once(url))
+
+
+@pytest.mark.slow  # an embedded cluster's start and four units: about 20 s on a shared 2-core machine
+def test_a_sweep_beside_a_loaded_catalog_runs_to_completion(tmp_path: Path) -> None:
+    """A real sweep (embedded cluster, four units) while four threads read and write its catalog as a service does."""
+    from datetime import UTC, datetime
+
+    from workers.driver import run_sweep
+    from workers.spec import parse_spec
+
+    url = f"sqlite:///{tmp_path / 'catalog.db'}"
+    Catalog(url).dispose()
+    spec = parse_spec({"name": "beside", "seed": 3, "incidence_deg": [0], "paths": 2000, "bins": 8,
+                       "dlp": {"size_mm": [0.3, 0.3]},
+                       "families": {"dlp_noise": {"A": [1.0, 1.5, 2.0, 2.5], "B": [32]}}})
+    stop = threading.Event()
+    errors: list[str] = []
+    work = {"calls": 0}
+
+    def service(k: int) -> None:
+        catalog = Catalog(url, migrate=False)
+        n = 0
+        try:
+            while not stop.is_set():
+                try:
+                    catalog.list_sweeps()
+                    if k % 2:
+                        catalog.add_recipes([IssuedRecipe(f"r_{k}_{n}", {"printer": "dlp", "family": "dlp_noise",
+                                                                         "params": {}, "options": {}},
+                                                          datetime.now(UTC))])
+                    work["calls"] += 1
+                except Exception as exc:  # counted: the test asserts there are none
+                    errors.append(str(exc))
+                n += 1
+        finally:
+            catalog.dispose()
+
+    threads = [threading.Thread(target=service, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    try:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("GAMUT_RENDER_THREADS", "1")
+            outcome = run_sweep(spec, store=str(tmp_path / "g.zarr"), db_url=url, workers=1)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(timeout=60)
+    assert errors == [], errors[:3]
+    assert (outcome.status, outcome.computed) == ("completed", 4) and work["calls"] > 0
+    check = Catalog(url, migrate=False)
+    try:
+        assert check.get_sweep(outcome.sweep_id).counts["done"] == 4
+    finally:
+        check.dispose()
