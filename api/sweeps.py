@@ -1,8 +1,10 @@
 """Sweeps started over HTTP: ``POST /v1/sweeps`` records a sweep in the request and executes it in the background.
 
 The request names a shipped preset (``{"preset": "small"}``) or gives a spec
-(``{"spec": {...}}``, the fields of :mod:`workers.spec`), optionally the
-name of the store to write and the workers of the embedded cluster.
+(``{"spec": {...}}``, the fields of :mod:`workers.spec`, its ``profiles``
+naming shipped profiles only: the service reads no file a client names),
+optionally the name of the store to write and the workers of the embedded
+cluster.
 
 Stores are names, never paths or URLs. A store given over HTTP is a name
 matching :data:`STORE_NAME` (default ``<spec name>.zarr``), created as a
@@ -87,12 +89,32 @@ def request_spec(req: SweepRequest) -> SweepSpec:
     """Return the validated spec of a request; 422 naming ``preset`` or ``spec.<field>``."""
     if (req.preset is None) == (req.spec is None):
         raise ApiError(422, "give either 'preset' (e.g. \"small\") or 'spec', not both or neither", field="preset")
+    if req.spec is not None:
+        _shipped_profiles_only(req.spec.get("profiles"))
     try:
         if req.preset is not None:
             return load_preset(req.preset)
         return parse_spec(req.spec)
     except SpecError as exc:
         raise _spec_error(exc, preset=req.preset is not None) from exc
+
+
+def _shipped_profiles_only(profiles: object) -> None:
+    """Refuse (422) a spec that names a profile other than a shipped one: the service reads no file a client names."""
+    from gamut.profiles import profile_names
+
+    shipped = profile_names()
+    if isinstance(profiles, dict):
+        named = [(f"spec.profiles.{k}", v) for k, v in profiles.items()]
+    elif isinstance(profiles, list):
+        named = [(f"spec.profiles[{i}]", v) for i, v in enumerate(profiles)]
+    else:
+        return  # absent (the defaults), or a wrong type that parse_spec names
+    for field, value in named:
+        if value not in shipped:
+            raise ApiError(422, f"{field}: over HTTP a spec names shipped profiles only ({', '.join(shipped)}); "
+                                "a profile file is swept with the command line (gamut sweep run)",
+                           code="invalid_parameter", field=field)
 
 
 def _spec_error(exc: SpecError, *, preset: bool = False) -> ApiError:

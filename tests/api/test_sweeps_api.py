@@ -104,6 +104,18 @@ def test_a_store_is_a_name_under_the_store_root_and_nothing_else(tmp_path, liste
     assert (_tree(ssh) if ssh.is_dir() else None) == ssh_before
 
 
+def test_a_spec_over_http_names_shipped_profiles_only(tmp_path):
+    """A profile is a file the service would read: over HTTP only shipped names, the same answer for any path."""
+    with gamut_client(None, tmp_path, settings=_settings(tmp_path)) as client:
+        messages = set()
+        for profile in ("/etc/passwd", str(tmp_path / "missing.json"), "../gamut/profiles/data/dlp.json"):
+            r = client.post("/v1/sweeps", json={"spec": {**TINY, "profiles": {"dlp": profile}}})
+            messages.add(assert_error(r, 422, "spec.profiles.dlp")["message"])
+        assert len(messages) == 1 and "dlp, polyjet-black, polyjet-clear" in messages.pop()
+        r = client.post("/v1/sweeps", json={"spec": {**TINY, "profiles": ["dlp", "/etc/hostname"]}})
+        assert_error(r, 422, "spec.profiles[1]")
+
+
 def test_a_taken_name_is_refused_without_saying_where_the_root_is(tmp_path):
     root = tmp_path / "root"
     (root / "taken.zarr").mkdir(parents=True)
