@@ -290,9 +290,9 @@ def status_command(
     missing = _missing_units(record, shards)
     if missing:
         gone = {(f, i) for f, i, _ in missing}
-        lost = [s for s in shards if (s.family, s.index) in gone]
-        d["units"] = d["units"] | {"done": d["units"]["done"] - len(lost), "missing": len(lost)}
-        d["tables_done"] -= sum(s.tables for s in lost)
+        gone_rows = [s for s in shards if (s.family, s.index) in gone]
+        d["units"] = d["units"] | {"done": d["units"]["done"] - len(gone_rows), "missing": len(gone_rows)}
+        d["tables_done"] -= sum(s.tables for s in gone_rows)
         d["missing"] = [{"family": f, "index": i, "problem": p} for f, i, p in missing]
         if d["status"] == "completed":
             d["status"] = "incomplete"
@@ -318,10 +318,10 @@ def status_command(
     families = Table("family", "done", "failed", "pending/running", "missing", "tables")
     for fam in sorted({s.family for s in shards}):
         rows = [s for s in shards if s.family == fam]
-        lost = sum((s.family, s.index) in absent for s in rows)
-        families.add_row(fam, str(sum(s.status == "done" for s in rows) - lost),
+        n_missing = sum((s.family, s.index) in absent for s in rows)
+        families.add_row(fam, str(sum(s.status == "done" for s in rows) - n_missing),
                          str(sum(s.status == "failed" for s in rows)),
-                         str(sum(s.status in ("pending", "running") for s in rows)), str(lost),
+                         str(sum(s.status in ("pending", "running") for s in rows)), str(n_missing),
                          str(sum(s.tables for s in rows)))
     console.print(families)
     for f in d["failed"]:
