@@ -13,17 +13,19 @@ from fastapi.responses import FileResponse
 from starlette.concurrency import run_in_threadpool
 
 from api.deps import JobsDep, MatchingDep, RecipesDep
-from api.routers.common import ERRORS
+from api.errors import responses
 from api.routers.match import match_out
 from api.svbrdf import SVJobOut, SVRegionOut, make_job, parse_request
 
 router = APIRouter(tags=["svbrdf"])
 
+_JOB_ERRORS = responses(404, 422, 503, _404="unknown target_id",
+                        _503="the gamut store cannot be read, or other print jobs hold the job slot (with Retry-After)")
+_FILE_ERRORS = responses(404, _404="unknown (or expired) job, or no such file")
+_FILE_TYPES = ("model/stl", "image/png", "application/zip", "application/json")
 
-@router.post("/v1/svbrdf", response_model=SVJobOut, operation_id="svbrdf",
-             responses={**ERRORS, 404: {"description": "unknown target_id"},
-                        503: {"description": "the gamut store cannot be read, or other print jobs hold the job slot "
-                                             "(with Retry-After)"}})
+
+@router.post("/v1/svbrdf", response_model=SVJobOut, operation_id="svbrdf", responses=_JOB_ERRORS)
 async def post_svbrdf(
     labels: Annotated[UploadFile, File(description="the label map: a PNG, 1-bit or 8-bit greyscale, palette, RGB or "
                                                    "opaque RGBA, at most 2560 x 1600 pixels and 256 labels")],
@@ -43,7 +45,7 @@ async def post_svbrdf(
 
 
 @router.get("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse, operation_id="job_file",
-            responses={404: {"description": "unknown job or file"}})
+            responses={**_FILE_ERRORS, 200: {"content": {t: {} for t in _FILE_TYPES}, "description": "the file"}})
 def get_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
     """Download one file of a spatially varying job (PNG, layer archive, STL, JSON)."""
     path, media_type = jobs.file(job_id, name)
@@ -51,7 +53,7 @@ def get_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
 
 
 @router.head("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse, operation_id="job_file_head",
-             responses={404: {"description": "unknown job or file"}})
+             responses=_FILE_ERRORS)
 def head_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
     """Return the headers of a job file's download (type, length) without its body."""
     path, media_type = jobs.file(job_id, name)
