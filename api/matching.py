@@ -87,14 +87,14 @@ def to_target(spec: TargetSpec, uploaded: Callable[[str], Target]) -> Target:
     """
     try:
         if isinstance(spec, BlinnPhongSpec):
-            return BlinnPhongTarget(spec.kd, spec.ks, spec.m)
+            return BlinnPhongTarget(spec.kd, spec.ks, spec.m, spec.fresnel)
         if isinstance(spec, AshikhminShirleySpec):
-            return AshikhminShirleyTarget(spec.kd, spec.ks, spec.nu, spec.nv)
+            return AshikhminShirleyTarget(spec.kd, spec.ks, spec.nu, spec.nv, spec.fresnel)
         if isinstance(spec, MicrofacetSpec):
             if spec.alpha is not None and spec.alpha_u is None and spec.alpha_v is None:
-                return MicrofacetTarget.isotropic(spec.model, spec.kd, spec.ks, spec.alpha)
+                return MicrofacetTarget.isotropic(spec.model, spec.kd, spec.ks, spec.alpha, spec.fresnel)
             if spec.alpha is None and spec.alpha_u is not None and spec.alpha_v is not None:
-                return MicrofacetTarget(spec.model, spec.kd, spec.ks, spec.alpha_u, spec.alpha_v)
+                return MicrofacetTarget(spec.model, spec.kd, spec.ks, spec.alpha_u, spec.alpha_v, spec.fresnel)
             raise InvalidParameterError("alpha", "give alpha (isotropic), or both alpha_u and alpha_v, not both forms")
         if isinstance(spec, TabulatedSpec):
             wi = _rescaled(np.array([s.wi for s in spec.samples], float))

@@ -17,8 +17,11 @@
 4. writes ``out/matches.json``, prints a table of the matches, and stops the service and the cluster: nothing
    is left running.
 
-The examples are chosen near the ``quickstart`` gamut of the illustrative ``polyjet-black`` and ``dlp`` profiles
-(dark plastics and resins with a few per cent of specular reflection); their limits say where they are not.
+The examples are dark plastics and resins as a user would describe them: a few per cent of specular reflection
+at normal incidence with Schlick's Fresnel factor (``fresnel: schlick``), so that, like the illustrative
+``polyjet-black`` and ``dlp`` profiles' materials, they brighten towards grazing incidence. Their limits say where
+the ``quickstart`` gamut does not reach them (the glossy resin is sharper than the DLP noise's roughest-to-smoothest
+range makes).
 Every answer is an entry the printer makes: the DLP ones carry the dlp profile's ground noise (there is no
 ideal-printer entry to match, docs/realisable-gamut.md), so a glossy resin may be limited as too specular.
 """
@@ -41,11 +44,12 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 EXAMPLES: tuple[tuple[str, str, dict[str, Any]], ...] = (
-    ("glossy-black-plastic", "polyjet", {"model": "blinn-phong", "kd": 0.02, "ks": 0.04, "m": 300.0}),
-    ("satin-black-plastic", "polyjet", {"model": "ggx", "kd": 0.03, "ks": 0.03, "alpha": 0.2}),
-    ("glossy-resin", "dlp", {"model": "ggx", "kd": 0.0, "ks": 0.04, "alpha": 0.05}),
-    ("matte-resin", "dlp", {"model": "beckmann", "kd": 0.005, "ks": 0.03, "alpha": 0.4}),
-    ("brushed", "any", {"model": "ashikhmin-shirley", "kd": 0.02, "ks": 0.04, "nu": 20.0, "nv": 400.0}),
+    ("glossy-black-plastic", "polyjet", {"model": "ggx", "kd": 0.02, "ks": 0.04, "alpha": 0.1, "fresnel": "schlick"}),
+    ("satin-black-plastic", "polyjet", {"model": "ggx", "kd": 0.02, "ks": 0.04, "alpha": 0.2, "fresnel": "schlick"}),
+    ("glossy-resin", "dlp", {"model": "ggx", "kd": 0.0, "ks": 0.04, "alpha": 0.2, "fresnel": "schlick"}),
+    ("matte-resin", "dlp", {"model": "beckmann", "kd": 0.0, "ks": 0.04, "alpha": 0.4, "fresnel": "schlick"}),
+    ("brushed", "any", {"model": "ashikhmin-shirley", "kd": 0.02, "ks": 0.04, "nu": 20.0, "nv": 100.0,
+                        "fresnel": "schlick"}),
 )
 """(name, printer, target) of the example queries."""
 
@@ -83,7 +87,7 @@ def _target_object(target: dict[str, Any]) -> Any:
         return BlinnPhongTarget(**p)
     if target["model"] == "ashikhmin-shirley":
         return AshikhminShirleyTarget(**p)
-    return MicrofacetTarget.isotropic(target["model"], p["kd"], p["ks"], p["alpha"])
+    return MicrofacetTarget.isotropic(target["model"], p["kd"], p["ks"], p["alpha"], p.get("fresnel", "none"))
 
 
 def _plot(folder: Path, target: dict[str, Any], match: Any, bins: int) -> list[Path]:

@@ -45,6 +45,12 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+#: the lobe's Fresnel factor (:mod:`gamut.match.targets`): ``none`` (ks constant) or ``schlick`` (ks at normal incidence)
+FresnelField = Annotated[Literal["none", "schlick"], Field(
+    description="the lobe's Fresnel factor: 'none' (ks a constant reflectance) or 'schlick' (ks the reflectance at "
+                "normal incidence, rising towards grazing as a plastic's or resin's does)")]
+
+
 class BlinnPhongSpec(_Strict):
     """Lambert plus an energy-normalised Blinn-Phong lobe."""
 
@@ -52,6 +58,7 @@ class BlinnPhongSpec(_Strict):
     kd: Fraction = Field(description="diffuse albedo")
     ks: Fraction = Field(description="specular weight; kd + ks a(m) <= 1")
     m: Exponent = Field(description="Blinn-Phong exponent")
+    fresnel: FresnelField = "none"
 
 
 class AshikhminShirleySpec(_Strict):
@@ -62,6 +69,7 @@ class AshikhminShirleySpec(_Strict):
     ks: Fraction = Field(description="specular weight; kd + ks <= 1")
     nu: Exponent = Field(description="exponent along u (+x)")
     nv: Exponent = Field(description="exponent along v (+y)")
+    fresnel: FresnelField = "none"
 
 
 class MicrofacetSpec(_Strict):
@@ -73,6 +81,7 @@ class MicrofacetSpec(_Strict):
     alpha: Roughness | None = Field(None, description="isotropic roughness")
     alpha_u: Roughness | None = Field(None, description="roughness along u (+x)")
     alpha_v: Roughness | None = Field(None, description="roughness along v (+y)")
+    fresnel: FresnelField = "none"
 
 
 class Sample(_Strict):

@@ -10,6 +10,10 @@ model                     parameters
 ``ggx``, ``beckmann``     ``kd``, ``ks``, ``alpha`` (or ``alpha_u``, ``alpha_v``)
 ========================  ==========================================
 
+Every model also takes ``fresnel=schlick`` (``ks`` then the reflectance at
+normal incidence, rising towards grazing as a plastic's does) or
+``fresnel=none`` (the default), e.g. ``ggx:kd=0.02,ks=0.04,alpha=0.1,fresnel=schlick``.
+
 Ranges are checked by the service (422 naming the field); this module only
 checks the spelling.
 """
@@ -28,6 +32,9 @@ MODELS: dict[str, tuple[tuple[str, ...], ...]] = {
     "beckmann": (("kd", "ks", "alpha"), ("kd", "ks", "alpha_u", "alpha_v")),
 }
 
+#: the values of every model's optional ``fresnel`` (:mod:`gamut.match.targets`)
+FRESNEL = ("none", "schlick")
+
 
 def parse_target(text: str) -> dict[str, Any]:
     """Parse ``model:name=value,...`` into the match endpoint's target object.
@@ -44,10 +51,16 @@ def parse_target(text: str) -> dict[str, Any]:
     if not sep or not rest.strip():
         raise InvalidParameterError("target", f"give the parameters, e.g. {model}:{'=0.1,'.join(MODELS[model][0])}=0.1")
     params: dict[str, float] = {}
+    fresnel: dict[str, str] = {}
     for item in rest.split(","):
         name, eq, value = item.strip().partition("=")
         if not eq:
             raise InvalidParameterError("target", f"{item.strip()!r} is not name=value")
+        if name == "fresnel":
+            if value not in FRESNEL or fresnel:
+                raise InvalidParameterError("target", f"fresnel={value!r}: give fresnel once, one of {', '.join(FRESNEL)}")
+            fresnel["fresnel"] = value
+            continue
         try:
             x = float(value)
         except ValueError:
@@ -60,4 +73,4 @@ def parse_target(text: str) -> dict[str, Any]:
     if tuple(sorted(params)) not in {tuple(sorted(s)) for s in MODELS[model]}:
         takes = " or ".join(", ".join(s) for s in MODELS[model])
         raise InvalidParameterError("target", f"{model} takes {takes}; got {', '.join(params)}")
-    return {"model": model, **params}
+    return {"model": model, **params, **fresnel}
