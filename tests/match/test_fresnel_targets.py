@@ -71,7 +71,8 @@ def test_schlick_targets_are_reciprocal(make) -> None:
 
 def test_a_dark_plastic_with_fresnel_keeps_its_albedo_at_grazing_incidence() -> None:
     """What the PolyJet domes do (their lobes carry Schlick's factor) and a Fresnel-free target cannot."""
-    plain, schlick = MicrofacetTarget.isotropic("ggx", 0.02, 0.04, 0.1), MicrofacetTarget.isotropic("ggx", 0.02, 0.04, 0.1, "schlick")
+    plain = MicrofacetTarget.isotropic("ggx", 0.02, 0.04, 0.1)
+    schlick = MicrofacetTarget.isotropic("ggx", 0.02, 0.04, 0.1, "schlick")
     assert _albedo(schlick, 0.0) == pytest.approx(_albedo(plain, 0.0), rel=0.02)
     assert _albedo(plain, 75.0) < _albedo(plain, 0.0)
     assert _albedo(schlick, 75.0) > 2.0 * _albedo(schlick, 0.0)
