@@ -45,6 +45,8 @@ coated-diffuse dome material whose body albedo follows ``rho``
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -376,3 +378,107 @@ def solve_density_albedo(alphas: ArrayLike, albedos: ArrayLike, tables: ArrayLik
     bounds = tuple(name for name, hit in (("alpha_min", alpha == a[0]), ("alpha_max", alpha == a[-1]),
                                           ("base_albedo_min", albedo == b[0]), ("base_albedo_max", albedo == b[-1])) if hit)
     return DensityAlbedoFit(alpha, albedo, np.asarray(table), float(np.sqrt(err)), bounds)
+
+
+#: most exact evaluations :func:`refine_segment` spends on one candidate
+REFINE_STEPS = 8
+#: :func:`refine_segment` stops when a Newton step moves alpha by less than this [dimensionless]
+ALPHA_TOL = 1e-6
+#: a reduced-space ``t*`` this close to a segment's end starts at the sweep point itself
+SNAP = 1e-3
+
+
+@dataclass(frozen=True)
+class SegmentFit:
+    """The exact best point found along a candidate's alpha axis by :func:`refine_segment`.
+
+    Attributes
+    ----------
+    segment : int
+        ``j`` of the segment ``[a_j, a_{j+1}]``.
+    s : float
+        Position in it, [0, 1].
+    sq : float
+        The squared distance there (unit of the metric, squared).
+    """
+
+    segment: int
+    s: float
+    sq: float
+
+
+def refine_segment(alphas: FloatArray, table: Callable[[int], np.ndarray], gy: np.ndarray, weights: np.ndarray | float,
+                   cos: np.ndarray, metric: str, segment: int, s0: float) -> SegmentFit:
+    """Minimise the exact squared distance along a candidate's piecewise-linear alpha axis, from a start point.
+
+    Safeguarded Newton steps on ``phi(s) = sum W (g((1 - s) T_j + s T_{j+1}) - g(y))^2`` (the metric's analytic
+    derivatives, as in :func:`solve_densities`), starting in segment ``segment`` at ``s0`` (a sweep point where
+    ``s0`` is within :data:`SNAP` of an end); at a segment's end whose slope points out of it, the search moves
+    to the neighbouring segment. Stops when a step moves alpha by less than :data:`ALPHA_TOL`, or after
+    :data:`REFINE_STEPS` evaluations, and returns the best point evaluated (a sweep point on ties).
+
+    Parameters
+    ----------
+    alphas : (k+1,) float
+        The candidate's complete sweep points along alpha, increasing.
+    table : callable
+        ``table(j)`` returns its table at ``alphas[j]``, flattened (incidence, bin), (n,) float32 or float64; read
+        once each, only where the search goes.
+    gy : (n,) float, the dtype of the tables
+        ``g(target)``, flattened.
+    weights : (n,) float or float
+        The metric's weights ``W`` (a scalar where all are equal).
+    cos : (n,) float
+        Each value's incidence cosine.
+    metric : str
+    segment : int
+        Starting segment, in [0, k).
+    s0 : float
+        Starting position in it.
+
+    Notes
+    -----
+    The arithmetic is in the tables' precision: for a store's float32 tables
+    the squared distance is good to a relative ~1e-6. Each evaluation is one
+    pass over the ``n`` values.
+    """
+    spec = get_metric(metric)
+    read: dict[int, np.ndarray] = {}
+
+    def at(i: int) -> np.ndarray:
+        if i not in read:
+            read[i] = table(i)
+        return read[i]
+
+    j = int(segment)
+    s = 0.0 if s0 < SNAP else (1.0 if s0 > 1.0 - SNAP else float(s0))
+    best: SegmentFit | None = None
+    visited: set[tuple[int, float]] = set()
+    for _ in range(REFINE_STEPS):
+        lo, hi = at(j), at(j + 1)
+        d = hi - lo
+        f = hi if s == 1.0 else (lo if s == 0.0 else lo + lo.dtype.type(s) * d)
+        g, d1, d2 = spec.derivatives(f, cos)
+        r = g - gy
+        wr = r * weights
+        sq = float(np.dot(wr, r))
+        grad = 2.0 * float(np.dot(wr, d1 * d))
+        hess = 2.0 * float(np.dot(weights * (d1 * d1 + r * d2), d * d))
+        visited.add((j, s))
+        point = s in (0.0, 1.0)
+        if best is None or sq < best.sq or (sq == best.sq and point and best.s not in (0.0, 1.0)):
+            best = SegmentFit(j, s, sq)
+        if s == 1.0 and grad < 0.0 and j + 2 < len(alphas) and (j + 1, 0.0) not in visited:
+            j, s = j + 1, 0.0
+            continue
+        if s == 0.0 and grad > 0.0 and j > 0 and (j - 1, 1.0) not in visited:
+            j, s = j - 1, 1.0
+            continue
+        if grad == 0.0:
+            break
+        step = -grad / hess if hess > 0.0 else -math.copysign(0.25, grad)
+        new = min(max(s + step, 0.0), 1.0)
+        if abs(new - s) * (alphas[j + 1] - alphas[j]) < ALPHA_TOL or (j, new) in visited:
+            break
+        s = new
+    return best  # type: ignore[return-value]  (the loop runs at least once)

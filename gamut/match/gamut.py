@@ -64,10 +64,10 @@ from typing import Any
 import numpy as np
 
 from gamut.errors import GamutError, InvalidParameterError
-from gamut.match.density import solve_densities, solve_density, solve_density_albedo
-from gamut.match.index import APPROXIMATE_INDEXES, PCA, ExactIndex, NeighbourIndex, fit_pca
+from gamut.match.density import TIE, TIE_ABSOLUTE, refine_segment, solve_densities, solve_density, solve_density_albedo
 from gamut.match.limits import GamutReach, gamut_reach, outside_reason, reach_reasons
-from gamut.match.metrics import distances, feature_map, get_metric
+from gamut.match.metrics import distances, get_metric, metric_weights
+from gamut.match.reduced import Reduction, reduce_family
 from gamut.match.targets import Target, target_mask, target_table
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
@@ -155,8 +155,13 @@ class FamilyTables:
         lead = tuple(len(v) for _, v in axes)
         if t.ndim != len(axes) + 2 or t.shape[:-2] != lead or t.shape[-2] != len(w):
             raise InvalidParameterError("tables", f"must have shape (*axes {lead}, n_wi = {len(w)}, n_wo), got {t.shape}")
-        if np.any(np.isinf(t)):
-            raise InvalidParameterError("tables", "BRDF values must be finite [1/sr] (NaN marks a table not computed)")
+        flat = t.reshape(-1, *t.shape[-2:])
+        complete = np.empty(len(flat), bool)
+        for s in range(0, len(flat), CHUNK):  # in chunks: the tables may be a memory map larger than memory
+            block = np.asarray(flat[s:s + CHUNK])
+            if np.any(np.isinf(block)):
+                raise InvalidParameterError("tables", "BRDF values must be finite [1/sr] (NaN marks a table not computed)")
+            complete[s:s + CHUNK] = ~np.isnan(block).any(axis=(-2, -1))
         # a simulated bin is an unbiased Monte Carlo estimate and may dip below 0 within its noise (the splitting
         # estimator, gamut.simulate.gonio); such values are kept, not clipped: both metrics are defined there
         if self.stderr is not None and np.shape(self.stderr) != t.shape:
@@ -164,6 +169,7 @@ class FamilyTables:
         object.__setattr__(self, "axes", tuple(axes))
         object.__setattr__(self, "wi_dir", np.asarray(w))
         object.__setattr__(self, "tables", t)
+        object.__setattr__(self, "_complete", complete.reshape(lead))
         if self.stderr is not None:
             object.__setattr__(self, "stderr", np.asarray(self.stderr))
 
@@ -185,7 +191,7 @@ class FamilyTables:
     @property
     def complete(self) -> np.ndarray:
         """Which tables are computed (no NaN), bool of :attr:`shape`."""
-        return np.asarray(~np.isnan(self.tables).any(axis=(-2, -1)))
+        return np.array(self._complete)  # type: ignore[attr-defined]
 
     @property
     def continuous_axes(self) -> tuple[str, ...]:
@@ -297,116 +303,229 @@ class Match:
     limits: list[str]
 
 
-@dataclass
-class _Candidate:
-    family: int
-    position: tuple[int, ...]  # grid position (continuous axes at the solved segment's nearest point)
-    params: dict[str, float]
-    error: float
-    table: FloatArray
-    neighbours: dict[str, tuple[float, float]]
-
-
 def _bracket(values: FloatArray, x: float) -> tuple[float, float]:
     lo = values[values <= x]
     hi = values[values >= x]
     return (float(lo.max()) if len(lo) else float(values[0]), float(hi.min()) if len(hi) else float(values[-1]))
 
 
-PCA_ABOVE = 4096
-"""Complete tables in a family above which the matcher indexes the PCA of their features, not the features."""
-PCA_COMPONENTS = 64
-"""Principal components the matcher indexes for a large family (99.7 % of the variance of the benchmark's gamut)."""
-PCA_SAMPLE = 20_000
-"""Most tables a family's PCA is fitted on."""
+@dataclass(frozen=True, eq=False)
+class _FamilyTarget:
+    """A target on one family under one metric: what its queries need, computed once."""
 
-APPROXIMATE_ABOVE = 50_000
-"""Tables in a family above which ``Matcher(index="auto")`` searches it with HNSW (where installed)."""
+    table: FloatArray  # (n_wi, n_wo) [1/sr]
+    mask: FloatArray | None  # (n_wi, n_wo) weights, or None (every bin)
+    gy: dict[type, np.ndarray]  # (n,) g(target), flattened, in float32 and float64
+    weights: dict[type, np.ndarray | float]  # (n,) metric weights in both, or the scalar where all are equal
+    z: FloatArray  # reduced coordinates
+    e: float  # left-out norm
+    quad: FloatArray | None  # the masked form (reduced.Reduction.masked_form), or None
+    size: float  # |F(target)|
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedTarget:
+    """A target reduced once for one :class:`Matcher` and metric: :meth:`Matcher.prepare`.
+
+    Holds the target's tables on each incidence set of the gamut, and per family its metric map, weights and
+    reduced coordinates; :meth:`Matcher.match` then costs the search alone. Immutable; safe to share between
+    threads. ``families[i]`` is None for a family without a computed table.
+    """
+
+    target: Target
+    metric: str
+    families: tuple[_FamilyTarget | None, ...]
+    reasons: dict[str, list[str]]  # per printer: the reasons that hold whatever the match (limits.reach_reasons)
+    matcher_id: int = field(repr=False, default=0)
+
+
+@dataclass
+class _Candidate:
+    family: int
+    position: tuple[int, ...]  # grid position (continuous axes at the solved point's nearest sweep point)
+    params: dict[str, float]
+    error: float
+    table: FloatArray
+    neighbours: dict[str, tuple[float, float]]
+
+
+def _group_best(red: Reduction, point: FloatArray, seg: FloatArray, t: FloatArray
+                ) -> tuple[FloatArray, np.ndarray, FloatArray]:
+    """Each setting's best reduced score, where it lies (segment index, or ``-1 - row`` at a table) and its ``t``.
+
+    A table wins a tie with a segment (within :data:`~gamut.match.density.TIE`), the lower alpha a tie of tables.
+    """
+    n = red.n_groups
+    order = np.lexsort((np.arange(len(point)), point))
+    first = np.unique(red.group[order], return_index=True)[1]
+    rows = order[first]  # per group (sorted by group id), its best table
+    score = point[rows].copy()
+    where = -1 - rows.astype(np.int64)
+    t_out = np.zeros(n)
+    if len(seg):
+        g_seg = red.group[red.seg_lo]
+        order = np.lexsort((np.arange(len(seg)), seg))
+        groups, first = np.unique(g_seg[order], return_index=True)
+        best = order[first]
+        better = seg[best] < score[groups] * (1.0 - TIE) - TIE_ABSOLUTE
+        groups, best = groups[better], best[better]
+        score[groups], where[groups], t_out[groups] = seg[best], best, t[best]
+    return score, where, t_out
+
+
+#: extra candidates per query evaluated with the exact metric beyond the k asked, at least (module docstring)
+REFINE_EXTRA = 3
+#: and at least this multiple of k
+REFINE_FACTOR = 1.5
+#: masked targets: their reduced scores are a ranking only, so this many times more candidates are evaluated
+MASKED_FACTOR = 4
 
 
 class Matcher:
     """Nearest printable settings to a target BRDF over a :class:`Gamut` (module docstring).
 
+    Thread-safe: queries share only immutable reductions and a bounded cache of prepared targets.
+
     Parameters
     ----------
     gamut : Gamut
     metric : {"log", "cuberoot"}
-        The distance of :mod:`gamut.match.metrics`.
-    index : {"auto", "exact", "hnsw"}
-        The candidate search per family. ``auto``: exact up to :data:`APPROXIMATE_ABOVE` tables in a
-        family, HNSW above it where hnswlib is installed (:mod:`gamut.match.hnsw`); candidates are
-        re-ranked by the exact metric either way.
+        The default distance of :mod:`gamut.match.metrics` (its reductions are built now; another metric's at its
+        first query).
+    index : {"auto", "exact"}
+        ``auto``: the reduced search of the module docstring. ``exact``: every setting of every family solved with
+        the exact metric (:func:`~gamut.match.density.solve_densities`), the reference the reduced search is
+        measured against; its cost grows with every table's bins.
     """
 
     def __init__(self, gamut: Gamut, metric: str = "log", index: str = "auto") -> None:
         if not isinstance(gamut, Gamut):
             raise InvalidParameterError("gamut", f"must be a Gamut, got {type(gamut).__name__}")
         get_metric(metric)
+        if index not in ("auto", "exact"):
+            raise InvalidParameterError("index", f"choose auto (the reduced search) or exact (every setting solved "
+                                                 f"exactly), got {index!r}")
         self.gamut = gamut
         self.metric = metric
-        self._ids: list[np.ndarray] = []
-        if index not in ("auto", "exact", *APPROXIMATE_INDEXES):
-            known = ", ".join(APPROXIMATE_INDEXES) or "(no approximate index installed)"
-            raise InvalidParameterError("index", f"choose auto, exact or one of {known}, got {index!r}")
-        self._index: list[NeighbourIndex | None] = []
-        self._pca: list[PCA | None] = []
+        self.index = index
+        self._lock = threading.Lock()  # guards the lazily built state below; queries read it without the lock
+        self._complete = [fam.complete for fam in gamut.families]
+        self._reductions: dict[str, tuple[Reduction | None, ...]] = {}
         self._reach: dict[str, GamutReach] = {}
-        self._lock = threading.Lock()  # the target cache is shared by concurrent queries (the API's thread pool)
-        self._targets: OrderedDict[tuple[Target, bytes], tuple[FloatArray, FloatArray | None]] = OrderedDict()
-        for fam in gamut.families:
-            ids = np.flatnonzero(fam.complete.ravel()).astype(np.int64)
-            self._ids.append(ids)
-            if len(ids) == 0:
-                self._index.append(None)
-                self._pca.append(None)
-                continue
-            kind = index if index != "auto" else ("hnsw" if len(ids) > APPROXIMATE_ABOVE and "hnsw" in APPROXIMATE_INDEXES
-                                                  else "exact")
-            pca = self._fit_pca(fam, ids) if len(ids) > PCA_ABOVE else None
-            self._pca.append(pca)
-            features = self._features(fam, ids, pca)
-            self._index.append(ExactIndex(features, ids) if kind == "exact" else APPROXIMATE_INDEXES[kind](features, ids))
+        self._prepared: OrderedDict[tuple[Target, str], PreparedTarget] = OrderedDict()
+        self._wi_keys = [fam.wi_dir.tobytes() for fam in gamut.families]
+        self.reductions(metric)
 
-    def _complete_tables(self, fam: FamilyTables, ids: np.ndarray) -> np.ndarray:
-        return np.asarray(fam.tables.reshape(-1, *fam.tables.shape[-2:])[ids])
+    # -- state built once ------------------------------------------------------------------------------------------
 
-    def _features(self, fam: FamilyTables, ids: np.ndarray, pca: PCA | None = None) -> FloatArray:
-        flat = fam.tables.reshape(-1, *fam.tables.shape[-2:])
-        parts = []
-        for s in range(0, len(ids), CHUNK):
-            f = feature_map(flat[ids[s:s + CHUNK]], fam.wi_dir, self.gamut.grid, self.metric)
-            parts.append(f if pca is None else pca.transform(f))
-        return np.asarray(np.concatenate(parts))
-
-    def _fit_pca(self, fam: FamilyTables, ids: np.ndarray) -> PCA:
-        """Fit the leading :data:`PCA_COMPONENTS` principal components of the family's features.
-
-        On a seeded sample of at most :data:`PCA_SAMPLE` tables (fewer where the features are long: 256 MB of them).
-        """
-        dim = fam.tables.shape[-2] * fam.tables.shape[-1]
-        size = int(min(len(ids), PCA_SAMPLE, max(2 * PCA_COMPONENTS, (1 << 25) // dim)))
-        sample = np.sort(np.random.default_rng(0).choice(ids, size=size, replace=False))
-        return fit_pca(self._features(fam, sample), int(min(PCA_COMPONENTS, size, dim)))
+    def reductions(self, metric: str) -> tuple[Reduction | None, ...]:
+        """Return the per-family :class:`~gamut.match.reduced.Reduction` under ``metric``, built at its first use."""
+        get_metric(metric)
+        found = self._reductions.get(metric)
+        if found is not None:
+            return found
+        with self._lock:
+            if metric not in self._reductions:
+                out = []
+                for fam, complete in zip(self.gamut.families, self._complete, strict=True):
+                    cont = fam.continuous_axes
+                    out.append(reduce_family(fam.tables, fam.wi_dir, self.gamut.grid, metric, fam.axis_names,
+                                             cont[0] if cont else None, complete) if complete.any() else None)
+                self._reductions[metric] = tuple(out)
+            return self._reductions[metric]
 
     def reach(self, printer: str) -> GamutReach:
         """Return the per-incidence ranges of ``printer``'s families (:func:`gamut.match.limits.gamut_reach`), cached."""
-        if printer not in self._reach:
-            fams = [(f.family, self._complete_tables(f, ids), f.wi_dir)
-                    for f, ids in zip(self.gamut.families, self._ids, strict=True) if f.printer == printer]
-            self._reach[printer] = gamut_reach(printer, fams, self.gamut.grid)
-        return self._reach[printer]
+        found = self._reach.get(printer)
+        if found is not None:
+            return found
+        with self._lock:
+            if printer not in self._reach:
+                fams = [(f.family, f.tables.reshape(-1, *f.tables.shape[-2:])[np.flatnonzero(c.ravel())], f.wi_dir)
+                        for f, c in zip(self.gamut.families, self._complete, strict=True) if f.printer == printer]
+                self._reach[printer] = gamut_reach(printer, fams, self.gamut.grid)
+            return self._reach[printer]
 
-    def match(self, target: Target, printer: str = "any", k: int = 1) -> list[Match]:
+    # -- targets ---------------------------------------------------------------------------------------------------
+
+    def prepare(self, target: Target, metric: str | None = None) -> PreparedTarget:
+        """Evaluate ``target`` on the gamut once and reduce it for ``metric`` (default the matcher's).
+
+        What a service does once for an uploaded target: its tables on each incidence set of the gamut
+        (:func:`gamut.match.targets.target_table`: the costly part for measured BRDFs), their metric maps and
+        reduced coordinates per family, and the printers' reach reasons. Pass the result to :meth:`match`.
+        """
+        if isinstance(target, PreparedTarget):
+            raise InvalidParameterError("target", "is prepared already")
+        metric = self.metric if metric is None else metric
+        spec = get_metric(metric)
+        reductions = self.reductions(metric)
+        grid = self.gamut.grid
+        tables: dict[bytes, tuple[FloatArray, FloatArray | None]] = {}
+        fams: list[_FamilyTarget | None] = []
+        for fam, red, key in zip(self.gamut.families, reductions, self._wi_keys, strict=True):
+            if key not in tables:
+                y = target_table(target, fam.wi_dir, grid)
+                m = target_mask(target, fam.wi_dir, grid)
+                tables[key] = (y, None if m.all() else m.astype(float))
+            if red is None:
+                fams.append(None)
+                continue
+            y, mask = tables[key]
+            w = metric_weights(fam.wi_dir, grid, mask)
+            g = np.asarray(spec.transform(y, fam.wi_dir[:, 2]), float)
+            feat = (g * np.sqrt(metric_weights(fam.wi_dir, grid))).ravel()  # unmasked features: the reduced space's
+            z, e = red.project(feat)
+            weights = {t: (float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t)) for t in (np.float32, np.float64)}
+            # g(target) as the exact stage computes g(table), in each precision: an entry's own distance is then 0
+            cos = np.repeat(fam.wi_dir[:, 2], grid.size)
+            gy = {t: np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t) for t in (np.float32, np.float64)}
+            quad = None if mask is None else red.masked_form(w.ravel())
+            size = float(np.sqrt(np.sum(w * g * g)))
+            fams.append(_FamilyTarget(y, mask, gy, weights, z, e, quad, size))
+        reasons: dict[str, list[str]] = {}
+        for printer in dict.fromkeys(f.printer for f, r in zip(self.gamut.families, reductions, strict=True) if r is not None):
+            reach = self.reach(printer)
+            evals = [tables[self.gamut.family(f.family).wi_dir.tobytes()] for f in reach.families]
+            reasons[printer] = reach_reasons([e[0] for e in evals], reach, grid, [e[1] for e in evals])
+        return PreparedTarget(target, metric, tuple(fams), reasons, id(self))
+
+    def _prepared_target(self, target: Target | PreparedTarget, metric: str) -> PreparedTarget:
+        if isinstance(target, PreparedTarget):
+            if target.matcher_id != id(self) or target.metric != metric:
+                raise InvalidParameterError("target", f"was prepared for another matcher or metric ({target.metric}); "
+                                                      f"prepare it with this matcher for metric {metric!r}")
+            return target
+        key = (target, metric)
+        with self._lock:
+            hit = self._prepared.get(key)
+            if hit is not None:
+                self._prepared.move_to_end(key)
+                return hit
+        prepared = self.prepare(target, metric)
+        with self._lock:
+            self._prepared[key] = prepared
+            while len(self._prepared) > TARGET_CACHE:
+                self._prepared.popitem(last=False)
+        return prepared
+
+    # -- the query -------------------------------------------------------------------------------------------------
+
+    def match(self, target: Target | PreparedTarget, printer: str = "any", k: int = 1,
+              metric: str | None = None) -> list[Match]:
         """Return the ``k`` settings nearest ``target``, best first (module docstring).
 
         Parameters
         ----------
-        target : Target
-            A target of :mod:`gamut.match.targets`; evaluated on each family's incidences and the gamut's grid.
+        target : Target or PreparedTarget
+            A target of :mod:`gamut.match.targets` (prepared at its first query and kept in a cache of
+            :data:`TARGET_CACHE`), or what :meth:`prepare` returned.
         printer : {"any", "polyjet", "dlp"}
             Restrict the search to one printer's families.
         k : int
             Results wanted, 1 to 50; fewer come back when the gamut holds fewer distinct settings.
+        metric : {"log", "cuberoot"}, optional
+            Default: the matcher's.
 
         Returns
         -------
@@ -416,7 +535,7 @@ class Matcher:
         Raises
         ------
         InvalidParameterError
-            For an unknown printer or ``k`` out of range.
+            For an unknown printer or metric, ``k`` out of range, or a target prepared for another matcher or metric.
         NoCandidatesError
             When no computed table is eligible.
         """
@@ -425,145 +544,177 @@ class Matcher:
         if not (isinstance(k, int | np.integer) and not isinstance(k, bool) and 1 <= k <= MAX_K):
             raise InvalidParameterError("k", f"must be an integer in [1, {MAX_K}], got {k!r}")
         k = int(k)
-        grid = self.gamut.grid
-
-        def evaluate(fam: FamilyTables) -> tuple[FloatArray, FloatArray | None]:
-            key = (target, fam.wi_dir.tobytes())
-            with self._lock:
-                hit = self._targets.get(key)
-                if hit is not None:
-                    self._targets.move_to_end(key)
-                    return hit
-            y = target_table(target, fam.wi_dir, grid)
-            m = target_mask(target, fam.wi_dir, grid)
-            value = (y, None if m.all() else m.astype(float))
-            with self._lock:
-                self._targets[key] = value
-                while len(self._targets) > TARGET_CACHE:
-                    self._targets.popitem(last=False)
-            return value
-
+        metric = self.metric if metric is None else metric
+        reductions = self.reductions(metric)
         eligible = [i for i, f in enumerate(self.gamut.families)
-                    if self._index[i] is not None and printer in ("any", f.printer)]
+                    if reductions[i] is not None and printer in ("any", f.printer)]
         if not eligible:
             have = ", ".join(f"{f.family} ({f.printer})" for f in self.gamut.families)
             raise NoCandidatesError(f"no computed table for printer {printer!r} in this gamut (families: {have}); finish or "
                                     "resume the sweep, or ask another printer")
-        found: list[_Candidate] = []
+        prepared = self._prepared_target(target, metric)
+        # 1. every setting of every eligible family scored in the reduced space; the best few of each kept
+        masked = any(prepared.families[i].mask is not None for i in eligible)  # type: ignore[union-attr]
+        n_refine = self._n_refine(k, masked)
+        if self.index == "exact":
+            found = [c for i in eligible for c in self._exhaustive(i, prepared.families[i], metric)]  # type: ignore[arg-type]
+            return self._matches(found, prepared, k, metric)
+        scored: list[tuple[float, int, int, int, float]] = []  # (score, family, group, segment or -1 - row, t)
         for i in eligible:
-            y, mask = evaluate(self.gamut.families[i])
-            found.extend(self._family_candidates(i, y, mask, k))
+            red, ft = reductions[i], prepared.families[i]
+            if red is None or ft is None:  # pragma: no cover - eligible families have both
+                continue
+            score, where, t = _group_best(red, *red.scores(ft.z, ft.e, ft.quad))
+            for g in np.lexsort((np.arange(len(score)), score))[:n_refine]:
+                scored.append((float(score[g]), i, int(g), int(where[g]), float(t[g])))
+        scored.sort(key=lambda c: (c[0], c[1], c[2]))
+        # 2. the best few evaluated with the exact metric
+        found = [self._exact(i, reductions[i], prepared.families[i], g, w, t, metric)  # type: ignore[arg-type]
+                 for _, i, g, w, t in scored[:n_refine]]
+        return self._matches(found, prepared, k, metric)
+
+    def _matches(self, found: list[_Candidate], prepared: PreparedTarget, k: int, metric: str) -> list[Match]:
         found.sort(key=lambda c: (c.error, c.family, c.position))
-        best = found[:k]
-        reasons: dict[str, list[str]] = {}  # per printer: what holds whatever the match (limits.reach_reasons)
-        sizes: dict[int, float] = {}  # per family: |F(target)|
         out: list[Match] = []
-        for rank, c in enumerate(best, start=1):
+        for rank, c in enumerate(found[:k], start=1):
             fam = self.gamut.families[c.family]
-            if fam.printer not in reasons:
-                reach = self.reach(fam.printer)
-                evals = [evaluate(self.gamut.family(f.family)) for f in reach.families]
-                reasons[fam.printer] = reach_reasons([e[0] for e in evals], reach, grid, [e[1] for e in evals])
-            if c.family not in sizes:
-                y, mask = evaluate(fam)
-                sizes[c.family] = float(np.linalg.norm(feature_map(y, fam.wi_dir, grid, self.metric, mask)))
-            limits = list(reasons[fam.printer]) or outside_reason(c.error, sizes[c.family], self.metric)
-            out.append(Match(rank, fam.printer, fam.family, fam.profile, c.params, c.error, self.metric, c.table,
+            ft = prepared.families[c.family]
+            size = ft.size if ft is not None else 0.0
+            limits = list(prepared.reasons[fam.printer]) or outside_reason(c.error, size, metric)
+            out.append(Match(rank, fam.printer, fam.family, fam.profile, c.params, c.error, metric, c.table,
                              fam.wi_dir, c.neighbours, limits))
         return out
 
-    def _nearest(self, i: int, y: FloatArray, mask: FloatArray | None, count: int) -> np.ndarray:
-        """Ids (flat positions) of the ``count`` complete tables of family ``i`` nearest ``y``, nearest first."""
-        fam, ids = self.gamut.families[i], self._ids[i]
-        if mask is None:
-            index = self._index[i]
-            if index is None:  # pragma: no cover - eligible families have an index
-                return np.empty(0, np.int64)
-            f = feature_map(y, fam.wi_dir, self.gamut.grid, self.metric)
-            pca = self._pca[i]
-            found, _ = index.search(f if pca is None else pca.transform(f[None])[0], count)
-            return np.asarray(found)
-        d = np.concatenate([distances(self._complete_tables(fam, ids[s:s + CHUNK]), y, fam.wi_dir, self.gamut.grid,
-                                      self.metric, mask) for s in range(0, len(ids), CHUNK)])
-        order = np.lexsort((ids, d))[:count]
-        return np.asarray(ids[order])
+    @staticmethod
+    def _n_refine(k: int, masked: bool) -> int:
+        n = max(k + REFINE_EXTRA, math.ceil(REFINE_FACTOR * k))
+        return n * MASKED_FACTOR if masked else n
 
-    def _family_candidates(self, i: int, y: FloatArray, mask: FloatArray | None, k: int) -> list[_Candidate]:
+    def _exact(self, i: int, red: Reduction, ft: _FamilyTarget, group: int, where: int, t0: float,
+               metric: str) -> _Candidate:
+        """Evaluate one setting of family ``i`` with the exact metric, its density refined from the reduced ``t*``."""
         fam = self.gamut.families[i]
+        grid = self.gamut.grid
+        flat = fam.tables.reshape(-1, *fam.tables.shape[-2:])
+        shape = fam.shape
         cont = [fam.axis_names.index(n) for n in fam.continuous_axes]
-        n_total = len(self._ids[i])
-        count = max(4 * k, 16) if self._pca[i] is None else max(8 * k, 64)
-        while True:
-            ids = self._nearest(i, y, mask, min(count, n_total))
-            groups: dict[tuple[int, ...], tuple[int, ...]] = {}
-            coords = np.stack(np.unravel_index(ids, fam.shape), axis=1).tolist() if len(ids) else []
-            for pos_list in coords:
-                pos = tuple(pos_list)
-                key = tuple(-1 if a in cont else p for a, p in enumerate(pos))
-                groups.setdefault(key, pos)
-            if len(groups) >= k or count >= n_total:
-                break
-            count *= 2
-        positions = list(groups.values())
-        if not cont:  # every candidate a table of its own: one distance computation for all
-            tables = np.stack([np.asarray(fam.tables[pos], float) for pos in positions])
-            errors = distances(tables, y, fam.wi_dir, self.gamut.grid, self.metric, mask)
-            return [_Candidate(i, pos, fam.params(pos), float(e), t, {})
-                    for pos, e, t in zip(positions, errors, tables, strict=True)]
-        if len(cont) != 1:
-            return [self._solve(fam, i, pos, cont, y, mask) for pos in positions]
-        # one continuous axis: the groups whose whole alpha slice is computed are solved together
+        rows = red.rows_of(group)  # the setting's complete tables, along alpha where it is swept
+        if len(cont) == 2:  # density and base albedo: the two-axis solve where the setting's slice is complete
+            pos0 = tuple(int(x) for x in np.unravel_index(int(red.ids[rows[0]]), shape))
+            return self._solve2(fam, i, pos0, cont, ft, metric)
+        dtype = np.float64 if fam.tables.dtype == np.float64 else np.float32  # the tables' precision (the store's: float32)
+        cos = np.repeat(np.asarray(fam.wi_dir[:, 2], dtype), grid.size)
+        if not cont or len(rows) < 2:
+            r = int(rows[0]) if where >= 0 else -1 - where
+            pos = tuple(int(x) for x in np.unravel_index(int(red.ids[r]), shape))
+            raw = np.asarray(flat[red.ids[r]])
+            g = get_metric(metric).derivatives(raw.ravel().astype(dtype), cos)[0] - ft.gy[dtype]
+            err = float(np.sqrt(max(float(np.dot(g * ft.weights[dtype], g)), 0.0)))
+            table = np.asarray(raw, float)
+            neighbours = {fam.axis_names[cont[0]]: (float(fam.axes[cont[0]][1][pos[cont[0]]]),) * 2} if cont else {}
+            return _Candidate(i, pos, fam.params(pos), err, table, neighbours)
         a_ax = cont[0]
-        complete = fam.complete
-        slices = [tuple(slice(None) if a == a_ax else p for a, p in enumerate(pos)) for pos in positions]
-        whole = [bool(complete[sl].all()) for sl in slices]
-        out: dict[int, _Candidate] = {}
-        batch = [j for j, ok in enumerate(whole) if ok]
         values = fam.axes[a_ax][1]
-        if batch and len(values) >= 2:
-            fits = solve_densities(values, np.stack([np.asarray(fam.tables[slices[j]]) for j in batch]), y, fam.wi_dir,
-                                   self.gamut.grid, self.metric, mask)
-            name = fam.axis_names[a_ax]
-            for j, fit in zip(batch, fits, strict=True):
-                near = int(np.argmin(np.abs(values - fit.alpha)))
-                grid_pos = tuple(near if a == a_ax else p for a, p in enumerate(positions[j]))
-                out[j] = _Candidate(i, grid_pos, {**fam.params(positions[j]), name: fit.alpha}, fit.error, fit.table,
-                                    {name: _bracket(values, fit.alpha)})
-        return [out[j] if j in out else self._solve(fam, i, pos, cont, y, mask) for j, pos in enumerate(positions)]
+        positions = [tuple(int(x) for x in np.unravel_index(int(red.ids[r]), shape)) for r in rows]  # along alpha
+        alphas = np.asarray([values[p[a_ax]] for p in positions])
+        if where >= 0:  # a segment: its lower end's place along the setting's rows
+            segment = int(np.flatnonzero(rows == red.seg_lo[where])[0])
+        else:
+            j = int(np.flatnonzero(rows == -1 - where)[0])
+            segment, t0 = (j, 0.0) if j < len(rows) - 1 else (j - 1, 1.0)
 
-    def _solve(self, fam: FamilyTables, i: int, pos: tuple[int, ...], cont: list[int], y: FloatArray,
-               mask: FloatArray | None) -> _Candidate:
+        def table_at(j: int) -> np.ndarray:
+            return np.asarray(flat[red.ids[rows[j]]], dtype).ravel()
+
+        fit = refine_segment(alphas, table_at, ft.gy[dtype], ft.weights[dtype], cos, metric, segment, t0)
+        j, s = fit.segment, fit.s
+        lo, hi = np.asarray(flat[red.ids[rows[j]]], float), np.asarray(flat[red.ids[rows[j + 1]]], float)
+        if s == 0.0:
+            alpha, table, near = float(alphas[j]), lo, j
+        elif s == 1.0:
+            alpha, table, near = float(alphas[j + 1]), hi, j + 1
+        else:
+            alpha = float(alphas[j] + s * (alphas[j + 1] - alphas[j]))
+            table = (1.0 - s) * lo + s * hi
+            near = j if s < 0.5 else j + 1
+        name = fam.axis_names[a_ax]
+        error = float(np.sqrt(max(fit.sq, 0.0)))
+        return _Candidate(i, positions[near], {**fam.params(positions[near]), name: alpha}, error, np.asarray(table),
+                          {name: _bracket(alphas, alpha)})
+
+    def _exhaustive(self, i: int, ft: _FamilyTarget, metric: str) -> list[_Candidate]:
+        """Every setting of family ``i`` with the exact metric (``index="exact"``): the reference search."""
+        fam, grid = self.gamut.families[i], self.gamut.grid
+        complete = self._complete[i]
+        cont = [fam.axis_names.index(n) for n in fam.continuous_axes]
+        if not cont:
+            out = []
+            positions = [tuple(int(x) for x in p) for p in np.argwhere(complete)]
+            for s in range(0, len(positions), CHUNK):
+                part = positions[s:s + CHUNK]
+                tables = np.stack([np.asarray(fam.tables[p], float) for p in part])
+                errors = distances(tables, ft.table, fam.wi_dir, grid, metric, ft.mask)
+                out += [_Candidate(i, p, fam.params(p), float(e), t, {}) for p, e, t in zip(part, errors, tables, strict=True)]
+            return out
+        if len(cont) == 2:
+            keys = {tuple(0 if a in cont else int(x) for a, x in enumerate(p)) for p in np.argwhere(complete)}
+            return [self._solve2(fam, i, key, cont, ft, metric) for key in sorted(keys)]
+        a_ax = cont[0]
+        values = fam.axes[a_ax][1]
+        name = fam.axis_names[a_ax]
+        keys = sorted({tuple(0 if a == a_ax else int(x) for a, x in enumerate(p)) for p in np.argwhere(complete)})
+        slices = [tuple(slice(None) if a == a_ax else p for a, p in enumerate(key)) for key in keys]
+        whole = [key for key, sl in zip(keys, slices, strict=True) if bool(complete[sl].all())]
+        out = [self._alpha_alone(fam, i, key, a_ax, ft, metric)
+               for key, sl in zip(keys, slices, strict=True) if not bool(complete[sl].all())]
+        for s in range(0, len(whole), 16):
+            part = whole[s:s + 16]
+            tables = np.stack([np.asarray(fam.tables[tuple(slice(None) if a == a_ax else p for a, p in enumerate(key))], float)
+                               for key in part])
+            fits = solve_densities(values, tables, ft.table, fam.wi_dir, grid, metric, ft.mask)
+            for key, fit in zip(part, fits, strict=True):
+                near = int(np.argmin(np.abs(values - fit.alpha)))
+                pos = tuple(near if a == a_ax else p for a, p in enumerate(key))
+                out.append(_Candidate(i, pos, {**fam.params(pos), name: fit.alpha}, fit.error, fit.table,
+                                      {name: _bracket(values, fit.alpha)}))
+        return out
+
+    def _solve2(self, fam: FamilyTables, i: int, pos: tuple[int, ...], cont: list[int], ft: _FamilyTarget,
+                metric: str) -> _Candidate:
+        """Density and base albedo solved together (:func:`~gamut.match.density.solve_density_albedo`), or alpha alone."""
         grid, wi = self.gamut.grid, fam.wi_dir
         params = fam.params(pos)
-        if not cont:
-            table = np.asarray(fam.tables[pos], float)
-            err = float(distances(table[None], y, wi, grid, self.metric, mask)[0])
-            return _Candidate(i, pos, params, err, table, {})
         values = {a: fam.axes[a][1] for a in cont}
-        complete = fam.complete
-        if len(cont) == 2:
-            index = tuple(slice(None) if a in cont else p for a, p in enumerate(pos))
-            if bool(complete[index].all()):
-                a_ax, b_ax = cont
-                fit2 = solve_density_albedo(values[a_ax], values[b_ax], fam.tables[index], y, wi, grid, self.metric, mask)
-                solved = {fam.axis_names[a_ax]: fit2.alpha, fam.axis_names[b_ax]: fit2.base_albedo}
-                near = {a: int(np.argmin(np.abs(values[a] - solved[fam.axis_names[a]]))) for a in cont}
-                grid_pos = tuple(near.get(a, p) for a, p in enumerate(pos))
-                neighbours = {fam.axis_names[a]: _bracket(values[a], solved[fam.axis_names[a]]) for a in cont}
-                return _Candidate(i, grid_pos, {**params, **solved}, fit2.error, fit2.table, neighbours)
-        # one axis: alpha (or the 2-D slice is incomplete: alpha alone at the candidate's base albedo)
-        a_ax = cont[0]
+        complete = self._complete[i]
+        index = tuple(slice(None) if a in cont else p for a, p in enumerate(pos))
+        if bool(complete[index].all()):
+            a_ax, b_ax = cont
+            fit2 = solve_density_albedo(values[a_ax], values[b_ax], np.asarray(fam.tables[index], float), ft.table, wi, grid,
+                                        metric, ft.mask)
+            solved = {fam.axis_names[a_ax]: fit2.alpha, fam.axis_names[b_ax]: fit2.base_albedo}
+            near = {a: int(np.argmin(np.abs(values[a] - solved[fam.axis_names[a]]))) for a in cont}
+            grid_pos = tuple(near.get(a, p) for a, p in enumerate(pos))
+            neighbours = {fam.axis_names[a]: _bracket(values[a], solved[fam.axis_names[a]]) for a in cont}
+            return _Candidate(i, grid_pos, {**params, **solved}, fit2.error, fit2.table, neighbours)
+        return self._alpha_alone(fam, i, pos, cont[0], ft, metric)  # the 2-D slice is incomplete
+
+    def _alpha_alone(self, fam: FamilyTables, i: int, pos: tuple[int, ...], a_ax: int, ft: _FamilyTarget,
+                     metric: str) -> _Candidate:
+        """Alpha solved over the setting's complete sweep points (:func:`~gamut.match.density.solve_density`)."""
+        grid, wi = self.gamut.grid, fam.wi_dir
+        params = fam.params(pos)
+        complete = self._complete[i]
+        values = fam.axes[a_ax][1]
         index = tuple(slice(None) if a == a_ax else p for a, p in enumerate(pos))
         keep = np.asarray(complete[index])
-        alphas = values[a_ax][keep]
-        tables = np.asarray(fam.tables[index])[keep]
+        alphas = values[keep]
+        tables = np.asarray(fam.tables[index], float)[keep]
         name = fam.axis_names[a_ax]
         if len(alphas) < 2:
             table = np.asarray(tables[0], float)
-            err = float(distances(table[None], y, wi, grid, self.metric, mask)[0])
+            err = float(distances(table[None], ft.table, wi, grid, metric, ft.mask)[0])
             return _Candidate(i, pos, params, err, table, {name: (float(alphas[0]), float(alphas[0]))})
-        fit = solve_density(alphas, tables, y, wi, grid, self.metric, mask)
+        fit = solve_density(alphas, tables, ft.table, wi, grid, metric, ft.mask)
         j = int(np.flatnonzero(keep)[int(np.argmin(np.abs(alphas - fit.alpha)))])
         grid_pos = tuple(j if a == a_ax else p for a, p in enumerate(pos))
         return _Candidate(i, grid_pos, {**params, name: fit.alpha}, fit.error, fit.table, {name: _bracket(alphas, fit.alpha)})
-

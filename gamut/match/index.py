@@ -248,9 +248,10 @@ def fit_pca(features: ArrayLike, n_components: int, *, seed: int = 0, power_iter
             oversample: int = 10) -> PCA:
     """Fit the ``n_components`` leading principal components of ``features`` (N, D).
 
-    A full SVD of the centred data when ``min(N, D) <= 2048``; otherwise
-    randomised subspace iteration [Halko2011]_ (Algorithm 4.4, ``oversample``
-    extra directions, ``power_iterations`` passes, seeded, so deterministic).
+    Exact when ``min(N, D) <= 2048``: the eigenvectors of the centred data's
+    Gram matrix where ``N < D``, its SVD otherwise; beyond, randomised
+    subspace iteration [Halko2011]_ (Algorithm 4.4, ``oversample`` extra
+    directions, ``power_iterations`` passes, seeded, so deterministic).
 
     Parameters
     ----------
@@ -272,7 +273,17 @@ def fit_pca(features: ArrayLike, n_components: int, *, seed: int = 0, power_iter
         raise InvalidParameterError("n_components", f"must be an integer in [1, min(N, D) = {min(n, d)}], got {n_components!r}")
     mean = x.mean(axis=0)
     xc = x - mean
-    if min(n, d) <= EXACT_PCA_SIZE:
+    if min(n, d) <= EXACT_PCA_SIZE and n < d:
+        # fewer points than dimensions: the eigenvectors of the Gram matrix (n x n), the SVD's right singular
+        # vectors up to rounding for the leading components, in n^2 d operations rather than the SVD's
+        lam, u = np.linalg.eigh(xc @ xc.T)
+        top = np.argsort(lam)[::-1]
+        s = np.sqrt(np.maximum(lam[top], 0.0))
+        keep = top[:n_components]
+        vt = (u[:, keep].T @ xc) / np.where(s[:n_components] > 0.0, s[:n_components], 1.0)[:, None]
+        q = np.linalg.qr(vt.T)[0].T  # orthonormal again (the Gram route leaves rounding in their products)
+        vt = q * np.sign(np.einsum("ij,ij->i", q, vt))[:, None]
+    elif min(n, d) <= EXACT_PCA_SIZE:
         _, s, vt = np.linalg.svd(xc, full_matrices=False)
     else:
         rng = np.random.default_rng(seed)

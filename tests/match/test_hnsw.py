@@ -50,18 +50,3 @@ def test_registered_for_make_index_and_bad_input() -> None:
         idx.search(np.zeros(24), 0)
     with pytest.raises(InvalidParameterError, match="features"):
         HNSWIndex(np.full((4, 2), np.nan))
-
-
-def test_matcher_uses_hnsw_when_asked_and_agrees_with_exact() -> None:
-    from gamut.match import Matcher
-    from tests.match.test_gamut import synthetic_gamut
-
-    g = synthetic_gamut()
-    from gamut.match import BlinnPhongTarget
-
-    t = BlinnPhongTarget(kd=0.6 * 0.05, ks=0.4 * 0.5, m=30.0)
-    with pytest.raises(InvalidParameterError, match="index"):
-        Matcher(g, index="annoy")
-    exact = Matcher(g, index="exact").match(t, k=3)
-    approx = Matcher(g, index="hnsw").match(t, k=3)
-    assert [(m.family, m.params) for m in approx] == [(m.family, m.params) for m in exact]

@@ -1,4 +1,4 @@
-"""A family above PCA_ABOVE tables is searched on its principal components and still ranks by the exact metric.
+"""A large family (more tables than principal directions): the reduced search answers as the exact search does.
 
 The family is synthetic: 72 x 72 = 5,184 tables of ``dlp_noise[A, B]``, each a
 smooth mixture of Beckmann lobes and a Lambertian floor on a 16 x 16 grid at 0, 30 and 60 degrees, so
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gamut.match import gamut as gamut_module
-from gamut.match.gamut import PCA_ABOVE, FamilyTables, Gamut, Matcher
+from gamut.match.gamut import FamilyTables, Gamut, Matcher
+from gamut.match.reduced import RANK
 from gamut.match.targets import FunctionTarget, MicrofacetTarget, target_table
 from gamut.simulate import HemisphereGrid, incidence_directions
 
@@ -32,7 +32,7 @@ def large() -> Gamut:
     floor = 0.02 + 0.01 * (B[None, :] / 60.0) * np.ones_like(pos)
     tables = np.einsum("abl,lij->abij", weights, lobes) + (floor / np.pi)[..., None, None]
     fam = FamilyTables("dlp_noise", "dlp", "dlp", (("A", A), ("B", B)), tables, WI)
-    assert fam.n_tables > PCA_ABOVE
+    assert fam.n_tables > 50 * RANK
     return Gamut((fam,), GRID)
 
 
@@ -48,22 +48,19 @@ def entry_target(table: np.ndarray) -> FunctionTarget:
     return FunctionTarget(f)
 
 
-def test_the_projected_index_finds_what_the_full_features_find(large: Gamut, monkeypatch: pytest.MonkeyPatch) -> None:
-    projected = Matcher(large)
-    assert projected._pca[0] is not None and projected._index[0] is not None
-    assert projected._index[0].dim == gamut_module.PCA_COMPONENTS  # type: ignore[attr-defined]
-    monkeypatch.setattr(gamut_module, "PCA_ABOVE", 10**9)
-    full = Matcher(large)
-    assert full._pca[0] is None
+def test_the_reduced_search_finds_what_the_exact_search_finds(large: Gamut) -> None:
+    reduced, reference = Matcher(large), Matcher(large, index="exact")
+    (red,) = reduced.reductions("log")
+    assert red is not None and red.basis.shape[0] == RANK and len(red.ids) == large.families[0].n_tables
     fam = large.families[0]
-    rng = np.random.default_rng(4)
+    rng = np.random.default_rng(5)
     for _ in range(6):
         i, j = int(rng.integers(len(A))), int(rng.integers(len(B)))
         table = fam.tables[i, j]
         noisy = table * np.exp(0.02 * rng.standard_normal(table.shape))  # Monte Carlo-like noise: not an entry
-        for target, exact in ((entry_target(table), True), (entry_target(noisy), False)):
-            a, b = projected.match(target, k=5), full.match(target, k=5)
+        for target, is_entry in ((entry_target(table), True), (entry_target(noisy), False)):
+            a, b = reduced.match(target, k=5), reference.match(target, k=5)
             assert [m.params for m in a] == [m.params for m in b]
-            np.testing.assert_allclose([m.error for m in a], [m.error for m in b], rtol=1e-12)
-            if exact:  # an entry comes back as itself
+            np.testing.assert_allclose([m.error for m in a], [m.error for m in b], rtol=1e-12, atol=1e-15)
+            if is_entry:  # an entry comes back as itself
                 assert a[0].params == {"A": float(A[i]), "B": float(B[j])} and a[0].error < 1e-9

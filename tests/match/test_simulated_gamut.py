@@ -21,7 +21,7 @@ What is tested, with both metrics:
    ``alpha = a_j + s (a_{j+1} - a_j)``, bracketed by those two points.
 2. :class:`ExactIndex` is the brute-force top k on the real features; :class:`HNSWIndex` recalls it (>= 0.99
    at k = 10) for queries perturbed by the tables' own Monte Carlo standard errors, and both return an
-   un-noised entry first; ``Matcher(index="hnsw")`` ranks the entries as the exact matcher does.
+   un-noised entry first; the matcher's reduced search ranks the entries as the exact search does.
 3. Physics of the simulated entries: directional albedo in (0, 1], bins >= 0, both within the stored
    standard errors; a near-mirror target is explained as too specular and a near-black one as too dark, on
    each printer whose whole gamut it lies beyond (checked from the tables first).
@@ -37,6 +37,7 @@ import pytest
 import yaml
 
 from api.gamut_store import load_gamut
+from gamut.match.density import ALPHA_TOL
 from gamut.match.gamut import FamilyTables, Gamut, Matcher
 from gamut.match.hnsw import MIN_CANDIDATES, HNSWIndex, available
 from gamut.match.index import ExactIndex
@@ -100,10 +101,10 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> Gamut:
 
 @pytest.fixture(scope="module")
 def matcher(simulated: Gamut) -> Callable[..., Matcher]:
-    """``matcher(metric, index="exact")``: one Matcher per (metric, index), built once."""
+    """``matcher(metric, index="auto")``: one Matcher per (metric, index), built once."""
     built: dict[tuple[str, str], Matcher] = {}
 
-    def get(metric: str, index: str = "exact") -> Matcher:
+    def get(metric: str, index: str = "auto") -> Matcher:
         if (metric, index) not in built:
             built[(metric, index)] = Matcher(simulated, metric, index=index)
         return built[(metric, index)]
@@ -198,9 +199,9 @@ def test_alpha_between_sweep_points_is_solved(simulated, matcher, family, metric
         assert {n: v for n, v in best.params.items() if n != "alpha"} == {n: v for n, v in want.items() if n != "alpha"}, where
         expected = alphas[j] + s * (alphas[j + 1] - alphas[j])
         assert abs(best.params["alpha"] - expected) < alphas[j + 1] - alphas[j], where  # within the sweep spacing...
-        assert best.params["alpha"] == pytest.approx(expected, abs=1e-6), where  # ...and in fact where it was mixed
+        assert best.params["alpha"] == pytest.approx(expected, abs=ALPHA_TOL), where  # ...and in fact where it was mixed
         assert best.grid_neighbours == {"alpha": (alphas[j], alphas[j + 1])}, where
-        assert best.error < 1e-9, (where, best.error)
+        assert best.error < 1e-6, (where, best.error)  # the float32 arithmetic of the store's tables: ~3e-8
         np.testing.assert_allclose(best.table, mixed, rtol=1e-5, atol=1e-7, err_msg=where)
 
 
@@ -275,18 +276,21 @@ def test_hnsw_recalls_the_exact_neighbours_of_noisy_entries(simulated, which, me
         np.testing.assert_array_equal(d0[:, 0], 0.0)
 
 
-@needs_hnsw
 @pytest.mark.parametrize("metric", METRICS)
-def test_hnsw_matcher_ranks_entries_as_the_exact_one(simulated, matcher, metric):
+def test_the_reduced_search_ranks_entries_as_the_exact_one(simulated, matcher, metric):
+    """Every entry of the real sweep: the reduced search returns the exact search's top 3, errors to float32 rounding."""
     grid = simulated.grid
     for fam in simulated.families:
         for pos in positions(fam):
             target = entry_target(fam, np.asarray(fam.tables[pos], float), grid)
             exact = matcher(metric, "exact").match(target, k=3)
-            approx = matcher(metric, "hnsw").match(target, k=3)
-            assert [(m.family, m.params) for m in approx] == [(m.family, m.params) for m in exact], (fam.family, pos)
-            assert approx[0].family == fam.family and approx[0].error < 1e-4
-            np.testing.assert_allclose([m.error for m in approx], [m.error for m in exact], rtol=1e-9, atol=1e-15)
+            reduced = matcher(metric).match(target, k=3)
+            assert [(m.family, m.params.keys()) for m in reduced] == [(m.family, m.params.keys()) for m in exact]
+            for r, e in zip(reduced, exact, strict=True):
+                for name, v in e.params.items():
+                    assert r.params[name] == pytest.approx(v, abs=1e-4), (fam.family, pos, name)
+            assert reduced[0].family == fam.family and reduced[0].error < 1e-4
+            np.testing.assert_allclose([m.error for m in reduced], [m.error for m in exact], rtol=1e-4, atol=1e-6)
 
 
 # -- 3. physics of the simulated entries, and what the limits say about targets beyond them

@@ -1,0 +1,228 @@
+"""A family's tables reduced for matching: principal components of the metric's features (DESIGN section 8).
+
+Every table ``T_p`` of a family maps to its feature vector
+``F_p = sqrt(W) g(T_p)`` (:func:`gamut.match.metrics.feature_map`, unmasked
+weights), in which the metric is the Euclidean distance. The reduction keeps
+
+* the mean ``mu`` and the ``r`` leading principal directions ``V`` (r, D) of
+  the features (:func:`gamut.match.index.fit_pca` on a seeded sample), float32;
+* each table's coordinates ``z_p = V (F_p - mu)`` and the norm ``e_p`` of
+  what they leave out, ``e_p = |F_p - mu - V^T z_p|``.
+
+For a target with features ``y`` (coordinates ``z_y``, left-out norm
+``e_y``), the squared distance of table ``p`` is
+
+``|F_p - y|^2 = |z_p - z_y|^2 + e_p^2 + e_y^2 - 2 <r_p, r_y>``
+
+with ``r`` the left-out parts. The score drops the last term: the left-out
+parts of a sweep's tables are mostly their Monte Carlo noise, independent
+from one table to the next and from the target, so the term averages out
+(a lower bound, ``(e_p - e_y)^2`` for it, is loose by ``2 e_p e_y``, which
+would rank noisier tables worse whatever their place).
+
+Continuous density. Along a family's alpha axis the sweep's neighbouring
+complete tables form segments ``T(t) = (1 - t) T_j + t T_{j+1}``. In the
+reduced space the segment is taken as the chord ``z(t) = (1 - t) z_j + t
+z_{j+1}`` (the metric's map is not linear in the table, so this is a first
+-order model of the exact curve), whose squared distance to ``z_y`` is a
+parabola in ``t``, minimised in closed form:
+
+``t* = clip((e_j^2 - <z_j - z_y, d>) / (|d|^2 + e_j^2 + e_{j+1}^2), 0, 1)``,  ``d = z_{j+1} - z_j``,
+
+the left-out parts of the two ends taken as independent (their mixture's
+squared norm ``(1 - t)^2 e_j^2 + t^2 e_{j+1}^2``). These scores rank the
+candidates only; :mod:`gamut.match.gamut` evaluates the best few with the
+exact metric (:func:`gamut.match.density.refine_segment`).
+
+A masked target (its mask ``m`` weights the bins, :func:`gamut.match.targets.target_mask`)
+is scored with the quadratic form of the masked metric restricted to the
+subspace, ``(z - z_y)^T A (z - z_y)`` with ``A = V diag(m W / W_0) V^T``
+(``W_0`` the unmasked weight), and no left-out term: a ranking, not a bound.
+
+Cost per query: ``O((N + S) r)`` for ``N`` tables and ``S`` segments (``O((N + S) r^2)``
+with a mask), after the target's projection, ``O(r D)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gamut.match.index import fit_pca
+from gamut.match.metrics import feature_map
+from gamut.ndf.base import FloatArray
+from gamut.simulate.bins import HemisphereGrid
+
+#: principal directions kept per family (fewer where the family has fewer tables)
+RANK = 64
+#: most feature values (tables x D) a family's PCA is fitted on: 2^25 float64 values, 256 MiB
+PCA_SAMPLE_VALUES = 1 << 25
+#: tables mapped to features at once while reducing (bounds the working memory)
+CHUNK = 64
+
+
+@dataclass(frozen=True, eq=False)
+class Reduction:
+    """One family's reduced tables under one metric (module docstring).
+
+    Attributes
+    ----------
+    ids : (N,) int64
+        Flat positions of the family's complete tables, increasing; row ``n`` of every array below is ``ids[n]``.
+    mean : (D,) float32
+    basis : (r, D) float32
+        Orthonormal rows.
+    coords : (N, r) float64
+    residual : (N,) float64
+        ``e_p``.
+    group : (N,) int64
+        The setting of each table: tables that differ only along the continuous axis share a group.
+    seg_lo, seg_hi : (S,) int64
+        Rows of each segment's ends (neighbouring complete tables of one group along alpha).
+    """
+
+    ids: np.ndarray
+    mean: np.ndarray
+    basis: np.ndarray
+    coords: FloatArray
+    residual: FloatArray
+    group: np.ndarray
+    seg_lo: np.ndarray
+    seg_hi: np.ndarray
+
+    def __post_init__(self) -> None:
+        d = self.coords[self.seg_hi] - self.coords[self.seg_lo]
+        object.__setattr__(self, "_sq", np.einsum("ij,ij->i", self.coords, self.coords))
+        object.__setattr__(self, "_d", d)
+        object.__setattr__(self, "_dd", np.einsum("ij,ij->i", d, d))
+        object.__setattr__(self, "_zd", np.einsum("ij,ij->i", self.coords[self.seg_lo], d))
+        order = np.lexsort((np.arange(len(self.group)), self.group))  # rows by group; within one, along alpha
+        object.__setattr__(self, "_by_group", order)
+        object.__setattr__(self, "_starts", np.searchsorted(self.group[order], np.arange(self.n_groups + 1)))
+
+    def rows_of(self, group: int) -> np.ndarray:
+        """Rows of one setting's tables, in the order of their positions (along alpha where it is swept)."""
+        return np.asarray(self._by_group[self._starts[group]:self._starts[group + 1]])  # type: ignore[attr-defined]
+
+    @property
+    def n_groups(self) -> int:
+        """Distinct settings."""
+        return int(self.group.max()) + 1 if len(self.group) else 0
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held [bytes]."""
+        arrays = (self.ids, self.mean, self.basis, self.coords, self.residual, self.group, self.seg_lo, self.seg_hi,
+                  self._d, self._dd, self._zd, self._sq)  # type: ignore[attr-defined]
+        return int(sum(a.nbytes for a in arrays))
+
+    def project(self, features: np.ndarray) -> tuple[FloatArray, float]:
+        """Return ``(z_y, e_y)`` of one target's features (D,)."""
+        x = np.asarray(features, np.float32) - self.mean
+        z = (self.basis @ x).astype(float)
+        return z, float(np.linalg.norm(x - z @ self.basis))
+
+    def scores(self, z: FloatArray, e: float, quad: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Score every table and segment for a target at ``(z, e)`` (module docstring).
+
+        ``quad``: the masked form's ``A`` (r, r), or None for the unmasked metric.
+
+        Returns
+        -------
+        point : (N,) float
+            Each table's score.
+        segment : (S,) float
+            Each segment's score at its ``t*``.
+        t : (S,) float
+            ``t*`` in [0, 1].
+        """
+        if quad is None:
+            point = self._sq - 2.0 * (self.coords @ z) + float(z @ z)  # type: ignore[attr-defined]
+            ad = self._zd - self._d @ z  # type: ignore[attr-defined]
+            dd = self._dd  # type: ignore[attr-defined]
+            res = self.residual
+        else:
+            diff = self.coords - z
+            point = np.einsum("ij,ij->i", diff @ quad, diff)
+            da = self._d @ quad  # type: ignore[attr-defined]
+            ad = np.einsum("ij,ij->i", da, diff[self.seg_lo])
+            dd = np.einsum("ij,ij->i", da, self._d)  # type: ignore[attr-defined]
+            res = np.zeros_like(self.residual)
+            e = 0.0
+        point = np.maximum(point, 0.0)
+        q_lo, q_hi = res[self.seg_lo] ** 2, res[self.seg_hi] ** 2
+        den = dd + q_lo + q_hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(den > 0.0, np.clip((q_lo - ad) / np.where(den > 0.0, den, 1.0), 0.0, 1.0), 0.0)
+        pca = np.maximum(point[self.seg_lo] + 2.0 * t * ad + t * t * dd, 0.0)
+        segment = pca + (1.0 - t) ** 2 * q_lo + t * t * q_hi + e * e
+        return point + res * res + e * e, segment, t
+
+    def masked_form(self, mask_weights: FloatArray) -> FloatArray:
+        """Return ``A = V diag(m W / W_0) V^T`` (r, r) for the masked weights ``m W`` (D,), normalised to sum 1."""
+        scale = np.asarray(mask_weights, float) * len(self.mean)  # W_0 = 1 / D
+        return np.asarray((self.basis * scale.astype(np.float32)) @ self.basis.T, float)
+
+
+def reduce_family(tables: np.ndarray, wi_dir: FloatArray, grid: HemisphereGrid, metric: str, axis_names: tuple[str, ...],
+                  continuous: str | None, complete: np.ndarray, rank: int = RANK, seed: int = 0) -> Reduction:
+    """Reduce one family's complete tables (module docstring).
+
+    Parameters
+    ----------
+    tables : (*shape, n_wi, n_wo) float [1/sr]
+        The family's tables (an array or a memory map); only the complete ones are read.
+    wi_dir, grid, metric
+        As for :func:`gamut.match.metrics.feature_map`.
+    axis_names : tuple of str
+        The sweep axes, in array order.
+    continuous : str or None
+        The axis solved continuously (``alpha``), or None.
+    complete : bool array of the family's shape
+        Which tables are computed.
+    rank : int
+        Principal directions kept, at most.
+    seed : int
+        Seed of the PCA's sample.
+    """
+    shape = complete.shape
+    flat = tables.reshape(-1, *tables.shape[-2:])
+    ids = np.flatnonzero(complete.ravel()).astype(np.int64)
+    dim = tables.shape[-2] * tables.shape[-1]
+
+    def features(rows: np.ndarray) -> np.ndarray:
+        return np.asarray(feature_map(np.asarray(flat[rows], float), wi_dir, grid, metric), np.float32)
+
+    size = int(min(len(ids), max(4 * rank, PCA_SAMPLE_VALUES // dim)))
+    sample = ids if size == len(ids) else np.sort(np.random.default_rng(seed).choice(ids, size=size, replace=False))
+    parts = [features(sample[s:s + CHUNK]) for s in range(0, len(sample), CHUNK)]
+    pca = fit_pca(np.concatenate(parts).astype(float), int(min(rank, len(sample), dim)), seed=seed)
+    del parts
+    mean = pca.mean.astype(np.float32)
+    basis = np.ascontiguousarray(pca.components, np.float32)
+    coords = np.empty((len(ids), basis.shape[0]))
+    residual = np.empty(len(ids))
+    for s in range(0, len(ids), CHUNK):
+        x = features(ids[s:s + CHUNK]) - mean
+        z = x @ basis.T
+        coords[s:s + CHUNK] = z
+        residual[s:s + CHUNK] = np.linalg.norm(x - z @ basis, axis=1)  # by reconstruction: no cancellation
+    # settings: the positions with the continuous axis dropped
+    pos = np.stack(np.unravel_index(ids, shape), axis=1) if len(ids) else np.empty((0, len(shape)), np.int64)
+    a_ax = axis_names.index(continuous) if continuous is not None else None
+    key = pos if a_ax is None else np.delete(pos, a_ax, axis=1)
+    if key.shape[1] == 0:
+        group = np.zeros(len(ids), np.int64)
+    else:
+        _, group = np.unique(key, axis=0, return_inverse=True)
+        group = np.asarray(group, np.int64).ravel()
+    if a_ax is None or len(ids) < 2:
+        seg_lo = seg_hi = np.empty(0, np.int64)
+    else:
+        # ids are increasing, so within a group the rows run along alpha (the axis order) when alpha is the last
+        # axis; sort by (group, alpha index) to be safe for any axis order
+        order = np.lexsort((pos[:, a_ax], group))
+        same = group[order][1:] == group[order][:-1]
+        seg_lo, seg_hi = order[:-1][same], order[1:][same]
+    return Reduction(ids, mean, basis, coords, residual, group, seg_lo.astype(np.int64), seg_hi.astype(np.int64))
