@@ -169,8 +169,11 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
             if path in HEALTH_PATHS and "security" in operation:  # the key is optional there: it shows more
                 operation["security"] = [{}, *operation["security"]]
             for status, answer in operation.get("responses", {}).items():
-                if status[:1] in ("4", "5") and "content" not in answer:
-                    answer["content"] = error
+                validation = answer.get("content", {}).get("application/json", {}).get("schema", {}).get("$ref", "")
+                if status[:1] in ("4", "5") and ("content" not in answer or validation.endswith("/HTTPValidationError")):
+                    answer["content"] = error  # FastAPI's own 422 body is not what the service answers
+    for unused in ("HTTPValidationError", "ValidationError"):
+        components.pop(unused, None)
     app.openapi_schema = schema
     return schema
 

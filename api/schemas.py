@@ -11,7 +11,7 @@ uploaded file is referred to by ``target_id`` instead):
 ``ggx``, ``beckmann``  ``kd``, ``ks``, and ``alpha`` or both ``alpha_u``, ``alpha_v`` in        MicrofacetTarget
                        [0.002, 1]
 ``tabulated``          ``samples``: ``[{"wi": [x, y, z], "wo": [x, y, z], "value": f}]``,       TabulatedTarget
-                       at most 200,000, ``f`` [1/sr] in [0, 1e5], directions in the local
+                       at most 50,000, ``f`` [1/sr] in [0, 1e5], directions in the local
                        frame (DESIGN section 3), finite
 (none)                 ``target_id`` from ``POST /v1/targets``                                  FunctionTarget
 =====================  ======================================================================  ==================
@@ -34,8 +34,9 @@ Exponent = Annotated[float, Field(ge=1.0, le=1.0e5, allow_inf_nan=False)]
 Roughness = Annotated[float, Field(ge=0.002, le=1.0, allow_inf_nan=False)]
 Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3, description="[x, y, z], local frame")]
 
-#: most samples a tabulated target may carry
-MAX_SAMPLES = 200_000
+#: most samples a tabulated target may carry: twice the bins of a 64 x 64 grid at 6 incidences (a denser
+#: measurement is a file for POST /v1/targets); the bound keeps one request's parse under about 0.1 s of CPU
+MAX_SAMPLES = 50_000
 #: largest BRDF value a tabulated sample may give [1/sr] (a Blinn-Phong lobe of exponent 1e5, the largest accepted,
 #: peaks near (m + 8) / (8 pi) = 4e3; measured materials stay far below)
 MAX_BRDF_VALUE = 1.0e5

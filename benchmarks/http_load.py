@@ -2,14 +2,21 @@
 
     python benchmarks/http_load.py [--seconds 30] [--fresh-seconds 15] [--health-seconds 5] [--connections 8]
                                    [--k 5] [--workers 1 2] [--rate 300] [--rate-seconds 15] [--client lean|httpx]
+                                   [--stores synthetic PATH ...] [--trees DIR ...]
 
 The service is the real ``gamut serve`` (a subprocess: ``gamut serve --store S
 --db sqlite:///... --recipes-dir D --workers W --rate 0 --no-access-log``: no
 rate limit, since all the load comes from one address, and no access log),
-over the synthetic gamut store of :mod:`tests.api.gamut_fixture`
-(polyjet_isotropic 3 x 5 and dlp_noise 2 x 2 x 2 tables on a 16 x 16 grid at 3
-incidences) written in a temporary folder. It is run once per ``--workers``
-value, in the same run, so the figures compare on the same machine and load.
+over each of ``--stores``: ``synthetic`` is the benchmark store of
+:mod:`tests.api.gamut_fixture` (polyjet_isotropic 3 x 5 and dlp_noise 4 x 2
+tables on a 16 x 16 grid at 3 incidences) written in a temporary folder; a
+path is a sweep's store (``gamut sweep run --preset small --store PATH``: five
+families on a 64 x 64 grid). ``--trees`` names code checkouts to serve from
+(each server runs with ``PYTHONPATH`` at that checkout, e.g. a
+``git worktree`` of an older commit; default: this one), so the same client,
+stores and load compare two versions of the service side by side in one run.
+Every (store, tree, workers) combination is measured in turn, in the same run,
+so the figures compare on the same machine and load.
 
 This process is the load generator, on the same cores as the service. By
 default it is :mod:`benchmarks.loadgen` (``--client lean``): asyncio
@@ -23,9 +30,8 @@ Each phase is preceded by a warm-up (20 requests per worker).
 Two mixes of match targets, all inside the gamut (``k`` = 5, metric log):
 
 * ``mixed``: half drawn from 8 fixed targets (4 polyjet entries between sweep
-  points, 4 dlp entries) and repeated throughout, half fresh (below). A
-  repeated target is answered from the service's answer cache
-  (:class:`api.matching.AnswerCache`): what popular queries cost.
+  points, 4 dlp entries) and repeated throughout, half fresh (below): what
+  popular queries cost where the service keeps answers (older versions did).
 * ``fresh``: every target new: a polyjet entry at a random ``m`` in [10, 100]
   and ``alpha`` in [0.1, 0.9], or a dlp entry at random ``A`` in [1, 3],
   ``B`` in [10, 50] and ``ground``: every request evaluates its target and
@@ -75,12 +81,15 @@ GOAL_P99_MS = 50.0
 FIXED = 8
 
 
-def start_server(store: str, port: int, folder: Path, workers: int) -> subprocess.Popen[bytes]:
-    """Start ``gamut serve`` over ``store`` on ``127.0.0.1:port`` with ``workers`` processes."""
+def start_server(store: str, port: int, folder: Path, workers: int, tree: Path | None = None) -> subprocess.Popen[bytes]:
+    """Start ``gamut serve`` over ``store`` on ``127.0.0.1:port`` with ``workers`` processes, from checkout ``tree``."""
     cmd = [sys.executable, "-m", "gamut.cli.main", "serve", "--store", store, "--db", f"sqlite:///{folder / 'catalog.db'}",
            "--recipes-dir", str(folder / "recipes"), "--port", str(port), "--workers", str(workers), "--rate", "0",
            "--no-access-log"]
-    return subprocess.Popen(cmd)  # noqa: S603
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GAMUT_")}
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
+    return subprocess.Popen(cmd, env=env, cwd=tree)  # noqa: S603
 
 
 def free_port() -> int:
@@ -89,7 +98,7 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def wait_ready(base_url: str, server: subprocess.Popen, timeout: float = 60.0) -> None:
+def wait_ready(base_url: str, server: subprocess.Popen, timeout: float = 180.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if server.poll() is not None:
@@ -100,7 +109,7 @@ def wait_ready(base_url: str, server: subprocess.Popen, timeout: float = 60.0) -
         except httpx.TransportError:
             pass
         time.sleep(0.1)
-    raise SystemExit("the server did not answer within 60 s")
+    raise SystemExit(f"the server did not answer within {timeout:g} s")
 
 
 def random_target(rng: np.random.Generator) -> dict:
@@ -108,14 +117,14 @@ def random_target(rng: np.random.Generator) -> dict:
 
     if rng.random() < 0.5:
         return polyjet_entry(float(rng.uniform(10.0, 100.0)), float(rng.uniform(0.1, 0.9)))
-    return dlp_entry(float(rng.uniform(1.0, 3.0)), float(rng.uniform(10.0, 50.0)), bool(rng.random() < 0.5))
+    return dlp_entry(float(rng.uniform(1.0, 3.0)), float(rng.uniform(10.0, 50.0)))
 
 
 def fixed_targets() -> list[dict]:
     from tests.api.gamut_fixture import dlp_entry, polyjet_entry
 
     return [polyjet_entry(m, a) for m, a in ((10.0, 0.2), (30.0, 0.4), (50.0, 0.6), (100.0, 0.8))] + [
-        dlp_entry(a, b, g) for a, b, g in ((1.0, 10.0, False), (2.0, 30.0, True), (3.0, 50.0, False), (1.5, 20.0, True))]
+        dlp_entry(a, b) for a, b in ((1.0, 10.0), (2.0, 30.0), (3.0, 50.0), (1.5, 20.0))]
 
 
 def drive(base_url: str, seconds: float, connections: int, request: Callable[[httpx.Client, np.random.Generator], httpx.Response]
@@ -271,19 +280,20 @@ def run_phase(args: argparse.Namespace, port: int, server: subprocess.Popen[byte
     report(name, *result, goals=kind != "health", server_cpu=tree_cpu(server.pid) - cpu0, offered=rate)
 
 
-def measure(args: argparse.Namespace, store: str, folder: Path, workers: int) -> None:
-    """Start ``gamut serve --workers workers`` over ``store``, warm it up and run every phase against it."""
+def measure(args: argparse.Namespace, store: str, folder: Path, workers: int, tree: Path | None = None) -> None:
+    """Start ``gamut serve --workers workers`` over ``store`` (from ``tree``), warm it up and run every phase against it."""
     port = free_port()
     base_url = f"http://127.0.0.1:{port}"
     folder.mkdir()
-    server = start_server(store, port, folder, workers)
+    server = start_server(store, port, folder, workers, tree)
     try:
         wait_ready(base_url, server)
         with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: each worker's first requests
             for target in targets_of("mixed", 20 * workers, 0):
                 client.post("/v1/match", content=match_body(target, args.k),
                             headers={"content-type": "application/json"}).raise_for_status()
-        print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}", flush=True)
+        print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}, store {store}, code {tree or 'this checkout'}",
+              flush=True)
         seed = 1000 * workers  # fresh targets never repeat across phases
         run_phase(args, port, server, "GET /v1/health", "health", args.health_seconds, None, seed)
         run_phase(args, port, server, "match, mixed", "mixed", args.seconds, None, seed + 1)
@@ -307,6 +317,10 @@ def main() -> None:
     parser.add_argument("--rate-seconds", type=float, default=15.0, help="duration of each open-loop phase [s]")
     parser.add_argument("--client", choices=("lean", "httpx"), default="lean",
                         help="load generator: lean (benchmarks/loadgen.py, prepared bytes) or httpx (threads)")
+    parser.add_argument("--stores", nargs="+", default=["synthetic"],
+                        help="gamut stores to serve: 'synthetic' (the benchmark store, written here) or a store's path")
+    parser.add_argument("--trees", type=Path, nargs="+", default=[None],
+                        help="code checkouts to serve from, each in turn (default: this one)")
     args = parser.parse_args()
 
     from tests.api.gamut_fixture import write_store
@@ -315,9 +329,12 @@ def main() -> None:
           f"requests/s; k = {args.k}, metric log; mixed: 50 % of {FIXED} fixed in-gamut targets (4 polyjet, 4 dlp), "
           "50 % fresh; fresh: every target new", flush=True)
     with tempfile.TemporaryDirectory(prefix="gamut-bench-http-") as tmp:
-        store = write_store(str(Path(tmp) / "store"))
-        for workers in args.workers:
-            measure(args, store, Path(tmp) / f"serve-{workers}", workers)
+        stores = [write_store(str(Path(tmp) / "store")) if s == "synthetic" else str(Path(s).resolve()) for s in args.stores]
+        for i, store in enumerate(stores):
+            for j, tree in enumerate(args.trees):
+                for workers in args.workers:
+                    measure(args, store, Path(tmp) / f"serve-{i}-{j}-{workers}", workers,
+                            None if tree is None else tree.resolve())
 
 
 if __name__ == "__main__":

@@ -7,9 +7,9 @@ the 175 kB answer); this client writes prepared bytes and reads the answer by
 its ``Content-Length``, a few tens of microseconds, as a compiled tool (wrk,
 hey) would. Only what a benchmark needs: ``POST``/``GET`` with a JSON body,
 answers with ``Content-Length`` (what uvicorn sends for these routes),
-``Connection: keep-alive``; an answer with ``Connection: close`` (the service
-recycles connections, :mod:`api.connections`) is followed by a new connection,
-its handshake counted in that request's latency.
+``Connection: keep-alive``; an answer with ``Connection: close`` (older
+versions of the service recycled connections) is followed by a new
+connection, its handshake counted in that request's latency.
 
 Two drivers, both returning ``(latencies [s], non-200 count, wall [s])``:
 
@@ -48,8 +48,8 @@ def get(host: str, port: int, path: str) -> Request:
 class Connection:
     """One keep-alive connection: send a prepared request, read the whole answer; return its status.
 
-    An answer with ``Connection: close`` (the service hands connections back, :mod:`api.connections`) is read
-    whole, then the connection is opened again, as any HTTP/1.1 client would.
+    An answer with ``Connection: close`` is read whole, then the connection is opened again, as any HTTP/1.1 client
+    would.
     """
 
     def __init__(self, host: str, port: int, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:

@@ -2,8 +2,8 @@
 
 Both read their body on the event loop (bounded: :data:`MAX_MATCH_BODY_BYTES`, and the app's body limit) and do
 everything else in a worker thread behind the matcher's limiter (:meth:`api.matching.MatchService.run`): a match
-request is parsed and validated there (``MatchRequest.model_validate_json``), matched, its recipes recorded and
-its answer encoded, so that a large tabulated body never holds the loop that answers the other connections.
+request is parsed and validated there (:func:`parse_match_request`), matched, its recipes recorded and its answer
+encoded, so that a large tabulated body never holds the loop that answers the other connections.
 """
 
 from __future__ import annotations
@@ -14,19 +14,24 @@ import numpy as np
 import orjson
 from fastapi import APIRouter, File, Request, Response, UploadFile
 from fastapi.exceptions import RequestValidationError
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 
 from api.deps import MatchingDep, RecipesDep
 from api.errors import ApiError, responses
 from api.matching import MatchService, to_target
 from api.recipes import RecipeStore, recipe_options
-from api.schemas import MatchOut, MatchRequest, MatchResponse, Predicted, UploadedTarget
+from api.schemas import MAX_SAMPLES, MatchOut, MatchRequest, MatchResponse, Predicted, Sample, UploadedTarget
 from gamut.match.gamut import Gamut, Match
 
 router = APIRouter(prefix="/v1", tags=["match"])
 
-#: the largest ``POST /v1/match`` body [bytes]: 200,000 tabulated samples written out in full
-MAX_MATCH_BODY_BYTES = 32 * 1024 * 1024
+#: the largest ``POST /v1/match`` body [bytes]: 50,000 tabulated samples (MAX_SAMPLES) with every float written out
+#: in full are about 5.5 MB
+MAX_MATCH_BODY_BYTES = 8 * 1024 * 1024
+
+#: tabulated samples validated in one call (:func:`parse_match_request`): about 20 ms of CPU, the GIL held
+SAMPLE_BATCH = 2000
+_SAMPLES = TypeAdapter(list[Sample])
 
 #: the body of ``POST /v1/match`` in the OpenAPI schema (the route validates it itself, in a worker thread)
 _MATCH_BODY = {"requestBody": {"required": True, "content": {
@@ -54,13 +59,44 @@ def match_json(match: Match, gamut: Gamut, recipe_id: str) -> dict[str, Any]:
             "recipe_id": recipe_id, "predicted": predicted, "limits": [str(x) for x in match.limits]}
 
 
+def _invalid(exc: ValidationError, *prefix: str | int, offset: int = 0) -> RequestValidationError:
+    """Return pydantic's errors as FastAPI's, located in the body (``prefix``, the first index shifted by ``offset``)."""
+    errors = []
+    for e in exc.errors(include_url=False, include_context=True):
+        loc = list(e["loc"])
+        if offset and loc and isinstance(loc[0], int):
+            loc[0] += offset
+        errors.append({**e, "loc": ("body", *prefix, *loc)})
+    return RequestValidationError(errors)
+
+
 def parse_match_request(body: bytes) -> MatchRequest:
-    """Validate a ``POST /v1/match`` body; a ``RequestValidationError`` (422 naming the field) when it does not fit."""
+    """Validate a ``POST /v1/match`` body; a ``RequestValidationError`` (422 naming the field) when it does not fit.
+
+    A tabulated target's samples are validated :data:`SAMPLE_BATCH` at a time: pydantic holds the GIL for the whole of
+    one call, so one call over 50,000 samples would keep the event loop from running for a second on a loaded machine
+    although it runs in a worker thread; between batches the loop gets its turn. What remains is the JSON parse
+    (orjson, one call, bounded by :data:`MAX_MATCH_BODY_BYTES`).
+    """
     try:
-        return MatchRequest.model_validate_json(body)
+        data = orjson.loads(body)
+    except orjson.JSONDecodeError as exc:
+        raise RequestValidationError([{"type": "json_invalid", "loc": ("body",), "msg": "JSON decode error",
+                                       "ctx": {"error": str(exc)}}]) from None
+    target = data.get("target") if isinstance(data, dict) else None
+    samples = target.get("samples") if isinstance(target, dict) and target.get("model") == "tabulated" else None
+    if isinstance(samples, list) and len(samples) <= MAX_SAMPLES:
+        checked: list[Sample] = []
+        for start in range(0, len(samples), SAMPLE_BATCH):
+            try:
+                checked += _SAMPLES.validate_python(samples[start:start + SAMPLE_BATCH])
+            except ValidationError as exc:
+                raise _invalid(exc, "target", "tabulated", "samples", offset=start) from None
+        target["samples"] = checked  # models already: not validated again below
+    try:
+        return MatchRequest.model_validate(data)
     except ValidationError as exc:
-        errors = [{**e, "loc": ("body", *e["loc"])} for e in exc.errors(include_url=False, include_context=True)]
-        raise RequestValidationError(errors) from None
+        raise _invalid(exc) from None
 
 
 def answer(body: bytes, service: MatchService, recipes: RecipeStore) -> bytes:

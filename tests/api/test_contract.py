@@ -1,0 +1,178 @@
+"""The service's contract: the OpenAPI schema (errors, security, operation ids), the API key, the event loop kept free."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from api.app import create_app
+from api.settings import Settings
+from gamut.io.merl import write_merl
+from tests.api.gamut_fixture import gamut_client, polyjet_entry, write_store
+
+OPEN = {"/health", "/v1/health"}
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> str:
+    return write_store(str(tmp_path_factory.mktemp("contract") / "gamut.zarr"))
+
+
+@pytest.fixture(scope="module")
+def schema() -> dict:
+    return create_app(Settings(db_url="sqlite://"), store=None, rate=None).openapi()
+
+
+def operations(schema: dict):
+    for path, ops in schema["paths"].items():
+        for method, op in ops.items():
+            yield path, method, op
+
+
+def test_every_error_answer_is_documented_with_the_one_error_body(schema):
+    body = schema["components"]["schemas"]["ErrorBody"]
+    assert body["required"] == ["error"]
+    detail = schema["components"]["schemas"]["ErrorDetail"]
+    assert set(detail["properties"]) == {"status", "code", "message", "field"}
+    for path, method, op in operations(schema):
+        errors = {s: r for s, r in op["responses"].items() if s[0] in "45"}
+        assert {"429", "500"} <= set(errors), (method, path)
+        if path not in OPEN:
+            assert "401" in errors, (method, path)
+        for status, answer in errors.items():
+            if path == "/health" and status == "503":
+                continue  # the liveness answer itself, with status unavailable
+            ref = answer["content"]["application/json"]["schema"]["$ref"]
+            assert ref == "#/components/schemas/ErrorBody", (method, path, status)
+
+
+def test_the_api_key_is_a_security_scheme_on_every_protected_route(schema):
+    assert schema["components"]["securitySchemes"] == {"ApiKey": {
+        "type": "apiKey", "in": "header", "name": "X-API-Key",
+        "description": "The service's secret (GAMUT_API_KEY); required when the service sets one."}}
+    for path, method, op in operations(schema):
+        if path == "/health":
+            assert "security" not in op
+        elif path == "/v1/health":
+            assert op["security"] == [{}, {"ApiKey": []}]  # optional: it shows more with the key
+        else:
+            assert op["security"] == [{"ApiKey": []}], (method, path)
+
+
+def test_operation_ids_are_chosen(schema):
+    ids = {(method, path): op["operationId"] for path, method, op in operations(schema)}
+    assert ids[("post", "/v1/match")] == "match"
+    assert ids[("post", "/v1/targets")] == "upload_target"
+    assert ids[("get", "/v1/health")] == "health" and ids[("get", "/health")] == "liveness"
+    assert ids[("get", "/v1/recipes/{recipe_id}")] == "recipe"
+    assert ids[("get", "/v1/gamut")] == "gamut" and ids[("get", "/v1/printers")] == "printers"
+    for name in ids.values():  # no generated names: path and method are not part of any
+        assert name.isidentifier() and "_v1_" not in name and not name.endswith(("_get", "_post")), name
+    assert len(set(ids.values())) == len(ids)
+
+
+def test_the_match_body_schema_is_the_request_model(schema):
+    body = schema["paths"]["/v1/match"]["post"]["requestBody"]
+    assert body["required"] is True
+    assert body["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/MatchRequest"}
+    request = schema["components"]["schemas"]["MatchRequest"]
+    assert request["required"] == ["target"] and set(request["properties"]) == {"target", "printer", "k", "metric"}
+    sample = schema["components"]["schemas"]["Sample"]["properties"]["value"]
+    assert (sample["minimum"], sample["maximum"]) == (0.0, 1.0e5)
+    upload = schema["paths"]["/v1/targets"]["post"]["requestBody"]["content"]
+    assert set(upload) == {"multipart/form-data", "application/octet-stream"}
+
+
+def test_a_set_api_key_is_required_in_every_environment(store, tmp_path):
+    """Embedded with GAMUT_API_KEY set: every protected route wants the key; health says no more without it."""
+    settings = Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}", api_key="k3y-from-the-vault")
+    assert settings.environment == "embedded"
+    with gamut_client(store, tmp_path, settings=settings) as c:
+        for given in ({}, {"X-API-Key": "wrong"}):
+            r = c.get("/v1/gamut", headers=given)
+            assert r.status_code == 401 and r.headers["www-authenticate"] == "ApiKey"
+            assert r.json()["error"]["code"] == "unauthorized"
+            assert c.post("/v1/match", json={"target": polyjet_entry(30.0, 0.4)}, headers=given).status_code == 401
+        key = {"X-API-Key": "k3y-from-the-vault"}
+        summary = c.get("/v1/gamut", headers=key).json()
+        assert summary["tables"] == 23
+        assert c.post("/v1/match", json={"target": polyjet_entry(30.0, 0.4), "k": 1}, headers=key).status_code == 200
+        assert c.get("/health").json()["status"] == "ok"
+        assert c.get("/v1/health").json() == {"status": "ok", "version": summary_version(c), "gamut": None, "reason": None}
+        assert c.get("/v1/health", headers=key).json()["gamut"] == summary
+
+
+def summary_version(client: httpx.Client) -> str:
+    return str(client.get("/health").json()["version"])
+
+
+def test_the_placeholder_key_leaves_an_embedded_service_open(store, tmp_path):
+    with gamut_client(store, tmp_path) as c:
+        assert c.get("/v1/gamut").status_code == 200
+        assert c.get("/v1/health").json()["gamut"]["tables"] == 23
+
+
+def test_health_answers_while_a_large_body_is_validated(store, tmp_path):
+    """A tabulated body of 50,000 samples is parsed and validated in a worker thread: the loop keeps answering."""
+    rng = np.random.default_rng(3)
+    wi = rng.normal(size=(50_000, 3))
+    wi[:, 2] = np.abs(wi[:, 2]) + 0.1
+    samples = [{"wi": a, "wo": a, "value": 0.2} for a in wi.round(6).tolist()]
+    body = json.dumps({"target": {"model": "tabulated", "samples": samples}, "k": 1}).encode()
+    assert len(body) > 4 * 2**20
+    with gamut_client(store, tmp_path) as c:
+        assert c.post("/v1/match", json={"target": polyjet_entry(30.0, 0.4), "k": 1}).status_code == 200  # gamut read
+        done: list[float] = []
+
+        def big() -> None:
+            start = time.perf_counter()
+            r = c.post("/v1/match", content=body, headers={"content-type": "application/json"}, timeout=120)
+            done.append(time.perf_counter() - start)
+            assert r.status_code in (200, 422), r.text[:300]
+
+        thread = threading.Thread(target=big)
+        thread.start()
+        waits = []
+        with httpx.Client(base_url=str(c.base_url), timeout=30) as probe:
+            time.sleep(0.3)  # the body is on its way
+            while thread.is_alive() and len(waits) < 200:
+                start = time.perf_counter()
+                assert probe.get("/health").status_code == 200
+                waits.append(time.perf_counter() - start)
+                time.sleep(0.02)
+        thread.join()
+    assert done and len(waits) >= 3, (done, len(waits))
+    # what is left is one JSON parse of the body (orjson: under 0.1 s for 4.5 MB on an idle core, the GIL held);
+    # validating on the loop, as before, held it for most of the request's time
+    assert max(waits) < min(0.5, done[0] / 3), (max(waits), done[0])
+
+
+def test_a_match_body_over_its_limit_is_413(store, tmp_path):
+    from api.routers.match import MAX_MATCH_BODY_BYTES
+
+    with gamut_client(store, tmp_path) as c:
+        pad = b" " * (MAX_MATCH_BODY_BYTES + 1)
+        r = c.post("/v1/match", content=pad, headers={"content-type": "application/json"})
+        assert r.status_code == 413 and r.json()["error"]["code"] == "payload_too_large"
+
+
+def test_uploads_take_the_form_field_and_the_raw_body(store, tmp_path):
+    """python-multipart through UploadFile: a filename with a semicolon is kept whole; the raw body works too."""
+    path = write_merl(tmp_path / "my;merl.binary", lambda wi, wo: np.full((len(wi), 3), 0.2 / np.pi))
+    data = Path(path).read_bytes()
+    with gamut_client(store, tmp_path) as c:
+        form = c.post("/v1/targets", files={"file": ("my;merl.binary", data, "application/octet-stream")})
+        assert form.status_code == 201, form.text
+        assert (form.json()["format"], form.json()["name"]) == ("merl", "my;merl")
+        raw = c.post("/v1/targets", content=data, headers={"content-type": "application/octet-stream"})
+        assert raw.status_code == 201 and raw.json()["format"] == "merl"
+        bad = c.post("/v1/targets", content=b"not a brdf", headers={"content-type": "application/octet-stream"})
+        assert bad.status_code == 422 and bad.json()["error"]["field"] == "file"
+        nofile = c.post("/v1/targets", files={"other": ("x.binary", data)})
+        assert nofile.status_code == 422 and nofile.json()["error"]["field"] == "file"
