@@ -25,9 +25,11 @@ caller re-ranks its candidates with the exact metric
 (:func:`gamut.match.metrics.distances`), as DESIGN section 8 asks.
 
 Approximate indexes (HNSW and the like) plug in through
-:class:`ApproximateIndex` and :data:`APPROXIMATE_INDEXES`; gamut ships none,
-since no such library is a dependency (hnswlib, faiss and pynndescent are
-all optional; :func:`make_index` says how to add one).
+:class:`ApproximateIndex` and :data:`APPROXIMATE_INDEXES`. gamut ships one,
+:class:`gamut.match.hnsw.HNSWIndex` over hnswlib, registered as ``"hnsw"``
+where the optional extra ``gamut[ann]`` is installed (hnswlib builds from
+source: it needs a C++ compiler); without it the registry is empty and
+:func:`make_index` says how to add one.
 
 References
 ----------
