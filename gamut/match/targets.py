@@ -620,8 +620,8 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     (the rule's error is ``c h^2``; the concentric map's kinks along the
     square's diagonals make it large for a lobe at the pole), clipped at 0.
     Bins whose extrapolated value is further than ``POWER_TOLERANCE``
-    (1e-6) of the incident power from the finer plain one (``|T_2sub -
-    T_sub| / 3``) are refined, doubling the order, until successive
+    (1e-6) of the incident power (of the row's reflected power where that
+    exceeds it) from the finer plain one (``|T_2sub - T_sub| / 3``) are refined, doubling the order, until successive
     Richardson values agree to that tolerance, up to ``MAX_ORDER`` (256). A
     Beckmann lobe of ``alpha = 0.01`` at normal incidence then integrates to
     its albedo within 1e-4, where the plain rule at 6 x 6 sub-cells is 1 % off.
@@ -715,7 +715,10 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     # the first error estimate (two orders only) is the extrapolated value's distance from the finer plain one,
     # |R - T_2k| = |T_2k - T_k| / 3: the extrapolation is at least as good as the finer rule it improves on;
     # after that, successive Richardson values. The flagged bins of every incidence are refined together.
-    rows, cols = np.nonzero(np.abs(out - fine_all) * psa > POWER_TOLERANCE)  # cols: positions in bins_all
+    # the tolerance is relative to the row's power where that exceeds 1 (a non-physical scale, e.g. values of 1e30,
+    # would otherwise flag every bin down to the finest order)
+    tol = POWER_TOLERANCE * np.maximum(1.0, np.abs(out) @ psa)[:, None]
+    rows, cols = np.nonzero(np.abs(out - fine_all) * psa > tol)  # cols: positions in bins_all
     coarse, previous = fine_all[rows, cols], out[rows, cols]
     k = 2 * sub
     while len(cols) and 2 * k <= MAX_ORDER:
@@ -726,7 +729,7 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
                                for i in range(0, len(bins), batch)])
         extrapolated = (4.0 * fine - coarse) / 3.0
         out[rows, cols] = extrapolated
-        flagged = np.abs(extrapolated - previous) * psa[cols] > POWER_TOLERANCE
+        flagged = np.abs(extrapolated - previous) * psa[cols] > tol[rows, 0]
         rows, cols, coarse, previous = rows[flagged], cols[flagged], fine[flagged], extrapolated[flagged]
     return np.asarray(np.maximum(out, 0.0))
 

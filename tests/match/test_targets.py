@@ -17,6 +17,7 @@ from gamut.match.targets import (
     TabulatedTarget,
     microfacet_ndf,
     mirror_domain,
+    quadrature_order,
     smith_lambda,
     target_mask,
     target_table,
@@ -326,3 +327,21 @@ def test_mirrored_tables_equal_the_whole_grid_integration():
         plain = unmirrored(t)
         assert not type(plain).mirror_symmetric
         np.testing.assert_allclose(target_table(t, wi, SMALL), target_table(plain, wi, SMALL), rtol=1e-12, atol=1e-14)
+
+
+def test_a_huge_valued_function_is_integrated_without_refining_every_bin():
+    """Values of 1e30: the refinement tolerance follows the row's power, so the first two orders settle every bin."""
+    from gamut.simulate import HemisphereGrid, incidence_directions
+
+    grid, wi = HemisphereGrid(64), incidence_directions([0.0, 30.0, 60.0])
+    evaluated = []
+
+    def huge(w_in, w_out):
+        shape = np.broadcast_shapes(np.shape(w_in), np.shape(w_out))[:-1]
+        evaluated.append(int(np.prod(shape)))
+        return np.full(shape, 1e30)
+
+    table = target_table(FunctionTarget(huge), wi, grid)
+    np.testing.assert_allclose(table, 1e30, rtol=1e-12)
+    orders = [quadrature_order(FunctionTarget(huge), grid, float(c)) for c in wi[:, 2]]
+    assert sum(evaluated) == sum(grid.size * 5 * k * k for k in orders)  # the two starting orders, nothing refined
