@@ -30,7 +30,14 @@ holds less than :data:`LOBE_POWER_FRACTION` of the row's power, or where
 either width is below :data:`MIN_WIDTH_BINS` bin pitches ``sqrt(Omega_k)``
 (a lobe the grid does not resolve: a mirror's ratio would be the shape of
 the bin it falls in), and is compared only where both the target's and the
-family's are defined.
+family's are defined, and only at normal incidence (within
+:data:`NORMAL_INCIDENCE_DEG`): there an isotropic BRDF reflects a round
+lobe whatever its shape, so the ratio measures anisotropy alone. At oblique
+incidence an isotropic lobe is not round either (it is foreshortened along
+the plane of incidence by an amount that depends on its shape: an
+isotropic dome family's ratio reaches 1.3-1.8 at 60 degrees where a
+Blinn-Phong lobe's stays near 1), so a comparison there would call an
+isotropic target anisotropic.
 
 Reasons (:func:`explain_limits`), each only where it holds at some
 incidence against every family of the printer (each family on its own
@@ -73,6 +80,8 @@ ANISOTROPY_MARGIN = 1.25
 LOBE_POWER_FRACTION = 0.10
 #: a lobe's anisotropy is defined only where both widths are at least this many bin pitches ``sqrt(Omega_k)``
 MIN_WIDTH_BINS = 0.6
+#: incidences within this angle of the normal are the only ones where anisotropy is compared [deg]
+NORMAL_INCIDENCE_DEG = 1.0
 #: the generic reason holds when error > this times |F(target)| (module docstring)
 OUTSIDE_RELATIVE_ERROR = 0.10
 #: tables reduced at once (bounds the float64 working memory)
@@ -262,7 +271,9 @@ def _violations(table: ArrayLike, fam: FamilyReach, grid: HemisphereGrid, known:
                  f"too diffuse: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {at}, is below the flattest "
                  f"entry of {where}, {sh_lo:.3g} 1/sr")
         an, (an_lo, an_hi) = float(stats.anisotropy[i]), fam.anisotropy[i]
-        if math.isfinite(an) and math.isfinite(an_lo) and (an > an_hi * ANISOTROPY_MARGIN or an < an_lo / ANISOTROPY_MARGIN):
+        normal = float(v[2]) >= math.cos(math.radians(NORMAL_INCIDENCE_DEG))
+        if (normal and math.isfinite(an) and math.isfinite(an_lo)
+                and (an > an_hi * ANISOTROPY_MARGIN or an < an_lo / ANISOTROPY_MARGIN)):
             note("anisotropy", max(an / an_hi, an_lo / an),
                  f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an:.3g} at {at}, lies outside the "
                  f"range of {where}, [{an_lo:.3g}, {an_hi:.3g}]")

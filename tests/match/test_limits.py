@@ -7,6 +7,7 @@ import pytest
 
 from gamut.errors import InvalidParameterError
 from gamut.match.limits import (
+    ANISOTROPY_MARGIN,
     MARGIN,
     OUTSIDE_RELATIVE_ERROR,
     explain_limits,
@@ -113,3 +114,20 @@ def test_explain_limits_thresholds():
     assert gamut_reach("dlp", [("dlp_noise", tables[:0], WI)], GRID).families == ()
     with pytest.raises(InvalidParameterError, match="targets"):
         explain_limits([darkest, darkest], reach, GRID, error=0.0, target_size=1.0)
+
+
+def test_an_isotropic_target_is_never_anisotropy_beyond_the_gamut():
+    """A family whose oblique lobes are elongated (as the domes' are) and round at normal incidence, as every
+    isotropic surface's: a round Blinn-Phong target lies within its reach; only normal incidence compares anisotropy."""
+    round_rows = target_table(BlinnPhongTarget(0.0, KS, 100.0), WI, GRID)
+    long_rows = target_table(AshikhminShirleyTarget(0.0, KS, 30.0, 100.0), WI, GRID)
+    rows = np.where((np.arange(len(WI)) == 0)[:, None], round_rows, long_rows)  # round at 0 deg, wider along u beyond
+    tables = np.stack([KD_BASE / np.pi * (1.0 - a) + a * rows for a in (0.3, 0.9)])
+    reach = gamut_reach("polyjet", [("polyjet_isotropic", tables, WI)], GRID)
+    stats = incidence_stats(tables, GRID)
+    assert np.all(stats.anisotropy[:, 1:] > 1.2 * ANISOTROPY_MARGIN) and np.allclose(stats.anisotropy[:, 0], 1.0, atol=0.02)
+    target = target_table(BlinnPhongTarget(KD_BASE * 0.4, 0.6 * KS, 100.0), WI, GRID)
+    assert abs(incidence_stats(target, GRID).anisotropy[1] - 1.0) < 0.05  # round at 30 deg, outside the family's ratios there
+    assert "anisotropy beyond the gamut" not in kinds(explain_limits([target], reach, GRID, error=0.0, target_size=1.0))
+    wide = target_table(AshikhminShirleyTarget(KD_BASE * 0.4, 0.6 * KS, 2.0, 200.0), WI, GRID)  # ratio ~4 at 0 deg
+    assert "anisotropy beyond the gamut" in kinds(explain_limits([wide], reach, GRID, error=0.0, target_size=1.0))
