@@ -162,10 +162,14 @@ BASELINE_SCRIPT = r"""
 import importlib.util, json, sys, time, dataclasses
 import numpy as np
 sys.path.insert(0, sys.argv[1])  # the baseline's gamut package first
-spec = importlib.util.spec_from_file_location("synthetic_gamut", sys.argv[2] + "/benchmarks/synthetic_gamut.py")
-syn = importlib.util.module_from_spec(spec); spec.loader.exec_module(syn)
-spec = importlib.util.spec_from_file_location("bench", sys.argv[2] + "/benchmarks/match.py")
-bench = importlib.util.module_from_spec(spec); spec.loader.exec_module(bench)
+def load(name, path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+syn = load("synthetic_gamut", sys.argv[2] + "/benchmarks/synthetic_gamut.py")
+bench = load("bench_match", sys.argv[2] + "/benchmarks/match.py")
 import gamut.match.gamut as G
 assert G.__file__.startswith(sys.argv[1]), G.__file__
 n, queries, folder = int(sys.argv[3]), int(sys.argv[4]), (sys.argv[5] or None)

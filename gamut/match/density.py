@@ -454,16 +454,23 @@ def refine_segment(alphas: FloatArray, table: Callable[[int], np.ndarray], gy: n
     s = 0.0 if s0 < SNAP else (1.0 if s0 > 1.0 - SNAP else float(s0))
     best: SegmentFit | None = None
     visited: set[tuple[int, float]] = set()
+    steps: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per segment: T_{j+1} - T_j and its square
     for _ in range(REFINE_STEPS):
         lo, hi = at(j), at(j + 1)
-        d = hi - lo
+        if j not in steps:
+            steps[j] = (hi - lo, np.square(hi - lo))
+        d, dd = steps[j]
         f = hi if s == 1.0 else (lo if s == 0.0 else lo + lo.dtype.type(s) * d)
         g, d1, d2 = spec.derivatives(f, cos)
         r = g - gy
         wr = r * weights
         sq = float(np.dot(wr, r))
-        grad = 2.0 * float(np.dot(wr, d1 * d))
-        hess = 2.0 * float(np.dot(weights * (d1 * d1 + r * d2), d * d))
+        grad = 2.0 * float(np.dot(wr * d1, d))
+        d1 *= d1
+        d2 *= r
+        d1 += d2
+        hess = (2.0 * float(weights) * float(np.dot(d1, dd)) if np.isscalar(weights)
+                else 2.0 * float(np.dot(d1 * weights, dd)))  # phi'' = 2 sum W (g'^2 + r g'') d^2
         visited.add((j, s))
         point = s in (0.0, 1.0)
         if best is None or sq < best.sq or (sq == best.sq and point and best.s not in (0.0, 1.0)):

@@ -377,6 +377,8 @@ def _group_best(red: Reduction, point: FloatArray, seg: FloatArray, t: FloatArra
 REFINE_EXTRA = 3
 #: and at least this multiple of k
 REFINE_FACTOR = 1.5
+#: candidates beyond the k best are evaluated exactly while their reduced score is within this factor of the k-th's
+REFINE_MARGIN = 1.1
 #: masked targets: their reduced scores are a ranking only, so this many times more candidates are evaluated
 MASKED_FACTOR = 4
 
@@ -569,8 +571,12 @@ class Matcher:
                 scored.append((float(score[g]), i, int(g), int(where[g]), float(t[g])))
         scored.sort(key=lambda c: (c[0], c[1], c[2]))
         # 2. the best few evaluated with the exact metric
+        # beyond the k best, only those whose score is within REFINE_MARGIN of the k-th (the reduced scores rank to a
+        # few per cent of the squared distance; a clearly worse setting is not evaluated)
+        kth = scored[min(k, len(scored)) - 1][0]
+        chosen = scored[:k] + [c for c in scored[k:n_refine] if masked or c[0] <= REFINE_MARGIN * kth + 1e-300]
         found = [self._exact(i, reductions[i], prepared.families[i], g, w, t, metric)  # type: ignore[arg-type]
-                 for _, i, g, w, t in scored[:n_refine]]
+                 for _, i, g, w, t in chosen]
         return self._matches(found, prepared, k, metric)
 
     def _matches(self, found: list[_Candidate], prepared: PreparedTarget, k: int, metric: str) -> list[Match]:
