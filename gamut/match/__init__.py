@@ -5,8 +5,10 @@ bin averages a gamut stores; :mod:`~gamut.match.metrics` measures distances
 between such tables and maps them to vectors where the distance is
 Euclidean; :mod:`~gamut.match.index` searches those vectors;
 :mod:`~gamut.match.density` solves a candidate's continuous density (and
-base albedo) between sweep points; :mod:`~gamut.match.gamut` holds a gamut's
-tables in memory and ranks candidates across families and printers
+base albedo) between sweep points; :mod:`~gamut.match.reduced` reduces a
+family's tables to principal components for the search;
+:mod:`~gamut.match.gamut` holds a gamut's tables and ranks candidates across
+families and printers
 (:class:`Matcher`), and :mod:`~gamut.match.limits` says why a match is not
 closer. Pure numerics: the store, the catalog and
 HTTP live in ``workers/`` and ``api/``.
@@ -14,7 +16,7 @@ HTTP live in ``workers/`` and ``api/``.
 
 from gamut.match import hnsw as _hnsw  # noqa: F401  (registers "hnsw" where hnswlib is installed)
 from gamut.match.density import DensityAlbedoFit, DensityFit, interpolate_tables, solve_density, solve_density_albedo
-from gamut.match.gamut import FamilyTables, Gamut, Match, Matcher, NoCandidatesError
+from gamut.match.gamut import FamilyTables, Gamut, Match, Matcher, NoCandidatesError, PreparedTarget
 from gamut.match.index import PCA, ApproximateIndex, ExactIndex, NeighbourIndex, fit_pca, make_index
 from gamut.match.limits import (
     FamilyReach,
@@ -57,6 +59,7 @@ __all__ = [
     "MicrofacetTarget",
     "NeighbourIndex",
     "NoCandidatesError",
+    "PreparedTarget",
     "TabulatedTarget",
     "Target",
     "distance",

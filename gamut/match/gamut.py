@@ -9,40 +9,49 @@ analytic models. A :class:`Matcher` indexes it and answers
 
 Algorithm of :meth:`Matcher.match`
 ----------------------------------
-1. The target is evaluated on each eligible family's own incidences
-   (:func:`gamut.match.targets.target_table`, once per target and distinct
-   incidence set: the matcher keeps the last :data:`TARGET_CACHE` of them,
-   keyed by the target, which is hashable: frozen dataclasses compare by
-   value, function and tabulated targets by identity) and mapped by
-   :func:`gamut.match.metrics.feature_map`.
-2. Per family, the ``K' = max(4 k, 16)`` nearest complete tables are taken
-   from an :class:`~gamut.match.index.ExactIndex` over the features of all
-   its complete tables; above :data:`PCA_ABOVE` (4,096) tables, over their
-   64 leading principal components (:func:`~gamut.match.index.fit_pca`,
-   DESIGN section 8), with ``K' = max(8 k, 64)`` since the candidates are
-   then nearest in the projection only (a target with a partial mask, e.g. a tabulated one,
-   is compared with every complete table by
-   :func:`~gamut.match.metrics.distances` instead, since the index's features
-   carry no mask). ``K'`` doubles until the candidates form ``k`` distinct
-   settings (see 3) or the family is exhausted.
-3. Continuous axes. Where a family sweeps ``alpha`` (at least two values),
-   the candidates are grouped by their other coordinates, and each group's
-   density is solved along the whole alpha axis
-   (:func:`gamut.match.density.solve_density`), or density and base albedo
-   together (:func:`~gamut.match.density.solve_density_albedo`) where
-   ``base_albedo`` is swept too. Sweep points not computed yet (NaN) are
-   left out of the interpolation; a base-albedo slice with a missing table
-   falls back to solving alpha alone at the candidate's base albedo.
-4. Every candidate's error is the exact metric of its (interpolated) table.
-   Families are merged, settings deduplicated (same family and same
-   non-continuous coordinates: one solved density per group), ranked by
-   (error, family order, grid position), and the first ``k`` returned, each
-   with :func:`gamut.match.limits.explain_limits`' reasons against its
-   printer's whole gamut.
+0. Once per family and metric (at construction for the default metric):
+   :func:`gamut.match.reduced.reduce_family`, the principal components of
+   the family's feature vectors and each complete table's coordinates and
+   left-out norm.
+1. Once per target (:meth:`Matcher.prepare`; the matcher keeps the last
+   :data:`TARGET_CACHE` prepared targets, keyed by the target, which is
+   hashable: frozen dataclasses compare by value, function and tabulated
+   targets by identity): its table on each distinct incidence set
+   (:func:`gamut.match.targets.target_table`), per family its metric map,
+   weights and reduced coordinates, and per printer the reach reasons
+   (:func:`gamut.match.limits.reach_reasons`).
+2. Every setting of every eligible family is scored in the reduced space
+   (:meth:`~gamut.match.reduced.Reduction.scores`): each complete table, and
+   where a family sweeps ``alpha`` each segment between neighbouring complete
+   sweep points at its closed-form best ``t``; a setting's score is its best
+   (a table wins ties). The ``k`` best settings over all families, and up to
+   :data:`REFINE_EXTRA` more whose score is within :data:`REFINE_MARGIN` of
+   the ``k``-th (:data:`MASKED_FACTOR` times as many, unconditionally, for a
+   masked target, whose scores rank without the left-out term), go on.
+3. Each is evaluated with the exact metric on the stored tables, in their
+   precision (float32 for a store): its density refined by safeguarded Newton
+   steps from the reduced ``t`` (:func:`gamut.match.density.refine_segment`,
+   moving to a neighbouring segment where the slope says so), or its one
+   table's distance. Where ``base_albedo`` is swept too, the setting's
+   density and base albedo are solved together
+   (:func:`~gamut.match.density.solve_density_albedo`). Sweep points not
+   computed (NaN) are left out: segments join neighbouring complete points.
+4. The evaluated settings are ranked by (exact error, family order, grid
+   position) and the first ``k`` returned, each with
+   :func:`gamut.match.limits.explain_limits`' reasons.
 
-The top ``K'`` by grid distance is a heuristic for the best continuous
-setting: a group whose sweep points are all far but whose interpolation is
-close can be missed; ``K' >= 16`` keeps that rare on smooth sweeps.
+``Matcher(index="exact")`` skips 2 and evaluates every setting exactly
+(:func:`~gamut.match.density.solve_densities` over each setting's whole
+alpha axis): the reference the reduced search is measured against.
+
+Cost. Step 0 reads every table once (the tables may be a memory map).
+Step 1 costs the target's quadrature and one projection per family
+(``O(r D)``, ``D`` = incidences x bins). Step 2 is ``O((N + S) r)`` for
+``N`` tables and ``S`` segments, ``r`` <= :data:`gamut.match.reduced.RANK`.
+Step 3 is a few passes over ``D`` values per evaluated setting, whatever
+the gamut's size. A reduced score is not a bound: a setting ranked beyond
+the evaluated ones by the reduced space but better in the exact metric is
+missed (``benchmarks/match.py`` measures how often, against ``index="exact"``).
 
 Errors across families. Families may have different incidence sets (``wi``
 and ``wi_aniso``). The metric is a weighted RMS over (wi, wo) whose weights
@@ -77,7 +86,7 @@ PRINTERS = ("polyjet", "dlp")
 CONTINUOUS_AXES = ("alpha", "base_albedo")
 #: most results one query may ask for
 MAX_K = 50
-#: target tables kept by a Matcher (one per target and incidence set), least recently used dropped first
+#: prepared targets kept by a Matcher (one per target and metric), least recently used dropped first
 TARGET_CACHE = 64
 #: tables mapped to features at once (bounds the float64 working memory)
 CHUNK = 256
@@ -443,8 +452,11 @@ class Matcher:
             return found
         with self._lock:
             if printer not in self._reach:
-                fams = [(f.family, f.tables.reshape(-1, *f.tables.shape[-2:])[np.flatnonzero(c.ravel())], f.wi_dir)
-                        for f, c in zip(self.gamut.families, self._complete, strict=True) if f.printer == printer]
+                fams = []
+                for f, c in zip(self.gamut.families, self._complete, strict=True):
+                    if f.printer == printer:
+                        flat = f.tables.reshape(-1, *f.tables.shape[-2:])  # a view: a memory map stays one
+                        fams.append((f.family, flat if c.all() else flat[np.flatnonzero(c.ravel())], f.wi_dir))
                 self._reach[printer] = gamut_reach(printer, fams, self.gamut.grid)
             return self._reach[printer]
 
