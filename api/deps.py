@@ -2,7 +2,9 @@
 
 A route asks for what it needs by type (``settings: SettingsDep``, ``catalog: CatalogDep``, ...); FastAPI
 hands it the object of the app that serves the request (``request.app.state.services``). Nothing here reads the
-environment: the settings are read once per process and passed down.
+environment: the settings are read once per process and passed down. The dependencies are coroutines, so FastAPI
+calls them on the event loop rather than handing each to a worker thread; only :data:`CatalogDep` (whose first
+call opens and may migrate the database) runs in a thread.
 
 The API key is a security scheme (:data:`api_key_header`, the ``X-API-Key`` header, in the OpenAPI schema):
 :func:`require_api_key` guards every route but the health routes and the documentation, and enforces it where
@@ -69,33 +71,37 @@ class Services:
     provenance: dict[int, list[Any]] = field(default_factory=dict)
 
 
-def services(request: Request) -> Services:
-    """Return the services of the app serving ``request``."""
+def _of(request: Request) -> Services:
     return request.app.state.services  # type: ignore[no-any-return]
 
 
-def _settings(request: Request) -> Settings:
-    return services(request).settings
+async def services(request: Request) -> Services:
+    """Return the services of the app serving ``request``."""
+    return _of(request)
+
+
+async def _settings(request: Request) -> Settings:
+    return _of(request).settings
 
 
 def _catalog(request: Request) -> Catalog:
-    return services(request).catalog.get()
+    return _of(request).catalog.get()
 
 
-def _lazy_catalog(request: Request) -> LazyCatalog:
-    return services(request).catalog
+async def _lazy_catalog(request: Request) -> LazyCatalog:
+    return _of(request).catalog
 
 
-def _matching(request: Request) -> MatchService:
-    return services(request).matching
+async def _matching(request: Request) -> MatchService:
+    return _of(request).matching
 
 
-def _recipes(request: Request) -> RecipeStore:
-    return services(request).recipes
+async def _recipes(request: Request) -> RecipeStore:
+    return _of(request).recipes
 
 
-def _jobs(request: Request) -> JobStore:
-    return services(request).jobs
+async def _jobs(request: Request) -> JobStore:
+    return _of(request).jobs
 
 
 ServicesDep = Annotated[Services, Depends(services)]
@@ -114,7 +120,7 @@ def key_is_valid(settings: Settings, given: str | None) -> bool:
     return given is not None and hmac.compare_digest(given.encode(), settings.api_key.get_secret_value().encode())
 
 
-def require_api_key(settings: SettingsDep, given: Annotated[str | None, Security(api_key_header)]) -> None:
+async def require_api_key(settings: SettingsDep, given: Annotated[str | None, Security(api_key_header)]) -> None:
     """Answer 401 (``WWW-Authenticate: ApiKey``) unless the ``X-API-Key`` header holds the key, where one is required."""
     if key_is_valid(settings, given):
         return
@@ -123,7 +129,7 @@ def require_api_key(settings: SettingsDep, given: Annotated[str | None, Security
     raise ApiError(401, message, headers={"WWW-Authenticate": "ApiKey"})
 
 
-def api_key_given(settings: SettingsDep, given: Annotated[str | None, Security(api_key_header)]) -> bool:
+async def api_key_given(settings: SettingsDep, given: Annotated[str | None, Security(api_key_header)]) -> bool:
     """Whether the request carries a valid key (or none is required); for the open routes that say more with one."""
     return key_is_valid(settings, given)
 

@@ -11,13 +11,15 @@ Every match runs in a worker thread (:meth:`MatchService.run`), at most
 in arrival order without holding a thread (``anyio.CapacityLimiter``), so the
 event loop only reads and writes sockets. A match is CPU-bound Python and
 numpy that holds the GIL for most of its time: more threads would only take
-turns on it. ``gamut serve --workers N`` adds processes.
+turns on it. ``gamut serve --workers N`` adds processes. Answers to
+repeated requests are kept (:class:`AnswerCache`).
 
 Uploaded files (``POST /v1/targets``) are read by
 :func:`gamut.io.read_brdf` (MERL ``.binary`` or RGL ``.bsdf``, the format told
 by content; missing MERL cells filled, the fraction answered as
 ``missing_fraction``) into a :class:`~gamut.match.targets.FunctionTarget` over
-the file's luminance BRDF [1/sr]. A process keeps the last
+the file's luminance BRDF [1/sr], evaluated on the gamut and reduced once
+at upload (:meth:`MatchService.prepare`). A process keeps the last
 :data:`MAX_UPLOADS` in memory; the files themselves are kept in the app's
 recipes folder (``targets/``), the last :data:`MAX_STORED_UPLOADS`, so that
 every worker process of ``gamut serve --workers N`` resolves every
@@ -50,7 +52,7 @@ from api.schemas import (
     UploadedSpec,
 )
 from gamut.errors import InvalidParameterError
-from gamut.match.gamut import Gamut, Match, Matcher
+from gamut.match.gamut import Gamut, Match, Matcher, PreparedTarget
 from gamut.match.targets import (
     AshikhminShirleyTarget,
     BlinnPhongTarget,
@@ -73,9 +75,11 @@ MAX_UPLOADS = 16
 MAX_STORED_UPLOADS = 256
 #: what an uploaded target's id looks like
 TARGET_ID_PREFIX = "t_"
+#: bytes of answers kept by :class:`AnswerCache` (a 5-match answer on a 64 x 64 grid at 6 incidences is about 3 MB)
+ANSWER_CACHE_BYTES = 128 * 1024 * 1024
 
 
-def to_target(spec: TargetSpec, uploaded: Callable[[str], Target]) -> Target:
+def to_target(spec: TargetSpec, uploaded: Callable[[str], Target | PreparedTarget]) -> Target | PreparedTarget:
     """Return the library target of a request's target; 422 naming ``target.<field>`` for a value the library refuses.
 
     Parameters
@@ -130,7 +134,7 @@ class Upload:
     format: str
     name: str
     missing_fraction: float
-    target: FunctionTarget
+    target: FunctionTarget | PreparedTarget
 
 
 def read_target_file(data: bytes, filename: str = "") -> tuple[str, str, float, FunctionTarget]:
@@ -148,6 +152,50 @@ def read_target_file(data: bytes, filename: str = "") -> tuple[str, str, float, 
     except InvalidParameterError as exc:
         raise ApiError(422, exc.message, code="invalid_parameter", field="file") from exc
     return brdf.format, brdf.name or "upload", brdf.missing_fraction, FunctionTarget(brdf.luminance)
+
+
+class AnswerCache:
+    """The last answers of ``POST /v1/match`` as JSON bytes, keyed by the validated request (least recently used go first).
+
+    A match depends only on the request and the gamut, which a process reads once, and its recipes were recorded
+    when the answer was made, so a repeated request (an analytic target with the same parameters, or the same
+    ``target_id``) is answered from here. Tabulated targets are not kept (their requests are large and rarely repeat).
+    The benchmark with half of the requests repeated (``benchmarks/http_load.py``, ``mixed``) needs it.
+    """
+
+    def __init__(self, max_bytes: int = ANSWER_CACHE_BYTES) -> None:
+        self.max_bytes = max_bytes
+        self._lock = threading.Lock()
+        self._answers: OrderedDict[str, bytes] = OrderedDict()
+        self._bytes = 0
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: str) -> bytes | None:
+        """Return the answer kept for ``key`` (now the most recently used), or ``None``."""
+        with self._lock:
+            body = self._answers.get(key)
+            if body is None:
+                self.misses += 1
+                return None
+            self._answers.move_to_end(key)
+            self.hits += 1
+            return body
+
+    def put(self, key: str, body: bytes) -> None:
+        """Keep ``body`` for ``key``, dropping the least recently used beyond ``max_bytes`` (a larger one is not kept)."""
+        if len(body) > self.max_bytes:
+            return
+        with self._lock:
+            old = self._answers.pop(key, None)
+            self._bytes += len(body) - (len(old) if old is not None else 0)
+            self._answers[key] = body
+            while self._bytes > self.max_bytes:
+                _, dropped = self._answers.popitem(last=False)
+                self._bytes -= len(dropped)
+
+    def __len__(self) -> int:
+        return len(self._answers)
 
 
 class MatchService:
@@ -173,6 +221,7 @@ class MatchService:
         self._matchers: dict[str, Matcher] = {}
         self._uploads: OrderedDict[str, Upload] = OrderedDict()
         self.limiter = CapacityLimiter(threads)
+        self.answers = AnswerCache()
 
     async def run(self, func: Callable[..., T], *args: Any) -> T:
         """Run ``func(*args)`` in a worker thread once one of the :attr:`limiter`'s tokens is free (arrival order)."""
@@ -211,14 +260,33 @@ class MatchService:
                 self._matchers[metric] = Matcher(gamut, metric)
             return self._matchers[metric]
 
-    def match(self, target: Target, printer: str, k: int, metric: str) -> list[Match]:
-        """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`; the matcher is thread-safe)."""
+    def match(self, target: Target | PreparedTarget, printer: str, k: int, metric: str) -> list[Match]:
+        """Return the ``k`` best matches (:meth:`gamut.match.gamut.Matcher.match`; the matcher is thread-safe).
+
+        An uploaded target comes prepared for the log metric (:meth:`prepare`); for another metric it is matched as
+        the target it holds.
+        """
+        if isinstance(target, PreparedTarget) and target.metric != metric:
+            target = target.target
         return self.matcher(metric).match(target, printer=printer, k=k)
 
+    def prepare(self, target: FunctionTarget) -> FunctionTarget | PreparedTarget:
+        """Return ``target`` evaluated on the gamut and reduced once for the log metric (:meth:`Matcher.prepare`).
+
+        A measured file is costly to evaluate (its tables on every incidence set); prepared at upload, every later
+        match of it costs the search alone. Without a readable store the target is kept as it is.
+        """
+        if self.store is None:
+            return target
+        try:
+            return self.matcher("log").prepare(target)
+        except ApiError:  # the store cannot be read now: prepared at its first match instead
+            return target
+
     def upload(self, data: bytes, filename: str = "") -> Upload:
-        """Read an uploaded file into a target and keep it (in memory, and on disk for the other workers); return it."""
+        """Read an uploaded file into a target, prepare it and keep it (in memory, on disk for the other workers)."""
         fmt, name, missing, target = read_target_file(data, filename)
-        up = Upload(f"{TARGET_ID_PREFIX}{uuid.uuid4().hex}", fmt, name, missing, target)
+        up = Upload(f"{TARGET_ID_PREFIX}{uuid.uuid4().hex}", fmt, name, missing, self.prepare(target))
         self._remember(up)
         if self._uploads_dir is not None:
             folder = self._uploads_dir()
@@ -236,7 +304,7 @@ class MatchService:
             while len(self._uploads) > MAX_UPLOADS:
                 self._uploads.popitem(last=False)
 
-    def uploaded(self, target_id: str) -> Target:
+    def uploaded(self, target_id: str) -> Target | PreparedTarget:
         """Return the uploaded target ``target_id`` (read back from disk if another worker took it); 404 when unknown."""
         with self._lock:
             up = self._uploads.get(target_id)
@@ -248,7 +316,7 @@ class MatchService:
                 size = int.from_bytes(raw[:4], "little")
                 filename = raw[4:4 + size].decode()
                 fmt, name, missing, target = read_target_file(raw[4 + size:], filename)
-                up = Upload(target_id, fmt, name, missing, target)
+                up = Upload(target_id, fmt, name, missing, self.prepare(target))
                 self._remember(up)
         if up is None:
             kept = MAX_STORED_UPLOADS if self._uploads_dir is not None else MAX_UPLOADS

@@ -298,8 +298,9 @@ def measure(args: argparse.Namespace, store: str, folder: Path, workers: int, tr
         run_phase(args, port, server, "GET /v1/health", "health", args.health_seconds, None, seed)
         run_phase(args, port, server, "match, mixed", "mixed", args.seconds, None, seed + 1)
         run_phase(args, port, server, "match, fresh", "fresh", args.fresh_seconds, None, seed + 2)
-        run_phase(args, port, server, f"mixed at {args.rate:g}/s", "mixed", args.rate_seconds, args.rate, seed + 3)
-        run_phase(args, port, server, f"fresh at {args.rate:g}/s", "fresh", args.rate_seconds, args.rate, seed + 4)
+        if args.rate > 0:
+            run_phase(args, port, server, f"mixed at {args.rate:g}/s", "mixed", args.rate_seconds, args.rate, seed + 3)
+            run_phase(args, port, server, f"fresh at {args.rate:g}/s", "fresh", args.rate_seconds, args.rate, seed + 4)
     finally:
         server.terminate()
         server.wait(30)
@@ -313,7 +314,8 @@ def main() -> None:
     parser.add_argument("--connections", type=int, default=8, help="concurrent keep-alive connections (closed loop)")
     parser.add_argument("--k", type=int, default=5, help="matches per request")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="gamut serve --workers values to measure")
-    parser.add_argument("--rate", type=float, default=300.0, help="offered load of the open-loop phases [requests/s]")
+    parser.add_argument("--rate", type=float, default=300.0,
+                        help="offered load of the open-loop phases [requests/s]; 0: closed loop only")
     parser.add_argument("--rate-seconds", type=float, default=15.0, help="duration of each open-loop phase [s]")
     parser.add_argument("--client", choices=("lean", "httpx"), default="lean",
                         help="load generator: lean (benchmarks/loadgen.py, prepared bytes) or httpx (threads)")

@@ -20,7 +20,16 @@ from api.deps import MatchingDep, RecipesDep
 from api.errors import ApiError, responses
 from api.matching import MatchService, to_target
 from api.recipes import RecipeStore, recipe_options
-from api.schemas import MAX_SAMPLES, MatchOut, MatchRequest, MatchResponse, Predicted, Sample, UploadedTarget
+from api.schemas import (
+    MAX_SAMPLES,
+    MatchOut,
+    MatchRequest,
+    MatchResponse,
+    Predicted,
+    Sample,
+    TabulatedSpec,
+    UploadedTarget,
+)
 from gamut.match.gamut import Gamut, Match
 
 router = APIRouter(prefix="/v1", tags=["match"])
@@ -100,8 +109,12 @@ def parse_match_request(body: bytes) -> MatchRequest:
 
 
 def answer(body: bytes, service: MatchService, recipes: RecipeStore) -> bytes:
-    """Answer a ``POST /v1/match`` body: validate, match, record the recipes, encode (in a worker thread)."""
+    """Answer a ``POST /v1/match`` body: validate, then the kept answer, or match, record the recipes and encode."""
     query = parse_match_request(body)
+    key = None if isinstance(query.target, TabulatedSpec) else query.model_dump_json()
+    kept = service.answers.get(key) if key is not None else None
+    if kept is not None:
+        return kept
     target = to_target(query.target, service.uploaded)
     gamut = service.gamut()
     found = service.match(target, query.printer, query.k, query.metric)
@@ -109,8 +122,11 @@ def answer(body: bytes, service: MatchService, recipes: RecipeStore) -> bytes:
     ids = recipes.issue_many([(m.printer, m.family, m.params, recipe_options(m.printer, m.family, m.params, spec))
                               for m in found])
     # orjson writes the float64 arrays directly (non-finite values as null, as pydantic would)
-    return orjson.dumps({"matches": [match_json(m, gamut, rid) for m, rid in zip(found, ids, strict=True)]},
-                        option=orjson.OPT_SERIALIZE_NUMPY)
+    out = orjson.dumps({"matches": [match_json(m, gamut, rid) for m, rid in zip(found, ids, strict=True)]},
+                       option=orjson.OPT_SERIALIZE_NUMPY)
+    if key is not None:
+        service.answers.put(key, out)
+    return out
 
 
 async def read_body(request: Request, limit: int) -> bytes:

@@ -176,3 +176,22 @@ def test_uploads_take_the_form_field_and_the_raw_body(store, tmp_path):
         assert bad.status_code == 422 and bad.json()["error"]["field"] == "file"
         nofile = c.post("/v1/targets", files={"other": ("x.binary", data)})
         assert nofile.status_code == 422 and nofile.json()["error"]["field"] == "file"
+
+
+def test_an_upload_is_reduced_once_at_upload_and_matches_under_either_metric(store, tmp_path):
+    """The uploaded file is evaluated on the gamut and reduced (Matcher.prepare) before the upload is answered."""
+    from api.app import create_app as make
+    from gamut.match.gamut import PreparedTarget
+    from tests.api.test_app import serve
+
+    app = make(Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}"), store=store, recipes_dir=tmp_path / "r", rate=None)
+    path = write_merl(tmp_path / "grey.binary", lambda wi, wo: np.full((len(wi), 3), 0.3 / np.pi))
+    with serve(app) as c:
+        up = c.post("/v1/targets", content=Path(path).read_bytes(), headers={"content-type": "application/octet-stream"})
+        assert up.status_code == 201, up.text
+        held = app.state.services.matching.uploaded(up.json()["target_id"])
+        assert isinstance(held, PreparedTarget) and held.metric == "log"
+        for metric in ("log", "cuberoot"):
+            r = c.post("/v1/match", json={"target": {"target_id": up.json()["target_id"]}, "k": 2, "metric": metric})
+            assert r.status_code == 200, r.text
+            assert [m["metric"] for m in r.json()["matches"]] == [metric, metric]
