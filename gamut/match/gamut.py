@@ -358,27 +358,32 @@ class _Candidate:
     neighbours: dict[str, tuple[float, float]]
 
 
+def _first_min(values: FloatArray, starts: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+    """Per run ``values[starts[g]:starts[g + 1]]`` (each non-empty): its minimum and the first index holding it."""
+    best = np.minimum.reduceat(values, starts[:-1])
+    counts = np.diff(starts)
+    hit = np.flatnonzero(values == np.repeat(best, counts))
+    run = np.repeat(np.arange(len(counts)), counts)[hit]
+    return best, hit[np.searchsorted(run, np.arange(len(counts)))]
+
+
 def _group_best(red: Reduction, point: FloatArray, seg: FloatArray, t: FloatArray
                 ) -> tuple[FloatArray, np.ndarray, FloatArray]:
     """Each setting's best reduced score, where it lies (segment index, or ``-1 - row`` at a table) and its ``t``.
 
     A table wins a tie with a segment (within :data:`~gamut.match.density.TIE`), the lower alpha a tie of tables.
     """
-    n = red.n_groups
-    order = np.lexsort((np.arange(len(point)), point))
-    first = np.unique(red.group[order], return_index=True)[1]
-    rows = order[first]  # per group (sorted by group id), its best table
-    score = point[rows].copy()
-    where = -1 - rows.astype(np.int64)
-    t_out = np.zeros(n)
+    by_group, starts = red.by_group
+    score, first = _first_min(point[by_group], starts)
+    score = score.copy()
+    where = -1 - by_group[first].astype(np.int64)
+    t_out = np.zeros(len(score))
     if len(seg):
-        g_seg = red.group[red.seg_lo]
-        order = np.lexsort((np.arange(len(seg)), seg))
-        groups, first = np.unique(g_seg[order], return_index=True)
-        best = order[first]
-        better = seg[best] < score[groups] * (1.0 - TIE) - TIE_ABSOLUTE
-        groups, best = groups[better], best[better]
-        score[groups], where[groups], t_out[groups] = seg[best], best, t[best]
+        groups, seg_starts = red.segment_runs  # segments are stored group by group
+        best, first = _first_min(seg, seg_starts)
+        better = best < score[groups] * (1.0 - TIE) - TIE_ABSOLUTE
+        groups, first = groups[better], first[better]
+        score[groups], where[groups], t_out[groups] = seg[first], first, t[first]
     return score, where, t_out
 
 
@@ -579,7 +584,8 @@ class Matcher:
             if red is None or ft is None:  # pragma: no cover - eligible families have both
                 continue
             score, where, t = _group_best(red, *red.scores(ft.z, ft.e, ft.quad))
-            for g in np.lexsort((np.arange(len(score)), score))[:n_refine]:
+            top = np.arange(len(score)) if len(score) <= n_refine else np.argpartition(score, n_refine)[:n_refine]
+            for g in top[np.lexsort((top, score[top]))]:
                 scored.append((float(score[g]), i, int(g), int(where[g]), float(t[g])))
         scored.sort(key=lambda c: (c[0], c[1], c[2]))
         # 2. the best few evaluated with the exact metric

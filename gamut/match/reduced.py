@@ -100,6 +100,19 @@ class Reduction:
         order = np.lexsort((np.arange(len(self.group)), self.group))  # rows by group; within one, along alpha
         object.__setattr__(self, "_by_group", order)
         object.__setattr__(self, "_starts", np.searchsorted(self.group[order], np.arange(self.n_groups + 1)))
+        g_seg = self.group[self.seg_lo]
+        groups = np.unique(g_seg)
+        object.__setattr__(self, "_seg_runs", (groups, np.append(np.searchsorted(g_seg, groups), len(g_seg))))
+
+    @property
+    def by_group(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ordered by group (along alpha within one) and each group's start in that order, (N,), (G + 1,)."""
+        return self._by_group, self._starts  # type: ignore[attr-defined]
+
+    @property
+    def segment_runs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The groups that have segments, and the start of each one's run of segments (segments are stored by group)."""
+        return self._seg_runs  # type: ignore[attr-defined]
 
     def rows_of(self, group: int) -> np.ndarray:
         """Rows of one setting's tables, in the order of their positions (along alpha where it is swept)."""
