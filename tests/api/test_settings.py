@@ -80,6 +80,8 @@ def test_sweep_fields_defaults_and_bounds(monkeypatch, tmp_path):
 
 def test_uvicorn_app_takes_the_rate_limit_from_the_environment(monkeypatch, tmp_path):
     """``uvicorn api.app:app`` builds the app from the process's settings: GAMUT_RATE and GAMUT_RATE_BURST apply."""
+    import importlib
+
     import api.app
     from tests.api.test_app import serve
 
@@ -87,6 +89,7 @@ def test_uvicorn_app_takes_the_rate_limit_from_the_environment(monkeypatch, tmp_
     monkeypatch.setenv("GAMUT_RATE", "0.001")
     monkeypatch.setenv("GAMUT_RATE_BURST", "2")
     monkeypatch.delitem(api.app.__dict__, "app", raising=False)
+    importlib.reload(api.app)  # as a fresh process imports it
     with serve(api.app.app) as client:
         assert [client.get("/v1/sweeps").status_code for _ in range(3)] == [200, 200, 429]
     monkeypatch.delitem(api.app.__dict__, "app", raising=False)
