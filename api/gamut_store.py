@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from gamut.io.brdf_zarr import decode_attrs
 from gamut.match.gamut import FamilyTables, Gamut
 from gamut.simulate.bins import HemisphereGrid
 from workers.spec import FAMILIES
@@ -112,7 +113,7 @@ def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, 
     except (FileNotFoundError, KeyError, ValueError, zarr.errors.GroupNotFoundError, zarr.errors.NodeTypeValidationError) as exc:
         raise GamutStoreError(f"{location} holds no Zarr group ({type(exc).__name__}); give the --store of a gamut "
                               "sweep") from exc
-    attrs = dict(group.attrs)
+    attrs = decode_attrs(dict(group.attrs))
     if attrs.get("format") != FORMAT:
         raise GamutStoreError(f"{location} is not a gamut store: its format is {attrs.get('format')!r}, expected {FORMAT!r} "
                               "(a single table, gamut.brdf/1, is read with gamut.io.brdf_zarr)")
@@ -140,7 +141,7 @@ def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, 
         axis_names, wi_dim = dims[:-2], dims[-2]
         axes = tuple((axis, _read(group, axis, location)) for axis in axis_names)
         wi_dir = _read(group, f"{wi_dim}_dir", location)
-        fattrs = dict(arr.attrs)
+        fattrs = decode_attrs(dict(arr.attrs))
         printer, profile = fattrs.get("printer"), fattrs.get("profile")
         if not isinstance(printer, str) or not isinstance(profile, str):
             raise GamutStoreError(f"{location}: array {name!r} lacks its 'printer' and 'profile' attributes")

@@ -70,6 +70,7 @@ import numpy as np
 
 from gamut import __version__
 from gamut.errors import GamutError
+from gamut.io.brdf_zarr import decode_attrs, encode_attrs
 from workers.layout import (
     WI,
     WI_ANISO,
@@ -151,7 +152,7 @@ def store_attrs(location: str) -> dict[str, Any] | None:
         group = zarr.open_group(open_store(location, read_only=True), mode="r", use_consolidated=False)
     except (FileNotFoundError, KeyError, ValueError):
         return None
-    return dict(group.attrs)
+    return decode_attrs(dict(group.attrs))
 
 
 def check_new_store(location: str) -> None:
@@ -187,7 +188,7 @@ def _claim_text(spec: SweepSpec) -> bytes:
     """Return the metadata of a claimed store's group: empty, its attribute :data:`CLAIM` naming the claimant."""
     claim = {"name": spec.name, "spec_hash": spec.spec_hash, "driver": f"{socket.gethostname()}:{os.getpid()}",
              "claimed_at": datetime.now(UTC).isoformat(timespec="seconds")}
-    return json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {CLAIM: claim}}).encode()
+    return json.dumps({"zarr_format": 3, "node_type": "group", "attributes": encode_attrs({CLAIM: claim})}).encode()
 
 
 def _claimant(claim: Any) -> str:
@@ -265,7 +266,7 @@ def _coord(group: Any, name: str, values: np.ndarray, dims: list[str], attrs: di
     a = group.create_array(name, shape=values.shape, dtype=values.dtype, chunks=values.shape, dimension_names=dims,
                            overwrite=True)
     a[...] = values
-    a.attrs.update(attrs)
+    a.attrs.update(encode_attrs(attrs))
 
 
 def _coordinates(group: Any, spec: SweepSpec, families: tuple[FamilySpec, ...]) -> None:
@@ -305,9 +306,9 @@ def _family_arrays(group: Any, spec: SweepSpec, fam: FamilySpec, attrs: dict[str
         a = group.create_array(name, shape=array_shape(spec, fam), dtype="float32", chunks=chunk_shape(spec, fam),
                                shards=shard_shape(spec, fam), compressors=compressors, fill_value=np.nan,
                                dimension_names=dims, overwrite=True)
-        a.attrs.update({"units": "1/sr", "long_name": long, "printer": fam.definition.printer,
-                        "profile": spec.profiles[fam.definition.printer],
-                        "coordinates": f"theta_i{suffix}_deg phi_i{suffix}_deg", **attrs})
+        a.attrs.update(encode_attrs({"units": "1/sr", "long_name": long, "printer": fam.definition.printer,
+                                     "profile": spec.profiles[fam.definition.printer],
+                                     "coordinates": f"theta_i{suffix}_deg phi_i{suffix}_deg", **attrs}))
 
 
 def create_gamut(location: str, spec: SweepSpec, sweep_id: int) -> None:
@@ -325,13 +326,17 @@ def create_gamut(location: str, spec: SweepSpec, sweep_id: int) -> None:
         _family_arrays(group, spec, fam, {"printable": True})
     if spec.reference_families:
         ref = group.require_group(REFERENCE_PREFIX.rstrip("/"))
-        ref.attrs.update({"comparison": "ideal printer", "printable": False, "description": IDEAL_PRINTER})
+        ref.attrs.update(encode_attrs({"comparison": "ideal printer", "printable": False, "description": IDEAL_PRINTER}))
         _coordinates(ref, spec, spec.reference_families)
         for fam in spec.reference_families:
             _family_arrays(ref, spec, fam, {"printable": False, "comparison": "ideal printer", "ground_noise": False})
-    group.attrs.update({"format": FORMAT, "name": spec.name, "sweep_id": sweep_id, "spec": spec.to_dict(),
-                        "spec_hash": spec.spec_hash, "code_version": __version__, "bins": spec.bins,
-                        "bin_average": "cosine-weighted (power through the bin / projected solid angle)"})
+    # attributes netCDF can hold (strings, numbers): nested ones (the spec, the claim) as JSON text, listed in
+    # json_attrs, so that xarray.open_zarr(store).to_netcdf(...) works; store_attrs() decodes them
+    attrs = decode_attrs(dict(group.attrs)) | {
+        "format": FORMAT, "name": spec.name, "sweep_id": sweep_id, "spec": spec.to_dict(), "spec_hash": spec.spec_hash,
+        "code_version": __version__, "bins": spec.bins,
+        "bin_average": "cosine-weighted (power through the bin / projected solid angle)"}
+    group.attrs.update(encode_attrs(attrs))
 
 
 def write_block(location: str, family: str, start: tuple[int, ...], stop: tuple[int, ...], brdf: np.ndarray,

@@ -14,11 +14,12 @@ import pytest
 
 from api.gamut_store import GamutStoreError, load_gamut
 from gamut.errors import GamutError
+from gamut.io.brdf_zarr import decode_attrs
 from gamut.match.gamut import Matcher
 from gamut.match.targets import FunctionTarget
 from tests.match.test_gamut import GRID, WI, WI_ANISO, aniso_target, dlp_target, synthetic_gamut
 from workers.spec import parse_spec
-from workers.store import consolidate_store, create_gamut, write_block
+from workers.store import FORMAT, consolidate_store, create_gamut, write_block
 
 SPEC = {
     "name": "synthetic", "seed": 3, "incidence_deg": [0, 30, 60], "azimuth_deg": [0, 90], "paths": 1000, "bins": 16,
@@ -139,8 +140,24 @@ def test_the_ideal_printer_is_stored_apart_and_never_loaded(compared):
     # the comparison is there for whoever asks for it by its group, labelled as what it is
     ref = xr.open_zarr(compared, group="reference")
     assert ref["dlp_noise"].dims == ("A", "B", "wi", "wo")
-    assert ref.attrs["printable"] is False and ref["dlp_noise"].attrs["ground_noise"] is False
-    assert xr.open_zarr(compared)["dlp_noise"].attrs["printable"] is True
+    assert decode_attrs(ref.attrs)["printable"] is False and decode_attrs(ref["dlp_noise"].attrs)["ground_noise"] is False
+    assert decode_attrs(xr.open_zarr(compared)["dlp_noise"].attrs)["printable"] is True
+
+
+def test_a_whole_gamut_store_exports_to_netcdf_with_its_attributes(compared, tmp_path):
+    """netCDF holds only strings and numbers as attributes: the spec, the claim and the flags are JSON text there."""
+    import xarray as xr
+
+    top = xr.open_zarr(compared)
+    path = tmp_path / "gamut.nc"
+    top.to_netcdf(path)
+    with xr.open_dataset(path) as back:
+        attrs = decode_attrs(dict(back.attrs))
+        assert attrs["spec"] == decode_attrs(dict(top.attrs))["spec"] and attrs["spec"]["name"] == attrs["name"]
+        assert attrs["sweep_id"] == 2 and attrs["format"] == FORMAT
+        assert decode_attrs(dict(back["dlp_noise"].attrs))["printable"] is True
+        np.testing.assert_array_equal(back["dlp_noise"].values, top["dlp_noise"].values)
+    xr.open_zarr(compared, group="reference").to_netcdf(tmp_path / "reference.nc")
 
 
 def test_the_matcher_never_offers_an_ideal_printer_entry(compared):

@@ -23,6 +23,7 @@ import psutil
 import pytest
 import zarr
 
+from gamut.io.brdf_zarr import decode_attrs
 from tests.pg import POSTGRES_URL, postgres_schema
 from tests.workers.conftest import (
     FAMILIES,
@@ -110,7 +111,7 @@ def test_store_is_labelled_and_holds_physical_tables(reference: dict[str, np.nda
     assert ds["dlp_ridges"].dims == ("pitch_um", "inclination_deg", "wi_aniso", "wo")
     assert ds["alpha"].values.tolist() == [0.4, 0.9069] and ds["B"].values.tolist() == [16.0, 32.0]
     assert "ground" not in ds and "reference" not in zarr.open_group(store, mode="r")  # no comparison asked for
-    assert all(ds[f].attrs["printable"] is True for f in FAMILIES)
+    assert all(decode_attrs(ds[f].attrs)["printable"] is True for f in FAMILIES)  # JSON text: netCDF has no bool
     assert ds["B"].attrs["units"] == "1/mm" and ds["polyjet_isotropic"].attrs["units"] == "1/sr"
     # wi_aniso: normal incidence once, then 40 deg at azimuths 0 and 90
     assert ds["theta_i_aniso_deg"].values.tolist() == [0, 40, 40] and ds["phi_i_aniso_deg"].values.tolist() == [0, 0, 90]
@@ -333,8 +334,8 @@ def test_the_ideal_printer_is_simulated_apart_and_never_offered(tmp_path: Path) 
     c.dispose()
     printable, ideal = xr.open_zarr(store), xr.open_zarr(store, group="reference")
     for fam in families:
-        assert ideal[fam].dims == printable[fam].dims and ideal[fam].attrs["printable"] is False
-        assert printable[fam].attrs["printable"] is True
+        assert ideal[fam].dims == printable[fam].dims and decode_attrs(ideal[fam].attrs)["printable"] is False
+        assert decode_attrs(printable[fam].attrs)["printable"] is True
         for axis in printable[fam].dims[:-2]:
             assert ideal[axis].values.tolist() == printable[axis].values.tolist()
         # a different surface: without the printer's ground noise the tables differ far beyond their noise
