@@ -160,7 +160,6 @@ class AnswerCache:
     A match depends only on the request and the gamut, which a process reads once, and its recipes were recorded
     when the answer was made, so a repeated request (an analytic target with the same parameters, or the same
     ``target_id``) is answered from here. Tabulated targets are not kept (their requests are large and rarely repeat).
-    The benchmark with half of the requests repeated (``benchmarks/http_load.py``, ``mixed``) needs it.
     """
 
     def __init__(self, max_bytes: int = ANSWER_CACHE_BYTES) -> None:

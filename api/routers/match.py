@@ -83,9 +83,9 @@ def parse_match_request(body: bytes) -> MatchRequest:
     """Validate a ``POST /v1/match`` body; a ``RequestValidationError`` (422 naming the field) when it does not fit.
 
     A tabulated target's samples are validated :data:`SAMPLE_BATCH` at a time: pydantic holds the GIL for the whole of
-    one call, so one call over 50,000 samples would keep the event loop from running for a second on a loaded machine
-    although it runs in a worker thread; between batches the loop gets its turn. What remains is the JSON parse
-    (orjson, one call, bounded by :data:`MAX_MATCH_BODY_BYTES`).
+    one call, so one call over all samples would keep the event loop from running meanwhile although it runs in a
+    worker thread; between batches the loop gets its turn. The JSON parse is one call (orjson), bounded by
+    :data:`MAX_MATCH_BODY_BYTES`.
     """
     try:
         data = orjson.loads(body)
