@@ -77,7 +77,7 @@ from gamut.match.density import TIE, TIE_ABSOLUTE, refine_segment, solve_densiti
 from gamut.match.limits import GamutReach, gamut_reach, outside_reason, reach_reasons
 from gamut.match.metrics import distances, get_metric, metric_weights
 from gamut.match.reduced import Reduction, reduce_family
-from gamut.match.targets import Target, target_mask, target_table
+from gamut.match.targets import TabulatedTarget, Target, target_mask, target_table
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
 
@@ -480,13 +480,9 @@ class Matcher:
         spec = get_metric(metric)
         reductions = self.reductions(metric)
         grid = self.gamut.grid
-        tables: dict[bytes, tuple[FloatArray, FloatArray | None]] = {}
+        tables = self._target_tables(target)
         fams: list[_FamilyTarget | None] = []
         for fam, red, key in zip(self.gamut.families, reductions, self._wi_keys, strict=True):
-            if key not in tables:
-                y = target_table(target, fam.wi_dir, grid)
-                m = target_mask(target, fam.wi_dir, grid)
-                tables[key] = (y, None if m.all() else m.astype(float))
             if red is None:
                 fams.append(None)
                 continue
@@ -508,6 +504,27 @@ class Matcher:
             evals = [tables[self.gamut.family(f.family).wi_dir.tobytes()] for f in reach.families]
             reasons[printer] = reach_reasons([e[0] for e in evals], reach, grid, [e[1] for e in evals])
         return PreparedTarget(target, metric, tuple(fams), reasons, id(self))
+
+    def _target_tables(self, target: Target) -> dict[bytes, tuple[FloatArray, FloatArray | None]]:
+        """Return the target's table and mask (None: every bin) on each distinct incidence set of the gamut.
+
+        An incidence shared by several sets (the isotropic families' are among the anisotropic ones') is integrated
+        once; a tabulated target is binned per set, as its samples are assigned to a set's incidences.
+        """
+        grid = self.gamut.grid
+        sets = {key: fam.wi_dir for fam, key in zip(self.gamut.families, self._wi_keys, strict=True)}
+        if isinstance(target, TabulatedTarget):
+            rows = {key: (target_table(target, w, grid), target_mask(target, w, grid)) for key, w in sets.items()}
+        else:
+            union = np.concatenate(list(sets.values()))
+            _, first, inverse = np.unique(np.round(union, 12), axis=0, return_index=True, return_inverse=True)
+            y, m = target_table(target, union[first], grid), target_mask(target, union[first], grid)
+            rows, start = {}, 0
+            for key, w in sets.items():
+                pick = np.asarray(inverse).ravel()[start:start + len(w)]
+                rows[key] = (np.asarray(y[pick]), np.asarray(m[pick]))
+                start += len(w)
+        return {key: (y, None if m.all() else m.astype(float)) for key, (y, m) in rows.items()}
 
     def _prepared_target(self, target: Target | PreparedTarget, metric: str) -> PreparedTarget:
         if isinstance(target, PreparedTarget):
