@@ -345,7 +345,7 @@ class PreparedTarget:
     metric: str
     families: tuple[_FamilyTarget | None, ...]
     reasons: dict[str, list[str]]  # per printer: the reasons that hold whatever the match (limits.reach_reasons)
-    matcher_id: int = field(repr=False, default=0)
+    reductions: tuple[Reduction | None, ...] = field(repr=False, default=())  # what it was reduced against
 
 
 @dataclass
@@ -503,7 +503,7 @@ class Matcher:
             reach = self.reach(printer)
             evals = [tables[self.gamut.family(f.family).wi_dir.tobytes()] for f in reach.families]
             reasons[printer] = reach_reasons([e[0] for e in evals], reach, grid, [e[1] for e in evals])
-        return PreparedTarget(target, metric, tuple(fams), reasons, id(self))
+        return PreparedTarget(target, metric, tuple(fams), reasons, reductions)
 
     def _target_tables(self, target: Target) -> dict[bytes, tuple[FloatArray, FloatArray | None]]:
         """Return the target's table and mask (None: every bin) on each distinct incidence set of the gamut.
@@ -528,7 +528,7 @@ class Matcher:
 
     def _prepared_target(self, target: Target | PreparedTarget, metric: str) -> PreparedTarget:
         if isinstance(target, PreparedTarget):
-            if target.matcher_id != id(self) or target.metric != metric:
+            if target.metric != metric or target.reductions is not self.reductions(metric):
                 raise InvalidParameterError("target", f"was prepared for another matcher or metric ({target.metric}); "
                                                       f"prepare it with this matcher for metric {metric!r}")
             return target

@@ -295,3 +295,33 @@ def test_a_tabulated_target_measured_on_half_the_hemisphere():
     mask = target_mask(target, WI, GRID)
     assert best.error == pytest.approx(distance(best.table, target_table(target, WI, GRID), WI, GRID, mask=mask), rel=1e-9)
     assert second.error > 5 * best.error
+
+
+def test_a_prepared_target_matches_as_the_target_and_belongs_to_its_matcher_and_metric():
+    target = iso_target(30.0, 0.4321)
+    m = matcher()
+    prepared = m.prepare(target)
+    assert [(r.family, r.params, r.error) for r in m.match(prepared, k=4)] == \
+        [(r.family, r.params, r.error) for r in m.match(target, k=4)]
+    with pytest.raises(InvalidParameterError, match="target"):
+        m.match(prepared, metric="cuberoot")
+    with pytest.raises(InvalidParameterError, match="target"):
+        Matcher(synthetic_gamut()).match(prepared)
+    # another metric at query time: the answers of a matcher built for it
+    assert [(r.family, r.params, r.error) for r in m.match(target, k=3, metric="cuberoot")] == \
+        [(r.family, r.params, r.error) for r in matcher("cuberoot").match(target, k=3)]
+    with pytest.raises(InvalidParameterError, match="index"):
+        Matcher(synthetic_gamut(), index="hnsw")
+
+
+def test_concurrent_queries_answer_as_sequential_ones():
+    """The service's thread pool shares one matcher: the same answers whatever the interleaving."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    gamut = synthetic_gamut()
+    targets = [iso_target(m, a) for m in (12.0, 40.0, 90.0) for a in (0.15, 0.45, 0.8)] + [dlp_target(2.0, 40.0)]
+    sequential = [[(r.family, r.params, r.error) for r in Matcher(gamut).match(t, k=3)] for t in targets]
+    shared = Matcher(gamut)
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(lambda t: [(r.family, r.params, r.error) for r in shared.match(t, k=3)], targets * 3))
+    assert threaded == sequential * 3
