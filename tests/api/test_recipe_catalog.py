@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -53,9 +53,9 @@ def test_an_issued_id_is_in_the_catalog_when_it_is_answered_and_nothing_is_built
     recipe_id = store.issue(*DLP)
     with raw.connect() as conn:
         rows = conn.execute(select(Recipe.recipe_id, Recipe.request, Recipe.created_at)).all()
-    assert [(r[0], r[1]) for r in rows] == [(recipe_id, dict(zip(("printer", "family", "params", "options"), DLP)))]
+    assert [(r[0], r[1]) for r in rows] == [(recipe_id, dict(zip(("printer", "family", "params", "options"), DLP, strict=True)))]
     created = rows[0][2] if rows[0][2].tzinfo else rows[0][2].replace(tzinfo=UTC)
-    assert before - (created - before) <= created  # recorded now, in UTC
+    assert before - timedelta(seconds=1) <= created <= datetime.now(UTC)  # recorded now, in UTC
     assert not (tmp_path / "recipes").exists()  # nothing built, nothing written to disk
     assert store.issue(*DLP) == recipe_id  # the same request, the same id, one row
     with raw.connect() as conn:
