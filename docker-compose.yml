@@ -92,6 +92,8 @@ services:
       GAMUT_DB_URL: *db-url
       GAMUT_ENVIRONMENT: deployed
       GAMUT_API_KEY: ${GAMUT_API_KEY:?set GAMUT_API_KEY to the API's secret key (the API refuses the placeholder)}
+      # each of the GAMUT_API_WORKERS processes meters rate / processes of the rate limit
+      GAMUT_PROCESSES: ${GAMUT_API_WORKERS:-2}
     ports:
       - "${GAMUT_API_PORT:-8000}:8000"
     depends_on:

@@ -42,6 +42,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.formparsers import MultiPartException
 
 from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.gamut import NoCandidatesError
@@ -205,6 +206,10 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and isinstance(exc.__context__, MultiPartException):
+            # python-multipart through Starlette: a form that cannot be read (a field over Starlette's part limit,
+            # too many fields, a broken boundary) is an invalid request, not a JSON body
+            return error_response(422, f"the multipart form cannot be read: {exc.detail}")
         if exc.status_code == 400:
             # FastAPI's answer to a body it cannot parse before validation (JSON that is not UTF-8 text): a request
             # that does not fit its schema, answered 422 as every other one

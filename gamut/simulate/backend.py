@@ -119,7 +119,3 @@ def _has_cuda_device() -> bool:
     return os.path.exists("/dev/nvidia0") or os.path.exists("/dev/nvidiactl")
 
 
-def active_variant() -> str | None:
-    """Return the variant this process runs, or None before :func:`load_mitsuba`."""
-    v = _state.get("variant")
-    return str(v) if v is not None else None

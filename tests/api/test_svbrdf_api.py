@@ -162,3 +162,10 @@ def test_more_labels_than_a_job_takes_are_refused(client):
     targets = {str(k): dlp_entry(1.0, 10.0) for k in range(257)}  # 0x000000..0x0000ff and 0x000100
     err = assert_error(post(client, saved(Image.fromarray(rgb)), targets), 422, "labels")
     assert "257 distinct labels" in err["message"]
+
+
+def test_a_form_field_past_the_part_limit_is_a_422_about_the_form(client):
+    """Starlette refuses a text field over 1 MiB (400 from its form parser): answered as the invalid form it is."""
+    r = post(client, encode_png(two_regions()), "x" * (1024 * 1024 + 10))
+    err = assert_error(r, 422)
+    assert err["message"].startswith("the multipart form cannot be read") and "JSON" not in err["message"]

@@ -159,6 +159,9 @@ def _configure_sqlite(engine: Engine, *, in_memory: bool) -> None:
             cursor.execute(f"PRAGMA busy_timeout={int(SQLITE_BUSY_TIMEOUT_S * 1000)}")
             if not in_memory:
                 cursor.execute("PRAGMA journal_mode=WAL")
+                # in WAL mode, NORMAL syncs at checkpoints, not at every commit: a crash of the program loses
+                # nothing and the file cannot be corrupted; a power cut may lose the last commits
+                cursor.execute("PRAGMA synchronous=NORMAL")
         finally:
             cursor.close()
 
