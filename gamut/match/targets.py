@@ -108,6 +108,9 @@ SAMPLES_PER_WIDTH = 1.0
 POWER_TOLERANCE = 1e-6
 #: the finest quadrature order, sub-cells per bin side
 MAX_ORDER = 256
+#: evaluations per bin, on average over a table, that the refinement may spend beyond the starting orders: a
+#: function that never settles (a measured BRDF's nearest-cell lookup is discontinuous inside a bin) stops there
+REFINE_BUDGET = 256
 #: directions evaluated at once while refining (bounds the working memory)
 REFINE_POINTS = 1 << 21
 
@@ -621,9 +624,13 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     square's diagonals make it large for a lobe at the pole), clipped at 0.
     Bins whose extrapolated value is further than ``POWER_TOLERANCE``
     (1e-6) of the incident power (of the row's reflected power where that
-    exceeds it) from the finer plain one (``|T_2sub - T_sub| / 3``) are refined, doubling the order, until successive
-    Richardson values agree to that tolerance, up to ``MAX_ORDER`` (256). A
-    Beckmann lobe of ``alpha = 0.01`` at normal incidence then integrates to
+    exceeds it) from the finer plain one (``|T_2sub - T_sub| / 3``) are
+    refined, doubling the order, until successive Richardson values agree to
+    that tolerance, up to ``MAX_ORDER`` (256), while the refinement has spent
+    fewer than ``REFINE_BUDGET`` (256) evaluations per bin of the table on
+    average (a function that never settles, such as a measured BRDF's
+    nearest-cell lookup, stops there with its last Richardson values; the
+    analytic targets settle well within it). A Beckmann lobe of ``alpha = 0.01`` at normal incidence then integrates to
     its albedo within 1e-4, where the plain rule at 6 x 6 sub-cells is 1 % off.
 
     Every analytic target here is even in x and in y (``mirror_symmetric``),
@@ -721,8 +728,10 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     rows, cols = np.nonzero(np.abs(out - fine_all) * psa > tol)  # cols: positions in bins_all
     coarse, previous = fine_all[rows, cols], out[rows, cols]
     k = 2 * sub
-    while len(cols) and 2 * k <= MAX_ORDER:
+    budget = REFINE_BUDGET * out.size  # evaluations the refinement may spend, whatever the function
+    while len(cols) and 2 * k <= MAX_ORDER and len(cols) * (2 * k) ** 2 <= budget:
         k *= 2
+        budget -= len(cols) * k * k
         batch = max(1, REFINE_POINTS // (k * k))
         bins = bins_all[cols]
         fine = np.concatenate([average(wis[rows[i:i + batch], None, :], bins[i:i + batch], k)

@@ -345,3 +345,23 @@ def test_a_huge_valued_function_is_integrated_without_refining_every_bin():
     np.testing.assert_allclose(table, 1e30, rtol=1e-12)
     orders = [quadrature_order(FunctionTarget(huge), grid, float(c)) for c in wi[:, 2]]
     assert sum(evaluated) == sum(grid.size * 5 * k * k for k in orders)  # the two starting orders, nothing refined
+
+
+def test_a_function_that_never_settles_stops_at_the_refinement_budget():
+    """A checkerboard finer than any sub-cell is discontinuous in every bin: refinement stops at REFINE_BUDGET."""
+    from gamut.match.targets import REFINE_BUDGET
+    from gamut.simulate import HemisphereGrid, incidence_directions
+
+    grid, wi = HemisphereGrid(32), incidence_directions([0.0, 45.0])
+    evaluated = []
+
+    def checker(w_in, w_out):
+        w_in, w_out = np.broadcast_arrays(np.asarray(w_in, float), np.asarray(w_out, float))
+        evaluated.append(w_out[..., 0].size)
+        return 0.1 + 0.05 * np.sign(np.sin(4000.0 * w_out[..., 0]) * np.sin(4000.0 * w_out[..., 1]))
+
+    target = FunctionTarget(checker, lobe_width=0.5)
+    table = target_table(target, wi, grid)
+    assert np.all(np.isfinite(table)) and np.all(table >= 0.0)
+    start = sum(grid.size * 5 * quadrature_order(target, grid, float(c)) ** 2 for c in wi[:, 2])
+    assert start < sum(evaluated) <= start + REFINE_BUDGET * len(wi) * grid.size
