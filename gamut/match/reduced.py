@@ -62,6 +62,12 @@ PCA_SAMPLE_VALUES = 1 << 25
 CHUNK = 64
 
 
+def _inverse(x: FloatArray) -> FloatArray:
+    """``1 / x`` where ``x > 0``, else 0."""
+    safe = np.where(x > 0.0, x, 1.0)
+    return np.where(x > 0.0, 1.0 / safe, 0.0)
+
+
 @dataclass(frozen=True, eq=False)
 class Reduction:
     """One family's reduced tables under one metric (module docstring).
@@ -97,6 +103,10 @@ class Reduction:
         object.__setattr__(self, "_d", d)
         object.__setattr__(self, "_dd", np.einsum("ij,ij->i", d, d))
         object.__setattr__(self, "_zd", np.einsum("ij,ij->i", self.coords[self.seg_lo], d))
+        q_lo, q_hi = self.residual[self.seg_lo] ** 2, self.residual[self.seg_hi] ** 2  # the unmasked scores' constants
+        object.__setattr__(self, "_q_lo", q_lo)
+        object.__setattr__(self, "_q_hi", q_hi)
+        object.__setattr__(self, "_inv_den", _inverse(self._dd + q_lo + q_hi))  # type: ignore[attr-defined]
         order = np.lexsort((np.arange(len(self.group)), self.group))  # rows by group; within one, along alpha
         object.__setattr__(self, "_by_group", order)
         object.__setattr__(self, "_starts", np.searchsorted(self.group[order], np.arange(self.n_groups + 1)))
@@ -127,7 +137,7 @@ class Reduction:
     def nbytes(self) -> int:
         """Memory held [bytes]."""
         arrays = (self.ids, self.mean, self.basis, self.coords, self.residual, self.group, self.seg_lo, self.seg_hi,
-                  self._d, self._dd, self._zd, self._sq)  # type: ignore[attr-defined]
+                  self._d, self._dd, self._zd, self._sq, self._q_lo, self._q_hi, self._inv_den)  # type: ignore[attr-defined]
         return int(sum(a.nbytes for a in arrays))
 
     def project(self, features: np.ndarray) -> tuple[FloatArray, float]:
@@ -164,10 +174,12 @@ class Reduction:
             res = np.zeros_like(self.residual)
             e = 0.0
         point = np.maximum(point, 0.0)
-        q_lo, q_hi = res[self.seg_lo] ** 2, res[self.seg_hi] ** 2
-        den = dd + q_lo + q_hi
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(den > 0.0, np.clip((q_lo - ad) / np.where(den > 0.0, den, 1.0), 0.0, 1.0), 0.0)
+        if quad is None:
+            q_lo, q_hi, inv = self._q_lo, self._q_hi, self._inv_den  # type: ignore[attr-defined]
+        else:
+            q_lo, q_hi = res[self.seg_lo] ** 2, res[self.seg_hi] ** 2
+            inv = _inverse(dd + q_lo + q_hi)
+        t = np.clip((q_lo - ad) * inv, 0.0, 1.0)  # 0 where the segment has no length (inv = 0)
         pca = np.maximum(point[self.seg_lo] + 2.0 * t * ad + t * t * dd, 0.0)
         segment = pca + (1.0 - t) ** 2 * q_lo + t * t * q_hi + e * e
         return point + res * res + e * e, segment, t
