@@ -183,6 +183,10 @@ def app_from_environment() -> FastAPI:
     return create_app(get_settings(), preload=True)
 
 
+#: ``uvicorn api.app:app``'s app: declared only (no value), so the first access goes to :func:`__getattr__`, which binds it
+app: FastAPI
+
+
 def __getattr__(name: str) -> Any:
     """``api.app.app`` (what ``uvicorn api.app:app`` serves): built from the process's settings at the first access."""
     if name == "app":

@@ -63,7 +63,8 @@ def serve_command(
         fail("--workers", f"must be >= 1, got {workers}")
     if rate is not None and not rate >= 0:
         fail("--rate", f"must be >= 0 requests per second (0: no limit), got {rate}")
-    given = {"store": store, "db_url": db, "recipes_dir": None if recipes_dir is None else str(recipes_dir), "rate": rate}
+    given: dict[str, Any] = {"store": store, "db_url": db, "rate": rate,
+                             "recipes_dir": None if recipes_dir is None else str(recipes_dir)}
     try:  # the process's one settings object: GAMUT_* variables, the options given here on top
         settings = Settings(**{k: v for k, v in given.items() if v is not None}, processes=workers)
     except ValidationError as exc:

@@ -72,7 +72,7 @@ class Services:
 
 
 def _of(request: Request) -> Services:
-    return request.app.state.services  # type: ignore[no-any-return]
+    return request.app.state.services
 
 
 async def services(request: Request) -> Services:

@@ -116,7 +116,7 @@ class Settings(BaseSettings):
             )
         if self.store_root is None:
             local = self.store is not None and "://" not in self.store
-            self.store_root = (Path(self.store).parent if local else Path()) / "stores"  # type: ignore[arg-type]
+            self.store_root = (Path(self.store).parent if local else Path()) / "stores"
         self.store_root = Path(self.store_root).absolute()
         return self
 

@@ -94,7 +94,7 @@ def parse_match_request(body: bytes) -> MatchRequest:
                                        "ctx": {"error": str(exc)}}]) from None
     target = data.get("target") if isinstance(data, dict) else None
     samples = target.get("samples") if isinstance(target, dict) and target.get("model") == "tabulated" else None
-    if isinstance(samples, list) and len(samples) <= MAX_SAMPLES:
+    if isinstance(target, dict) and isinstance(samples, list) and len(samples) <= MAX_SAMPLES:
         checked: list[Sample] = []
         for start in range(0, len(samples), SAMPLE_BATCH):
             try:

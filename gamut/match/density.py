@@ -469,7 +469,7 @@ def refine_segment(alphas: FloatArray, table: Callable[[int], np.ndarray], gy: n
         d1 *= d1
         d2 *= r
         d1 += d2
-        hess = (2.0 * float(weights) * float(np.dot(d1, dd)) if np.isscalar(weights)
+        hess = (2.0 * float(weights) * float(np.dot(d1, dd)) if not isinstance(weights, np.ndarray)
                 else 2.0 * float(np.dot(d1 * weights, dd)))  # phi'' = 2 sum W (g'^2 + r g'') d^2
         visited.add((j, s))
         point = s in (0.0, 1.0)
@@ -488,4 +488,6 @@ def refine_segment(alphas: FloatArray, table: Callable[[int], np.ndarray], gy: n
         if abs(new - s) * (alphas[j + 1] - alphas[j]) < ALPHA_TOL or (j, new) in visited:
             break
         s = new
-    return best  # type: ignore[return-value]  (the loop runs at least once)
+    if best is None:  # unreachable: the loop runs at least once (REFINE_STEPS >= 1)
+        raise AssertionError("refine_segment evaluated no point")
+    return best

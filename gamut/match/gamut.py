@@ -491,10 +491,12 @@ class Matcher:
             g = np.asarray(spec.transform(y, fam.wi_dir[:, 2]), float)
             feat = (g * np.sqrt(metric_weights(fam.wi_dir, grid))).ravel()  # unmasked features: the reduced space's
             z, e = red.project(feat)
-            weights = {t: (float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t)) for t in (np.float32, np.float64)}
+            weights: dict[type, np.ndarray | float] = {t: (float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t))
+                                                        for t in (np.float32, np.float64)}
             # g(target) as the exact stage computes g(table), in each precision: an entry's own distance is then 0
             cos = np.repeat(fam.wi_dir[:, 2], grid.size)
-            gy = {t: np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t) for t in (np.float32, np.float64)}
+            gy: dict[type, np.ndarray] = {t: np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t)
+                                          for t in (np.float32, np.float64)}
             quad = None if mask is None else red.masked_form(w.ravel())
             size = float(np.sqrt(np.sum(w * g * g)))
             fams.append(_FamilyTarget(y, mask, gy, weights, z, e, quad, size))
@@ -698,8 +700,8 @@ class Matcher:
                 out += [_Candidate(i, p, fam.params(p), float(e), t, {}) for p, e, t in zip(part, errors, tables, strict=True)]
             return out
         if len(cont) == 2:
-            keys = {tuple(0 if a in cont else int(x) for a, x in enumerate(p)) for p in np.argwhere(complete)}
-            return [self._solve2(fam, i, key, cont, ft, metric) for key in sorted(keys)]
+            pairs = {tuple(0 if a in cont else int(x) for a, x in enumerate(p)) for p in np.argwhere(complete)}
+            return [self._solve2(fam, i, key, cont, ft, metric) for key in sorted(pairs)]
         a_ax = cont[0]
         values = fam.axes[a_ax][1]
         name = fam.axis_names[a_ax]
