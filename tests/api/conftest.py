@@ -11,9 +11,9 @@ from collections.abc import Iterator
 import pytest
 from sqlalchemy import Engine
 
+from tests.pg import POSTGRES_URL, SKIP_REASON, postgres_schema
 from workers.catalog import Catalog
 from workers.catalog.engine import create_catalog_engine
-from tests.pg import POSTGRES_URL, SKIP_REASON, postgres_schema
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

@@ -14,10 +14,10 @@ from fastapi import FastAPI
 
 import gamut
 from api.app import create_app
-from workers.catalog import Catalog, ShardPlan
 from api.quickstart import running_service
 from api.settings import Settings
 from tests.api.sample import new_sweep
+from workers.catalog import Catalog, ShardPlan
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARDS = [ShardPlan("polyjet_isotropic", 0, 2), ShardPlan("polyjet_isotropic", 1, 3),

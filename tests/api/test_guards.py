@@ -7,11 +7,11 @@ from collections.abc import Iterator
 import pytest
 from pydantic import SecretStr
 
-from workers.catalog import Catalog
 from api.guards import RateLimit, TokenBuckets
 from api.settings import Settings
 from gamut.errors import InvalidParameterError
 from tests.api.gamut_fixture import assert_error, gamut_client, polyjet_entry, write_store
+from workers.catalog import Catalog
 
 LIMIT = 4096
 KEY = "a-real-secret-of-the-tests"

@@ -9,10 +9,10 @@ import pytest
 from alembic import command
 from sqlalchemy import inspect, text
 
+from tests.api.sample import SHARDS, new_sweep, row_counts
 from workers.catalog import Catalog, IssuedRecipe, ProfileInfo
 from workers.catalog.engine import create_catalog_engine
 from workers.catalog.migrate import alembic_config, current_revision, downgrade, main, schema_differences, upgrade
-from tests.api.sample import SHARDS, new_sweep, row_counts
 
 CATALOG_TABLES = {"printers", "profiles", "sweeps", "sweep_profiles", "shards", "recipes"}
 HEAD = "0003"

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from workers.catalog import Catalog, ShardPlan
 from gamut.profiles import load_profile
 from tests.api.gamut_fixture import SPEC, gamut_client, write_store
 from tests.match.test_gamut import synthetic_gamut
+from workers.catalog import Catalog, ShardPlan
 from workers.driver import _profiles
 from workers.spec import parse_spec
 from workers.store import consolidate_store, create_gamut, write_block

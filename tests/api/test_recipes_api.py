@@ -12,9 +12,9 @@ from pathlib import Path
 import httpx
 import pytest
 
-from workers.catalog import Catalog
 from api.recipes import RecipeStore
 from tests.api.gamut_fixture import SPEC, assert_error, dlp_entry, gamut_client, polyjet_entry, write_store
+from workers.catalog import Catalog
 from workers.layout import dome_seed
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from api.app import create_app
-from workers.catalog import Catalog
 from api.matching import AnswerCache
 from api.settings import Settings
 from gamut.client import Client, RetryPolicy
@@ -27,6 +26,7 @@ from gamut.io.merl import write_merl
 from gamut.io.png import encode_png
 from tests.api.gamut_fixture import dlp_entry, free_port, polyjet_entry, stop, write_store
 from tests.api.test_app import serve
+from workers.catalog import Catalog
 
 KD = 0.3
 
