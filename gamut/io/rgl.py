@@ -415,7 +415,8 @@ def rgl_bsdf_from_bytes(data: bytes, *, name: str = "") -> RGLBSDF:
         if a.size == 0:
             raise FormatError(f"{label}: field {field!r} has shape {a.shape}: an empty axis; every axis of an RGL "
                               "material needs at least one value")
-        a = a.astype(np.float64)
+        with np.errstate(invalid="ignore"):  # a signalling NaN in damaged bytes raises FE_INVALID when widened
+            a = a.astype(np.float64)
         if not np.all(np.isfinite(a)):
             raise FormatError(f"{label}: field {field!r} holds {int(np.sum(~np.isfinite(a)))} non-finite values "
                               "(NaN or infinity)")

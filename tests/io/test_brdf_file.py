@@ -364,3 +364,15 @@ def test_damaged_rgl_files_are_refused_or_read_never_crash(rgl_path, data):
         return
     wi, wo = random_pairs(7, 50)
     assert np.all(np.isfinite(f.luminance(wi, wo)))
+
+
+def test_a_signalling_nan_in_an_rgl_field_is_refused_as_non_finite(rgl_path):
+    """Found by the property test above: widening a float32 signalling NaN raised FE_INVALID (a RuntimeWarning)."""
+    good = rgl_path.read_bytes()
+    ten_degrees = np.float32(np.radians(10.0)).tobytes()
+    at = good.index(ten_degrees)  # the second value of theta_i
+    damaged = good[:at] + np.array([0x7FA00000], "<u4").tobytes() + good[at + 4:]
+    assert np.isnan(np.frombuffer(damaged[at:at + 4], "<f4")[0])
+    with pytest.raises(InvalidParameterError, match="non-finite") as err:
+        read_brdf(damaged, name="snan.bsdf")
+    assert err.value.name == "file" and "snan.bsdf" in err.value.message
