@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from gamut.io.brdf_zarr import decode_attrs
+from gamut.io.attrs import decode_attrs
 from gamut.match.gamut import FamilyTables, Gamut
 from gamut.simulate.bins import HemisphereGrid
 from workers.spec import FAMILIES

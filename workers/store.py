@@ -70,7 +70,7 @@ import numpy as np
 
 from gamut import __version__
 from gamut.errors import GamutError
-from gamut.io.brdf_zarr import decode_attrs, encode_attrs
+from gamut.io.attrs import decode_attrs, encode_attrs
 from workers.layout import (
     WI,
     WI_ANISO,

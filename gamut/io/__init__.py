@@ -10,6 +10,7 @@ module                 format
 ``rgl``                RGL material database ``.bsdf`` (Dupuy and Jakob 2018)
 ``png``, ``layerstack`` DLP layer images and SL1 layer-stack archives
 ``atomic``             write-then-rename, so a reader never sees half a file
+``attrs``              netCDF-safe attributes (nested values as JSON text) of tables and stores
 ``brdf_file``          :func:`read_brdf`: a MERL or RGL file (bytes or path), format told by content
 =====================  ==========================================================
 """

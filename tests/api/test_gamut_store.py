@@ -14,7 +14,7 @@ import pytest
 
 from api.gamut_store import GamutStoreError, load_gamut
 from gamut.errors import GamutError
-from gamut.io.brdf_zarr import decode_attrs
+from gamut.io.attrs import decode_attrs
 from gamut.match.gamut import Matcher
 from gamut.match.targets import FunctionTarget
 from tests.match.test_gamut import GRID, WI, WI_ANISO, aniso_target, dlp_target, synthetic_gamut

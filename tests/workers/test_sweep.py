@@ -23,7 +23,7 @@ import psutil
 import pytest
 import zarr
 
-from gamut.io.brdf_zarr import decode_attrs
+from gamut.io.attrs import decode_attrs
 from tests.pg import POSTGRES_URL, postgres_schema
 from tests.workers.conftest import (
     FAMILIES,
