@@ -128,19 +128,6 @@ def limited_by(limits: list[str]) -> str:
     return "sweep grid"
 
 
-def quiet_cluster_logs() -> None:
-    """Keep the embedded cluster's INFO records off the console unless the CLI runs verbose (``gamut -v``).
-
-    Dask's ``distributed`` logger logs at INFO by its own configuration (set when it is imported), and a record
-    propagates to the root logger's handlers whatever the root logger's level: so its level is raised here, after
-    the import, whenever the root logger is quieter than INFO.
-    """
-    if logging.getLogger().getEffectiveLevel() > logging.INFO:
-        import distributed  # noqa: F401  (configures its loggers on import)
-
-        logging.getLogger("distributed").setLevel(logging.WARNING)
-
-
 def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -> list[dict[str, Any]]:
     """Run the main job into ``out`` (see the module notes); return the matches it printed.
 
@@ -152,7 +139,7 @@ def run_quickstart(out: Path, *, workers: int | None = None, spec: Any = None) -
     from api.app import create_app
     from api.settings import Settings
     from gamut.client import Client
-    from workers.cli import with_progress
+    from workers.cli import quiet_cluster_logs, with_progress
     from workers.driver import run_sweep
     from workers.spec import load_preset
 

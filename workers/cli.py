@@ -53,13 +53,23 @@ def _db(db: str | None) -> str:
 
 def _require_workers_extra() -> None:
     """Exit 1 with the install command if the workers extra is missing; keep Dask's INFO logs out unless ``-v``."""
-    import logging
-
     missing = [m for m in ("distributed", "zarr", "sqlalchemy", "alembic", "yaml") if importlib.util.find_spec(m) is None]
     if missing:
         _fail("gamut sweep", f"needs {', '.join(missing)}: pip install 'gamut[workers]'", 1)
+    quiet_cluster_logs()
+
+
+def quiet_cluster_logs() -> None:
+    """Keep the embedded cluster's INFO records off the console unless the CLI runs verbose (``gamut -v``).
+
+    Dask's ``distributed`` logger logs at INFO by its own configuration (set when it is imported), and a record
+    propagates to the root logger's handlers whatever the root logger's level: so its level is raised here, after
+    the import, whenever the root logger is quieter than INFO.
+    """
+    import logging
+
     if logging.getLogger().getEffectiveLevel() > logging.INFO:
-        import distributed  # noqa: F401  (sets up its loggers, which we then quieten)
+        import distributed  # noqa: F401  (configures its loggers on import)
 
         logging.getLogger("distributed").setLevel(logging.WARNING)
 

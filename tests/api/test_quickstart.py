@@ -65,7 +65,7 @@ def test_cluster_info_logs_stay_off_a_quiet_console() -> None:
         "import logging, sys\n"
         "logging.basicConfig(level=logging.WARNING, stream=sys.stdout, format='%(levelname)s %(name)s: %(message)s')\n"
         "import distributed\n"  # as the sweep's LocalCluster imports it: its logger is at INFO from then on
-        "from api.quickstart import quiet_cluster_logs\n"
+        "from workers.cli import quiet_cluster_logs\n"
         "quiet_cluster_logs()\n"
         "logging.getLogger('distributed.scheduler').info('State start')\n"
         "logging.getLogger('distributed.scheduler').warning('a real warning')\n"
