@@ -39,7 +39,7 @@ router = APIRouter(prefix="/v1", tags=["match"])
 MAX_MATCH_BODY_BYTES = 8 * 1024 * 1024
 
 #: tabulated samples validated in one call (:func:`parse_match_request`): about 20 ms of CPU, the GIL held
-SAMPLE_BATCH = 2000
+SAMPLE_BATCH = 500
 _SAMPLES = TypeAdapter(list[Sample])
 
 #: the body of ``POST /v1/match`` in the OpenAPI schema (the route validates it itself, in a worker thread)
