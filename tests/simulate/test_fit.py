@@ -147,7 +147,9 @@ def test_any_two_lobe_material_comes_back_from_its_samples(kd, ks1, m1, ks2, rat
     from gamut.simulate.material_fit import fit_material, sample_directions
     from gamut.simulate.materials import blinn_phong_albedo
 
-    m2 = m1 / ratio
+    # the fit's domain is 1 <= m <= 1e5 (its module docstring): a second lobe below m = 1 (m1 = 80, ratio = 84)
+    # is a material it cannot return, and the fit answers the nearest one it can (CI drew that case)
+    m2 = max(m1 / ratio, 1.0)
     total = kd + ks1 * blinn_phong_albedo(m1) + ks2 * blinn_phong_albedo(m2)
     kd, ks1, ks2 = (x / max(total, 1.0) for x in (kd, ks1, ks2))  # an energy-conserving material
     wi, wo = sample_directions()
