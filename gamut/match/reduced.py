@@ -141,10 +141,17 @@ class Reduction:
         return int(sum(a.nbytes for a in arrays))
 
     def project(self, features: np.ndarray) -> tuple[FloatArray, float]:
-        """Return ``(z_y, e_y)`` of one target's features (D,)."""
+        """Return ``(z_y, e_y)`` of one target's features (D,).
+
+        ``e_y^2 = |x|^2 - |z_y|^2`` (orthonormal rows, in float64): reconstructing ``x - V^T z_y`` instead cost
+        8 ms at D = 65,536 against 0.5 ms (the float64 product widened the float32 basis, 32 MiB, every query);
+        the difference cancels only where the target lies within about 1e-4 of the subspace, where ``e_y``
+        hardly changes the ranking (it adds the same ``e_y^2`` to every score of the family).
+        """
         x = np.asarray(features, np.float32) - self.mean
         z = (self.basis @ x).astype(float)
-        return z, float(np.linalg.norm(x - z @ self.basis))
+        x64 = x.astype(float)
+        return z, float(np.sqrt(max(float(x64 @ x64) - float(z @ z), 0.0)))
 
     def scores(self, z: FloatArray, e: float, quad: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Score every table and segment for a target at ``(z, e)`` (module docstring).

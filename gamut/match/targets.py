@@ -86,7 +86,7 @@ from scipy.special import erfcx
 
 from gamut.errors import InvalidParameterError
 from gamut.ndf.base import FloatArray
-from gamut.simulate.bins import HemisphereGrid
+from gamut.simulate.bins import HemisphereGrid, square_to_directions
 from gamut.simulate.fit import ashikhmin_shirley_brdf, blinn_phong_brdf
 from gamut.simulate.materials import blinn_phong_albedo
 
@@ -104,8 +104,13 @@ ALPHA_RANGE = (0.002, 1.0)
 SUB_RANGE = (2, 8)
 #: sub-cells per lobe width (1 sigma) at the starting order
 SAMPLES_PER_WIDTH = 1.0
+#: a lobe centred on the mirror direction starts at the lobe's order only in the bins within this many lobe widths
+#: (plus a bin's reach) of it; the other bins start at one sub-cell (:func:`target_table`, Notes)
+NEAR_WIDTHS = 4.0
 #: a bin is refined while its error estimate (:func:`target_table`, Notes) exceeds this fraction of the incident power
 POWER_TOLERANCE = 1e-6
+#: the reflected power [fraction of the incident] below which the tolerance stops following it (an absolute 1e-9)
+POWER_FLOOR = 1e-3
 #: the finest quadrature order, sub-cells per bin side
 MAX_ORDER = 256
 #: evaluations per bin, on average over a table, that the refinement may spend beyond the starting orders: a
@@ -203,6 +208,8 @@ class BlinnPhongTarget:
 
     #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
     mirror_symmetric: ClassVar[bool] = True
+    #: the lobe is centred on the mirror direction of ``wi`` (``h = n``): :func:`target_table` starts coarse away from it
+    lobe_at_mirror: ClassVar[bool] = True
 
     kd: float
     ks: float
@@ -259,6 +266,8 @@ class AshikhminShirleyTarget:
 
     #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
     mirror_symmetric: ClassVar[bool] = True
+    #: the lobe is centred on the mirror direction of ``wi`` (``h = n``): :func:`target_table` starts coarse away from it
+    lobe_at_mirror: ClassVar[bool] = True
 
     kd: float
     ks: float
@@ -381,6 +390,8 @@ class MicrofacetTarget:
 
     #: even in x and in y: ``f(M wi, M wo) = f(wi, wo)`` for ``M = diag(+-1, +-1, 1)`` (:func:`target_table` uses it)
     mirror_symmetric: ClassVar[bool] = True
+    #: the lobe is centred on the mirror direction of ``wi`` (``h = n``): :func:`target_table` starts coarse away from it
+    lobe_at_mirror: ClassVar[bool] = True
 
     model: MicrofacetModel
     kd: float
@@ -586,9 +597,12 @@ def quadrature_order(target: AnalyticTarget, grid: HemisphereGrid, cos_theta_i: 
     ``lobe_width max(cos theta_i, 0.1)``: towards grazing incidence a lobe is
     squeezed across the plane of incidence by about ``cos theta_i``.
     """
-    bin_width = math.sqrt(grid.solid_angle)
-    width = target.lobe_width * max(cos_theta_i, 0.1)
-    return int(min(max(math.ceil(SAMPLES_PER_WIDTH * bin_width / width), SUB_RANGE[0]), SUB_RANGE[1]))
+    return int(min(max(math.ceil(_lobe_cells(target, grid, cos_theta_i)), SUB_RANGE[0]), SUB_RANGE[1]))
+
+
+def _lobe_cells(target: AnalyticTarget, grid: HemisphereGrid, cos_theta_i: float) -> float:
+    """Sub-cells per bin side that put ``SAMPLES_PER_WIDTH`` on the lobe's width at incidence ``cos_theta_i`` (unrounded)."""
+    return SAMPLES_PER_WIDTH * math.sqrt(grid.solid_angle) / (target.lobe_width * max(cos_theta_i, 0.1))
 
 
 def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub: int | None = None) -> FloatArray:
@@ -623,8 +637,8 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     (the rule's error is ``c h^2``; the concentric map's kinks along the
     square's diagonals make it large for a lobe at the pole), clipped at 0.
     Bins whose extrapolated value is further than ``POWER_TOLERANCE``
-    (1e-6) of the incident power (of the row's reflected power where that
-    exceeds it) from the finer plain one (``|T_2sub - T_sub| / 3``) are
+    (1e-6) of the row's specular power (of ``POWER_FLOOR``, 1e-3 of the
+    incident power, where that is less) from the finer plain one (``|T_2sub - T_sub| / 3``) are
     refined, doubling the order, until successive Richardson values agree to
     that tolerance, up to ``MAX_ORDER`` (256), while the refinement has spent
     fewer than ``REFINE_BUDGET`` (256) evaluations per bin of the table on
@@ -659,17 +673,25 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     if sub is not None and not (isinstance(sub, int) and 1 <= sub <= 32):
         raise InvalidParameterError("sub", f"must be an integer in [1, 32], got {sub!r}")
     mirrored = bool(getattr(target, "mirror_symmetric", False))
-    keys = [(quadrature_order(target, grid, float(v[2])) if sub is None else sub,
-             mirrored and bool(v[0] == 0.0), mirrored and bool(v[1] == 0.0)) for v in w]
+    # a lobe on the mirror direction: one sub-cell to start with, the lobe's order near the lobe (Notes)
+    lobe_aware = sub is None and bool(getattr(target, "lobe_at_mirror", False))
+    orders = np.array([quadrature_order(target, grid, float(v[2])) if sub is None else sub for v in w])
+    if lobe_aware:  # a lobe at least a bin wide is sampled by one sub-cell per bin: no bin needs a higher start
+        narrow = [_lobe_cells(target, grid, float(v[2])) > 1.0 for v in w]
+        orders = np.where(narrow, orders, 1)
+    keys = [(1 if lobe_aware else int(o), mirrored and bool(v[0] == 0.0), mirrored and bool(v[1] == 0.0))
+            for o, v in zip(orders, w, strict=True)]
     rows = np.empty((len(w), grid.size))
     for key in sorted(set(keys)):  # incidences with the same starting order (and mirrors) are integrated together
         chosen = np.array([i for i, kk in enumerate(keys) if kk == key])
         k, mirror_x, mirror_y = key
+        near = orders[chosen] if lobe_aware else None
         if mirror_x or mirror_y:
             fundamental, expand = mirror_domain(grid.n, mirror_x, mirror_y)
-            rows[chosen] = _specular_rows(target, w[chosen], grid, k, fundamental)[:, expand]
+            copies = np.bincount(expand, minlength=len(fundamental))  # bins each fundamental one stands for
+            rows[chosen] = _specular_rows(target, w[chosen], grid, k, fundamental, near, copies)[:, expand]
         else:
-            rows[chosen] = _specular_rows(target, w[chosen], grid, k)
+            rows[chosen] = _specular_rows(target, w[chosen], grid, k, None, near)
     return np.asarray(target.kd / np.pi + rows)
 
 
@@ -693,15 +715,35 @@ def mirror_domain(n: int, mirror_x: bool, mirror_y: bool) -> tuple[NDArray[np.in
     return fundamental, expand
 
 
+@lru_cache(maxsize=16)
+def bin_reach(n: int) -> float:
+    """Largest angle between a bin's centre and one of its corners on an ``n x n`` grid [rad]."""
+    t = np.linspace(-1.0, 1.0, n + 1)
+    a, b = np.meshgrid(t, t)
+    corners = square_to_directions(a, b)  # (n + 1, n + 1, 3), row index along b
+    centres = HemisphereGrid(n).centres.reshape(n, n, 3)
+    worst = 0.0
+    for dr in (0, 1):
+        for dc in (0, 1):
+            c = corners[dr:dr + n, dc:dc + n]
+            worst = max(worst, float(np.max(np.arccos(np.clip(np.sum(c * centres, axis=-1), -1.0, 1.0)))))
+    return worst
+
+
 def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, sub: int,
-                   only: NDArray[np.int64] | None = None) -> FloatArray:
+                   only: NDArray[np.int64] | None = None, near_orders: NDArray[np.int64] | None = None,
+                   copies: NDArray[np.int64] | None = None) -> FloatArray:
     """Bin averages of ``target.specular(wi, .)`` for each of ``wis`` (m, 3), (m, n_wo) [1/sr] (:func:`target_table`).
 
-    ``only``: the bins to integrate (default all), giving (m, len(only)).
+    ``sub``: the starting order of every bin. ``only``: the bins to integrate (default all), giving (m, len(only));
+    ``copies``: how many bins of the row each of them stands for (mirror images), for the row's power.
+    ``near_orders`` (m,): the starting order of the bins within ``NEAR_WIDTHS`` lobe widths plus :func:`bin_reach`
+    of each incidence's mirror direction, where it exceeds ``sub``, and the outermost ring of bins starts at 2 or
+    more (None: every bin starts at ``sub``).
 
     The first two orders cover every bin of several incidences at once (what depends on ``wo`` alone, e.g. a
-    microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); each refinement takes the flagged bins of
-    all incidences at once.
+    microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); the bins near the lobe and each
+    refinement take the listed bins of all incidences at once, grouped by order.
     """
 
     def average(wi: FloatArray, bins: NDArray[np.int64] | None, k: int) -> FloatArray:
@@ -716,30 +758,57 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
         step = max(1, REFINE_POINTS // (len(bins_all) * k * k))
         return np.concatenate([average(wis[i:i + step, None, None, :], only, k) for i in range(0, len(wis), step)])
 
+    def entries(rows: NDArray[np.int64], cols: NDArray[np.int64], k: int) -> FloatArray:
+        """Bin averages at order ``k`` of the (incidence, bin) pairs ``(rows, cols)`` (cols: positions in bins_all)."""
+        batch = max(1, REFINE_POINTS // (k * k))
+        bins = bins_all[cols]
+        parts = [average(wis[rows[i:i + batch], None, :], bins[i:i + batch], k) for i in range(0, len(cols), batch)]
+        return np.concatenate(parts) if parts else np.empty(0)
+
     coarse_all, fine_all = whole_grid(sub), whole_grid(2 * sub)
     out = (4.0 * fine_all - coarse_all) / 3.0
+    order = np.full(out.shape, 2 * sub)  # the finer order behind each value
+    if near_orders is not None:
+        mirror = wis * np.array([-1.0, -1.0, 1.0])
+        reach = NEAR_WIDTHS * target.lobe_width + bin_reach(grid.n)
+        near = mirror @ grid.centres[bins_all].T >= math.cos(min(reach, math.pi))  # (m, len(bins_all))
+        # the outermost ring of bins (the horizon, where cos theta_o falls to 0 across a bin) starts at 2 or more
+        row, col = np.divmod(bins_all, grid.n)
+        ring = (np.minimum(row, col) == 0) | (np.maximum(row, col) == grid.n - 1)
+        start = np.where(near, np.asarray(near_orders)[:, None], sub)
+        start[:, ring] = np.maximum(start[:, ring], 2)
+        for k in sorted({int(o) for o in np.unique(start) if o > sub}):
+            rows, cols = np.nonzero(start == k)
+            coarse, fine = entries(rows, cols, k), entries(rows, cols, 2 * k)
+            out[rows, cols], fine_all[rows, cols], order[rows, cols] = (4.0 * fine - coarse) / 3.0, fine, 2 * k
     psa = grid.projected_solid_angle[bins_all]
     # the first error estimate (two orders only) is the extrapolated value's distance from the finer plain one,
     # |R - T_2k| = |T_2k - T_k| / 3: the extrapolation is at least as good as the finer rule it improves on;
     # after that, successive Richardson values. The flagged bins of every incidence are refined together.
-    # the tolerance is relative to the row's power where that exceeds 1 (a non-physical scale, e.g. values of 1e30,
-    # would otherwise flag every bin down to the finest order)
-    tol = POWER_TOLERANCE * np.maximum(1.0, np.abs(out) @ psa)[:, None]
+    # the tolerance is relative to the row's specular power (down to POWER_FLOOR): the same decisions for a lobe and
+    # for the lobe scaled by any weight (the table of alpha * lobe is alpha times the lobe's, which the sweep's
+    # tables, linear in alpha, need for an entry to match itself), and a non-physical scale (values of 1e30) does
+    # not flag every bin down to the finest order
+    power = np.abs(out) @ (psa if copies is None else psa * copies)
+    tol = POWER_TOLERANCE * np.maximum(POWER_FLOOR, power)[:, None]
     rows, cols = np.nonzero(np.abs(out - fine_all) * psa > tol)  # cols: positions in bins_all
-    coarse, previous = fine_all[rows, cols], out[rows, cols]
-    k = 2 * sub
+    coarse, previous, k = fine_all[rows, cols], out[rows, cols], order[rows, cols]
     budget = REFINE_BUDGET * out.size  # evaluations the refinement may spend, whatever the function
-    while len(cols) and 2 * k <= MAX_ORDER and len(cols) * (2 * k) ** 2 <= budget:
-        k *= 2
-        budget -= len(cols) * k * k
-        batch = max(1, REFINE_POINTS // (k * k))
-        bins = bins_all[cols]
-        fine = np.concatenate([average(wis[rows[i:i + batch], None, :], bins[i:i + batch], k)
-                               for i in range(0, len(bins), batch)])
+    while len(cols):
+        keep = 2 * k <= MAX_ORDER
+        rows, cols, coarse, previous, k = rows[keep], cols[keep], coarse[keep], previous[keep], 2 * k[keep]
+        cost = int(np.sum(k * k))
+        if not len(cols) or cost > budget:
+            break
+        budget -= cost
+        fine = np.empty(len(cols))
+        for kk in np.unique(k):
+            at = k == kk
+            fine[at] = entries(rows[at], cols[at], int(kk))
         extrapolated = (4.0 * fine - coarse) / 3.0
         out[rows, cols] = extrapolated
         flagged = np.abs(extrapolated - previous) * psa[cols] > tol[rows, 0]
-        rows, cols, coarse, previous = rows[flagged], cols[flagged], fine[flagged], extrapolated[flagged]
+        rows, cols, coarse, previous, k = rows[flagged], cols[flagged], fine[flagged], extrapolated[flagged], k[flagged]
     return np.asarray(np.maximum(out, 0.0))
 
 

@@ -91,6 +91,62 @@ def test_narrow_lobe_integrates_to_its_albedo():
     assert table @ GRID.projected_solid_angle == pytest.approx([1.0, 1.0], abs=2e-4)
 
 
+@pytest.mark.parametrize("theta", [0.0, 20.0, 45.0, 70.0])
+def test_a_lobe_far_narrower_than_a_bin_is_found_off_the_pole(theta):
+    """Blinn-Phong m = 1e5 (width 0.006 rad against 64 x 64 bins of 0.04 rad): most bins start at one sub-cell, the
+    ones around the mirror direction at the lobe's order; the lobe's albedo comes back to 1e-3 whatever the incidence."""
+    from gamut.simulate import HemisphereGrid
+
+    grid = HemisphereGrid(64)
+    target = BlinnPhongTarget(0.0, 0.9, 1e5)
+    wi = incidence_directions([theta], [30.0])
+    albedo = float(target_table(target, wi, grid)[0] @ grid.projected_solid_angle)
+    # the lobe's own directional albedo, by a fine quadrature around the mirror direction alone
+    mirror = wi[0] * np.array([-1.0, -1.0, 1.0])
+    u = np.cross(mirror, [0.0, 0.0, 1.0]) if theta else np.array([1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(mirror, u)
+    t = np.linspace(-0.05, 0.05, 801)
+    a, b = np.meshgrid(t, t)
+    wo = mirror + a[..., None] * u + b[..., None] * v
+    jac = 1.0 / np.linalg.norm(wo, axis=-1) ** 3  # d omega of a tangent-plane cell at unit distance
+    wo /= np.linalg.norm(wo, axis=-1, keepdims=True)
+    f = target.specular(np.broadcast_to(wi[0], wo.shape), wo)
+    expected = float(np.sum(f * np.maximum(wo[..., 2], 0.0) * jac) * (t[1] - t[0]) ** 2)
+    assert albedo == pytest.approx(expected, rel=1e-3)
+
+
+@pytest.mark.parametrize("target", [BlinnPhongTarget(0.0, 0.9, 40.0), AshikhminShirleyTarget(0.0, 0.9, 500.0, 60.0),
+                                    MicrofacetTarget.isotropic("ggx", 0.0, 0.9, 0.1)], ids=repr)
+def test_a_lobe_scaled_by_a_weight_integrates_to_the_scaled_table(target):
+    """The refinement's tolerance follows the row's power, so ``ks`` scales the table exactly: what the sweep's tables
+    (linear in alpha) need for an entry to match itself."""
+    wi = incidence_directions([0.0, 30.0, 60.0], [0.0, 0.0, 40.0])
+    full = target_table(target, wi, GRID)
+    for weight in (0.5, 0.02):
+        np.testing.assert_allclose(target_table(dataclasses.replace(target, ks=weight), wi, GRID), weight / target.ks * full,
+                                   rtol=1e-12, atol=1e-300)
+
+
+def test_a_wide_lobe_costs_a_few_evaluations_per_bin():
+    """Blinn-Phong m = 30 on 64 x 64 bins at six incidences: one and two sub-cells a side (5 evaluations) in most bins,
+    the horizon ring at two and four, refinement where the estimate asks; at most 8 a bin on average (the fixed
+    start at two and four sub-cells was 20)."""
+    from gamut.simulate import HemisphereGrid
+
+    grid = HemisphereGrid(64)
+    calls = []
+
+    class Counted(BlinnPhongTarget):
+        def specular(self, wi, wo):
+            calls.append(int(np.prod(np.broadcast_shapes(np.shape(wi), np.shape(wo))[:-1])))
+            return super().specular(wi, wo)
+
+    wi = incidence_directions([0.0, 15.0, 30.0, 45.0, 60.0, 75.0], [10.0] * 6)  # off the plane: no mirror savings
+    target_table(Counted(0.0, 0.5, 30.0), wi, grid)
+    assert 5.0 <= sum(calls) / (len(wi) * grid.size) <= 8.0
+
+
 def fixed_order_table(target, wi_dirs, grid, k):
     """Every bin's specular average at k and k / 2 sub-cells a side with one Richardson step, plus kd / pi: no adaptivity."""
     def average(wi, order):
