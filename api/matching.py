@@ -9,10 +9,15 @@ a target of :mod:`gamut.match.targets`.
 Every match runs in a worker thread (:meth:`MatchService.run`), at most
 :data:`MATCH_THREADS` at once per process; further requests wait their turn
 in arrival order without holding a thread (``anyio.CapacityLimiter``), so the
-event loop only reads and writes sockets. A match is CPU-bound Python and
-numpy that holds the GIL for most of its time: more threads would only take
-turns on it. ``gamut serve --workers N`` adds processes. Answers to
-repeated requests are kept (:class:`AnswerCache`).
+event loop only reads and writes sockets; beyond :data:`MATCH_QUEUE` waiting,
+a request is answered 503 with ``Retry-After`` at once (load shedding: an
+offered load above what the cores can match is refused in milliseconds, and
+the requests taken are answered within about ``(MATCH_QUEUE + MATCH_THREADS)``
+match times). A match is CPU-bound Python and numpy that holds the GIL for
+most of its time: more threads would only take turns on it. ``gamut serve
+--workers N`` adds processes. Answers to repeated requests are kept
+(:class:`AnswerCache`); a small request body that comes again byte for byte
+is answered from there on the event loop, without waiting in the queue.
 
 Uploaded files (``POST /v1/targets``) are read by
 :func:`gamut.io.read_brdf` (MERL ``.binary`` or RGL ``.bsdf``, the format told
@@ -69,6 +74,9 @@ T = TypeVar("T")
 
 #: matches run at once per process (the rest wait in arrival order, holding no thread)
 MATCH_THREADS = 2
+#: matches that may wait for a thread at once per process; more are answered 503 with ``Retry-After`` at once, so
+#: that an overload is refused in milliseconds instead of queueing without bound (a new 64 x 64 target costs ~50 ms)
+MATCH_QUEUE = 8
 #: uploaded targets kept in memory per process (a MERL file is 35 MB as float64)
 MAX_UPLOADS = 16
 #: uploaded files kept on disk, where the service has a folder (what every worker process can read back)
@@ -165,12 +173,12 @@ class AnswerCache:
     def __init__(self, max_bytes: int = ANSWER_CACHE_BYTES) -> None:
         self.max_bytes = max_bytes
         self._lock = threading.Lock()
-        self._answers: OrderedDict[str, bytes] = OrderedDict()
+        self._answers: OrderedDict[str | bytes, bytes] = OrderedDict()  # bytes: a small request body as it came
         self._bytes = 0
         self.hits = 0
         self.misses = 0
 
-    def get(self, key: str) -> bytes | None:
+    def get(self, key: str | bytes) -> bytes | None:
         """Return the answer kept for ``key`` (now the most recently used), or ``None``."""
         with self._lock:
             body = self._answers.get(key)
@@ -181,7 +189,7 @@ class AnswerCache:
             self.hits += 1
             return body
 
-    def put(self, key: str, body: bytes) -> None:
+    def put(self, key: str | bytes, body: bytes) -> None:
         """Keep ``body`` for ``key``, dropping the least recently used beyond ``max_bytes`` (a larger one is not kept)."""
         if len(body) > self.max_bytes:
             return
@@ -208,10 +216,12 @@ class MatchService:
         Where uploaded files are kept for the other worker processes (made at the first upload).
     threads : int
         Matches that run at once (:data:`MATCH_THREADS`), >= 1.
+    queue : int
+        Matches that may wait for a thread (:data:`MATCH_QUEUE`), >= 0.
     """
 
     def __init__(self, store: str | None, uploads_dir: Callable[[], Path] | None = None,
-                 threads: int = MATCH_THREADS) -> None:
+                 threads: int = MATCH_THREADS, queue: int = MATCH_QUEUE) -> None:
         self.store = store
         self._uploads_dir = uploads_dir
         self._lock = threading.Lock()
@@ -220,10 +230,19 @@ class MatchService:
         self._matchers: dict[str, Matcher] = {}
         self._uploads: OrderedDict[str, Upload] = OrderedDict()
         self.limiter = CapacityLimiter(threads)
+        self.queue = queue
+        self.refused = 0  # requests answered 503 by the queue bound
         self.answers = AnswerCache()
 
     async def run(self, func: Callable[..., T], *args: Any) -> T:
-        """Run ``func(*args)`` in a worker thread once one of the :attr:`limiter`'s tokens is free (arrival order)."""
+        """Run ``func(*args)`` in a worker thread once one of the :attr:`limiter`'s tokens is free (arrival order).
+
+        503 with ``Retry-After: 1`` when every thread is busy and :data:`MATCH_QUEUE` requests wait already.
+        """
+        if self.limiter.available_tokens < 1 and self.limiter.statistics().tasks_waiting >= self.queue:
+            self.refused += 1
+            raise ApiError(503, f"the matcher is busy ({self.queue} requests are waiting); retry after 1 s",
+                           code="unavailable", headers={"Retry-After": "1"})
         return await anyio.to_thread.run_sync(func, *args, limiter=self.limiter)
 
     def preload(self) -> None:

@@ -26,7 +26,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, StrictBool, Tag
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -138,6 +138,9 @@ class MatchRequest(_Strict):
     printer: Literal["polyjet", "dlp", "any"] = "any"
     k: int = Field(5, ge=1, le=50, description="results wanted")
     metric: Literal["log", "cuberoot"] = Field("log", description="distance (gamut.match.metrics)")
+    predicted: StrictBool = Field(True, description="include each match's predicted table (n_wi x n_wo values: on a 64 x 64 "
+                                              "grid at 16 incidences about 0.6 MB of JSON a match); false: the "
+                                              "settings, errors and recipe ids alone")
 
 
 class Predicted(BaseModel):
@@ -161,7 +164,7 @@ class MatchOut(BaseModel):
     error: float = Field(description="distance to the target, in the unit of the metric")
     metric: str
     recipe_id: str = Field(description="GET /v1/recipes/{recipe_id}")
-    predicted: Predicted
+    predicted: Predicted | None = Field(None, description="absent when the request set predicted to false")
     limits: list[str] = Field(description="why the match is not closer; empty when nothing limits it")
 
 

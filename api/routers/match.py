@@ -38,6 +38,10 @@ router = APIRouter(prefix="/v1", tags=["match"])
 #: in full are about 5.5 MB
 MAX_MATCH_BODY_BYTES = 8 * 1024 * 1024
 
+#: bodies up to this size [bytes] are also kept as answer-cache keys as they came, so that the same request again is
+#: answered on the event loop without waiting behind the matches in progress (an analytic target's body is ~100 B)
+RAW_KEY_BYTES = 4096
+
 #: tabulated samples validated in one call (:func:`parse_match_request`): about 20 ms of CPU, the GIL held
 SAMPLE_BATCH = 500
 _SAMPLES = TypeAdapter(list[Sample])
@@ -56,16 +60,22 @@ def match_out(match: Match, gamut: Gamut, recipe_id: str) -> MatchOut:
     return MatchOut.model_construct(**d, predicted=predicted)
 
 
-def match_json(match: Match, gamut: Gamut, recipe_id: str) -> dict[str, Any]:
-    """Return one match of ``POST /v1/match`` as :class:`MatchOut` lays it out, its arrays as numpy (for orjson)."""
+def match_json(match: Match, gamut: Gamut, recipe_id: str, predicted: bool = True) -> dict[str, Any]:
+    """Return one match of ``POST /v1/match`` as :class:`MatchOut` lays it out, its arrays as numpy (for orjson).
+
+    ``predicted``: include the predicted table (the request's field of that name).
+    """
     grid = gamut.grid
     params = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v)) for k, v in match.params.items()}
-    predicted = {"wi": np.ascontiguousarray(match.wi_dir, float), "wo": np.ascontiguousarray(grid.centres, float),
-                 "wo_solid_angle": np.full(grid.size, float(grid.solid_angle)),
-                 "brdf": np.ascontiguousarray(match.table, float)}
-    return {"rank": int(match.rank), "printer": str(match.printer), "family": str(match.family),
-            "profile": str(match.profile), "params": params, "error": float(match.error), "metric": str(match.metric),
-            "recipe_id": recipe_id, "predicted": predicted, "limits": [str(x) for x in match.limits]}
+    out = {"rank": int(match.rank), "printer": str(match.printer), "family": str(match.family),
+           "profile": str(match.profile), "params": params, "error": float(match.error), "metric": str(match.metric),
+           "recipe_id": recipe_id, "limits": [str(x) for x in match.limits]}
+    if predicted:
+        out["predicted"] = {"wi": np.ascontiguousarray(match.wi_dir, float),
+                            "wo": np.ascontiguousarray(grid.centres, float),
+                            "wo_solid_angle": np.full(grid.size, float(grid.solid_angle)),
+                            "brdf": np.ascontiguousarray(match.table, float)}
+    return out
 
 
 def _invalid(exc: ValidationError, *prefix: str | int, offset: int = 0) -> RequestValidationError:
@@ -122,10 +132,12 @@ def answer(body: bytes, service: MatchService, recipes: RecipeStore) -> bytes:
     ids = recipes.issue_many([(m.printer, m.family, m.params, recipe_options(m.printer, m.family, m.params, spec))
                               for m in found])
     # orjson writes the float64 arrays directly (non-finite values as null, as pydantic would)
-    out = orjson.dumps({"matches": [match_json(m, gamut, rid) for m, rid in zip(found, ids, strict=True)]},
+    out = orjson.dumps({"matches": [match_json(m, gamut, rid, query.predicted) for m, rid in zip(found, ids, strict=True)]},
                        option=orjson.OPT_SERIALIZE_NUMPY)
     if key is not None:
         service.answers.put(key, out)
+        if len(body) <= RAW_KEY_BYTES:
+            service.answers.put(body, out)  # the same bytes again are answered on the event loop (match)
     return out
 
 
@@ -142,10 +154,14 @@ async def read_body(request: Request, limit: int) -> bytes:
 
 
 @router.post("/match", operation_id="match", response_model=MatchResponse, openapi_extra=_MATCH_BODY,
-             responses=responses(404, 413, 422, 503, _404="unknown target_id"))
+             responses=responses(404, 413, 422, 503, _404="unknown target_id",
+                                 _503="no readable gamut store, or too many matches waiting (Retry-After)"))
 async def match(request: Request, service: MatchingDep, recipes: RecipesDep) -> Response:
     """Return the k printable settings nearest the target, best first, each with a recipe id."""
     body = await read_body(request, MAX_MATCH_BODY_BYTES)
+    kept = service.answers.get(body) if len(body) <= RAW_KEY_BYTES else None  # a dict lookup: no thread, no queue
+    if kept is not None:
+        return Response(kept, media_type="application/json")
     return Response(await service.run(answer, body, service, recipes), media_type="application/json")
 
 

@@ -136,7 +136,7 @@ class Match:
                    profile=d.get("profile"), metric=d.get("metric"), predicted=predicted)
 
 
-def match_body(target: dict[str, Any] | str, printer: str, k: int, metric: str) -> dict[str, Any]:
+def match_body(target: dict[str, Any] | str, printer: str, k: int, metric: str, predicted: bool = True) -> dict[str, Any]:
     """Return the body of ``POST /v1/match``; a string target is an uploaded file's id or the CLI's compact spelling."""
     from gamut.client.targets import parse_target
 
@@ -144,7 +144,7 @@ def match_body(target: dict[str, Any] | str, printer: str, k: int, metric: str) 
         t: dict[str, Any] = parse_target(target) if ":" in target else {"target_id": target}
     else:
         t = dict(target)
-    return {"target": t, "printer": printer, "k": k, "metric": metric}
+    return {"target": t, "printer": printer, "k": k, "metric": metric, "predicted": predicted}
 
 
 def upload_files(file: str | os.PathLike[str] | bytes, filename: str | None) -> dict[str, tuple[str, bytes, str]]:

@@ -81,13 +81,15 @@ class Client:
         """``GET /v1/gamut``: families, axes, ranges, counts."""
         return dict(self._request("GET", "/v1/gamut"))
 
-    def match(self, target: dict[str, Any] | str, *, printer: str = "any", k: int = 5, metric: str = "log") -> list[Match]:
+    def match(self, target: dict[str, Any] | str, *, printer: str = "any", k: int = 5, metric: str = "log",
+              predicted: bool = True) -> list[Match]:
         """``POST /v1/match``: the ``k`` nearest printable BRDFs to ``target``, best first.
 
         ``target`` is the endpoint's target object, an uploaded file's ``target_id``, or the compact spelling
-        ``model:name=value,...`` (:func:`gamut.client.targets.parse_target`).
+        ``model:name=value,...`` (:func:`gamut.client.targets.parse_target`). ``predicted=False``: the matches
+        without their predicted tables (``Match.predicted`` None; a few KB instead of MB on a 64 x 64 gamut).
         """
-        out = self._request("POST", "/v1/match", json=match_body(target, printer, k, metric))
+        out = self._request("POST", "/v1/match", json=match_body(target, printer, k, metric, predicted))
         return [Match.from_json(m) for m in out["matches"]]
 
     def upload_target(self, file: str | os.PathLike[str] | bytes, filename: str | None = None) -> str:

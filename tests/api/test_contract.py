@@ -82,7 +82,7 @@ def test_the_match_body_schema_is_the_request_model(schema):
     assert body["required"] is True
     assert body["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/MatchRequest"}
     request = schema["components"]["schemas"]["MatchRequest"]
-    assert request["required"] == ["target"] and set(request["properties"]) == {"target", "printer", "k", "metric"}
+    assert request["required"] == ["target"] and set(request["properties"]) == {"target", "printer", "k", "metric", "predicted"}
     sample = schema["components"]["schemas"]["Sample"]["properties"]["value"]
     assert (sample["minimum"], sample["maximum"]) == (0.0, 1.0e5)
     upload = schema["paths"]["/v1/targets"]["post"]["requestBody"]["content"]
@@ -149,8 +149,10 @@ def test_health_answers_while_a_large_body_is_validated(store, tmp_path):
         thread.join()
     assert done and len(waits) >= 3, (done, len(waits))
     # what is left is one JSON parse of the body (orjson: under 0.1 s for 4.5 MB on an idle core, the GIL held);
-    # validating on the loop, as before, held it for most of the request's time
-    assert max(waits) < min(0.5, done[0] / 3), (max(waits), done[0])
+    # validating on the loop, as before, held it for most of the request's time. The bound is 1 s, not 0.5 s: with
+    # the other test process on the second core one wait reached 0.59 s (twice in parallel runs), the GIL's
+    # hand-over between the server's threads slowed by the contention; the loop blocked, as before, waits seconds
+    assert max(waits) < min(1.0, done[0] / 3), (max(waits), done[0])
 
 
 def test_a_match_body_over_its_limit_is_413(store, tmp_path):

@@ -186,3 +186,70 @@ def test_without_a_store(tmp_path):
 def test_unknown_routes_and_methods_have_the_error_body(client):
     assert_error(client.get("/v1/nothing-here"), 404)
     assert_error(client.get("/v1/match"), 405)
+
+
+def test_predicted_false_answers_the_settings_alone(client):
+    """The same matches and recipe ids, without the tables: what a client that prints, rather than plots, asks for."""
+    target = polyjet_entry(30.0, 0.4)
+    full = client.post("/v1/match", json={"target": target, "k": 3})
+    lean = client.post("/v1/match", json={"target": target, "k": 3, "predicted": False})
+    assert full.status_code == lean.status_code == 200
+    a, b = full.json()["matches"], lean.json()["matches"]
+    assert all("predicted" not in m for m in b) and all("predicted" in m for m in a)
+    assert [{k: v for k, v in m.items() if k != "predicted"} for m in a] == b
+    assert len(lean.content) * 20 < len(full.content)
+    assert_error(client.post("/v1/match", json={"target": target, "predicted": "no"}), 422, "predicted")
+
+
+def test_the_same_body_again_is_answered_from_the_cache_on_the_event_loop(client):
+    """A repeated small body is looked up as it came, before the queue: the very bytes of the first answer."""
+    body = b'{"target": {"model": "blinn-phong", "kd": 0.07, "ks": 0.3, "m": 55}, "k": 2}'
+    first = client.post("/v1/match", content=body, headers={"content-type": "application/json"})
+    again = client.post("/v1/match", content=body, headers={"content-type": "application/json"})
+    spaced = client.post("/v1/match", content=body.replace(b", ", b",  "), headers={"content-type": "application/json"})
+    assert first.status_code == again.status_code == spaced.status_code == 200
+    assert again.content == first.content == spaced.content  # the normalised key finds it too
+
+
+def test_a_full_queue_is_answered_503_at_once_and_loses_nothing():
+    """Two threads busy and the queue full: the next request is refused with Retry-After in milliseconds; the queued
+    ones still run when the threads free up (the real limiter, threads blocked on events)."""
+    import threading
+    import time
+
+    import anyio
+
+    from api.errors import ApiError
+    from api.matching import MatchService
+
+    service = MatchService(None, threads=2, queue=1)
+    release = threading.Event()
+    done: list[int] = []
+
+    def work(i: int) -> int:
+        release.wait(10.0)
+        done.append(i)
+        return i
+
+    async def main() -> tuple[float, ApiError | None, list[int]]:
+        results: list[int] = []
+        refused: ApiError | None = None
+        async with anyio.create_task_group() as tg:
+            async def one(i: int) -> None:
+                results.append(await service.run(work, i))
+            for i in range(3):  # two running, one waiting
+                tg.start_soon(one, i)
+            await anyio.sleep(0.2)
+            t0 = time.perf_counter()
+            try:
+                await service.run(work, 99)
+            except ApiError as exc:
+                refused = exc
+            elapsed = time.perf_counter() - t0
+            release.set()
+        return elapsed, refused, sorted(results)
+
+    elapsed, refused, results = anyio.run(main)
+    assert refused is not None and refused.status == 503 and refused.headers == {"Retry-After": "1"}
+    assert elapsed < 0.05 and service.refused == 1
+    assert results == [0, 1, 2] and 99 not in done

@@ -68,7 +68,7 @@ def test_match_sends_the_endpoint_body_and_parses_matches() -> None:
     sent = s.requests[0]
     assert sent.method == "POST" and sent.url.path == "/v1/match" and sent.headers["x-api-key"] == "k3y"
     assert json.loads(sent.content) == {"target": {"model": "blinn-phong", "kd": 0.05, "ks": 0.4, "m": 200.0},
-                                        "printer": "polyjet", "k": 3, "metric": "log"}
+                                        "printer": "polyjet", "k": 3, "metric": "log", "predicted": True}
 
 
 def test_an_uploaded_target_is_matched_by_its_id() -> None:
