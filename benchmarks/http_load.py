@@ -2,7 +2,7 @@
 
     python benchmarks/http_load.py [--seconds 30] [--fresh-seconds 15] [--health-seconds 5] [--connections 8]
                                    [--k 5] [--workers 1 2] [--rate 300] [--rate-seconds 15] [--client lean|httpx]
-                                   [--stores synthetic PATH ...] [--trees DIR ...]
+                                   [--stores synthetic PATH ...] [--trees DIR ...] [--no-predicted]
 
 The service is the real ``gamut serve`` (a subprocess: ``gamut serve --store S
 --db sqlite:///... --recipes-dir D --workers W --rate 0 --no-access-log``: no
@@ -240,9 +240,13 @@ def targets_of(kind: str, n: int, seed: int) -> list[dict]:
     return [fixed[int(rng.integers(len(fixed)))] if rng.random() < 0.5 else random_target(rng) for _ in range(n)]
 
 
+#: set by ``--no-predicted``: ask for the answers without their predicted tables (``"predicted": false``)
+LEAN = False
+
+
 def match_body(target: dict, k: int) -> bytes:
-    """The JSON body of a ``POST /v1/match`` for ``target``."""
-    return json.dumps({"target": target, "k": k}).encode()
+    """The JSON body of a ``POST /v1/match`` for ``target`` (``"predicted": false`` under ``--no-predicted``)."""
+    return json.dumps({"target": target, "k": k, **({"predicted": False} if LEAN else {})}).encode()
 
 
 def run_phase(args: argparse.Namespace, port: int, server: subprocess.Popen[bytes], name: str, kind: str, seconds: float,
@@ -313,6 +317,8 @@ def main() -> None:
     parser.add_argument("--health-seconds", type=float, default=5.0, help="duration of the health baseline [s]")
     parser.add_argument("--connections", type=int, default=8, help="concurrent keep-alive connections (closed loop)")
     parser.add_argument("--k", type=int, default=5, help="matches per request")
+    parser.add_argument("--no-predicted", action="store_true",
+                        help='ask "predicted": false (answers without their tables; a 64 x 64 answer is ~3 MB with them)')
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="gamut serve --workers values to measure")
     parser.add_argument("--rate", type=float, default=300.0,
                         help="offered load of the open-loop phases [requests/s]; 0: closed loop only")
@@ -324,6 +330,8 @@ def main() -> None:
     parser.add_argument("--trees", type=Path, nargs="+", default=[None],
                         help="code checkouts to serve from, each in turn (default: this one)")
     args = parser.parse_args()
+    global LEAN
+    LEAN = args.no_predicted
 
     from tests.api.gamut_fixture import write_store
 

@@ -777,10 +777,10 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
         ring = (np.minimum(row, col) == 0) | (np.maximum(row, col) == grid.n - 1)
         start = np.where(near, np.asarray(near_orders)[:, None], sub)
         start[:, ring] = np.maximum(start[:, ring], 2)
-        for k in sorted({int(o) for o in np.unique(start) if o > sub}):
-            rows, cols = np.nonzero(start == k)
-            coarse, fine = entries(rows, cols, k), entries(rows, cols, 2 * k)
-            out[rows, cols], fine_all[rows, cols], order[rows, cols] = (4.0 * fine - coarse) / 3.0, fine, 2 * k
+        for kn in sorted({int(o) for o in np.unique(start) if o > sub}):
+            rows, cols = np.nonzero(start == kn)
+            coarse, fine = entries(rows, cols, kn), entries(rows, cols, 2 * kn)
+            out[rows, cols], fine_all[rows, cols], order[rows, cols] = (4.0 * fine - coarse) / 3.0, fine, 2 * kn
     psa = grid.projected_solid_angle[bins_all]
     # the first error estimate (two orders only) is the extrapolated value's distance from the finer plain one,
     # |R - T_2k| = |T_2k - T_k| / 3: the extrapolation is at least as good as the finer rule it improves on;
