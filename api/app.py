@@ -120,7 +120,7 @@ def create_app(settings: Settings | None = None, *, store: str | None = _UNSET, 
         settings = settings.model_copy(update=update)
     lazy = LazyCatalog(settings)
     recipes = RecipeStore(settings.recipes_dir, catalog=lazy.get)
-    service = MatchService(settings.store, uploads_dir=lambda: recipes.folder / "targets")
+    service = MatchService(settings.store, uploads_dir=lambda: recipes.folder / "targets", table_cache=settings.table_cache)
     services = Services(settings=settings, catalog=lazy, matching=service, recipes=recipes, jobs=JobStore(recipes))
 
     @asynccontextmanager

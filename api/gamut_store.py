@@ -27,17 +27,30 @@ its tables, and the rest of the gamut is served -- and each is logged as an
 error naming the array, the shard's axis ranges and the error, with the
 command that repairs it (``gamut sweep verify ID --repair``).
 
-Reading loads every table into memory (float32, as stored): a 64 x 64 grid
-with 3 incidences is 48 KiB a table. Consolidated metadata (written at the
-end of a sweep) is used where present, so an object store answers with one
-request for the whole hierarchy.
+Reading loads every table into memory (float32, as stored: a 64 x 64 grid
+with 16 incidences is 256 KiB a table; the `default` mix is 1.8 GiB at 10^4 tables), unless a
+``table_cache`` folder is given for a local store: each family is then
+decoded once, shard by shard, into a ``.npy`` file there and memory-mapped
+read-only, so the service's worker processes share one copy through the
+page cache, and a gamut larger than the memory is read from disk on demand
+(the matcher reads raw tables only for the few settings it evaluates
+exactly). The file is named after the store's absolute path and a
+fingerprint of the family's files (relative paths, sizes, modification
+times): a store that a sweep has written to since gets a new one, and the
+store's older ones are removed. A process writes under a temporary name and
+renames, so another process sees the whole file or none. Consolidated
+metadata (written at the end of a sweep) is used where present, so an
+object store answers with one request for the whole hierarchy.
 """
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import logging
+import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -79,7 +92,7 @@ def _read(group: Any, name: str, location: str) -> np.ndarray:
 
 
 def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, families: Sequence[str] | None = None,
-               with_stderr: bool = False) -> Gamut:
+               with_stderr: bool = False, table_cache: str | os.PathLike[str] | None = None) -> Gamut:
     """Read the gamut store at ``location`` into a :class:`~gamut.match.gamut.Gamut`.
 
     Parameters
@@ -92,12 +105,16 @@ def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, 
     families : sequence of str, optional
         Read only these families (default all in the store).
     with_stderr : bool
-        Also read the standard errors ``<family>_stderr`` (doubles the memory).
+        Also read the standard errors ``<family>_stderr`` (doubles the memory; always in memory).
+    table_cache : path, optional
+        A folder for memory-mapped copies of the tables (module notes); used for a local store (a path, not a
+        URL). Default: the tables are read into memory.
 
     Returns
     -------
     Gamut
-        Families in the store's order of :data:`workers.spec.FAMILIES`; tables float32 with NaN where not computed.
+        Families in the store's order of :data:`workers.spec.FAMILIES`; tables float32 with NaN where not computed
+        (read-only memory maps with ``table_cache``).
 
     Raises
     ------
@@ -148,7 +165,8 @@ def load_gamut(location: str, storage_options: dict[str, Any] | None = None, *, 
         if arr.shape[-1] != grid.size or arr.shape[-2] != len(wi_dir) or arr.shape[:-2] != tuple(len(v) for _, v in axes):
             raise GamutStoreError(f"{location}: array {name!r} of shape {arr.shape} disagrees with its coordinates "
                                   f"(axes {[len(v) for _, v in axes]}, {wi_dim} {len(wi_dir)}, wo {grid.size} = {bins}^2)")
-        tables = read_array(arr, location, attrs.get("sweep_id"))
+        tables = (cached_array(arr, location, attrs.get("sweep_id"), Path(table_cache))
+                  if table_cache is not None and not is_url(location) else read_array(arr, location, attrs.get("sweep_id")))
         stderr = (read_array(group[f"{name}_stderr"], location, attrs.get("sweep_id"))
                   if with_stderr and f"{name}_stderr" in group else None)
         if LEGACY_GROUND in axis_names:
@@ -169,21 +187,77 @@ def read_array(arr: Any, location: str, sweep_id: object = None) -> np.ndarray:
         log.warning("%s: array %s fails to decode (%s: %s); reading it shard by shard", location, arr.path,
                     type(exc).__name__, exc)
     out = np.full(arr.shape, np.nan, dtype=arr.dtype)
+    read_shards(arr, out, location, sweep_id)
+    return out
+
+
+def cached_array(arr: Any, location: str, sweep_id: object, cache: Path) -> np.ndarray:
+    """Return a family's array as a read-only memory map of its copy in ``cache``, written first if absent (module notes).
+
+    Damaged shards are NaN in the copy, as :func:`read_array` leaves them; the copy is written shard by shard, so
+    reading a gamut larger than the memory needs one shard of it at a time.
+    """
+    root = Path(location).resolve()
+    digest = hashlib.sha256()
+    for path in sorted(p for p in (root / arr.path).rglob("*") if p.is_file()):
+        st = path.stat()
+        digest.update(f"{path.relative_to(root)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    folder = cache / hashlib.sha256(str(root).encode()).hexdigest()[:16]  # this store's copies
+    name = arr.path.replace("/", "_")
+    final = folder / f"{name}-{digest.hexdigest()[:16]}.npy"
+    if not final.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        part = folder / f"{name}.{os.getpid()}.partial"
+        out = np.lib.format.open_memmap(part, mode="w+", dtype=arr.dtype, shape=arr.shape)
+        out[...] = np.nan
+        read_shards(arr, out, location, sweep_id)
+        out.flush()
+        del out
+        os.replace(part, final)
+        log.info("%s: %s decoded into %s (%.2f GiB, memory-mapped)", location, arr.path, final,
+                 final.stat().st_size / 2**30)
+        for old in folder.glob(f"{name}-*.npy"):  # the family's copies from before the store's last write
+            if old != final:
+                old.unlink(missing_ok=True)  # a process that maps it keeps reading it
+    return np.load(final, mmap_mode="r")
+
+
+#: bytes of an array read at once by :func:`read_shards` (whole shards along the first axis)
+SLAB_BYTES = 1 << 28
+
+
+def read_shards(arr: Any, out: np.ndarray, location: str, sweep_id: object = None) -> None:
+    """Read ``arr`` into ``out`` (NaN-filled, the array's shape) a slab of whole shards at a time.
+
+    A slab is :data:`SLAB_BYTES` (or one shard's extent along the first axis, if larger); one that fails to decode is
+    read again shard by shard, and a damaged shard stays NaN, logged.
+    """
     step = arr.shards or arr.chunks
     dims = list(getattr(arr.metadata, "dimension_names", None) or [f"dim{k}" for k in range(arr.ndim)])
     repair = f"gamut sweep verify {sweep_id} --repair" if isinstance(sweep_id, int) else "gamut sweep verify ID --repair"
     bad = 0
-    for corner in itertools.product(*(range(0, n, s) for n, s in zip(arr.shape, step, strict=True))):
-        region = tuple(slice(a, min(a + s, n)) for a, s, n in zip(corner, step, arr.shape, strict=True))
+    row_bytes = int(np.prod(arr.shape[1:], dtype=np.int64)) * arr.dtype.itemsize
+    rows = max(step[0], SLAB_BYTES // max(row_bytes, 1) // step[0] * step[0])
+    for start in range(0, arr.shape[0], rows):
+        slab = slice(start, min(start + rows, arr.shape[0]))
         try:
-            out[region] = arr[region]
-        except Exception as exc:  # this shard is damaged: left out (NaN), named in the log
-            bad += 1
-            where = ", ".join(f"{d}[{r.start}:{r.stop}]" for d, r in zip(dims[:-2], region, strict=False))
-            log.error("%s: shard %s of %s is damaged and left out of the gamut (%s: %s); %s rewrites it", location,
-                      where or "0", arr.path, type(exc).__name__, exc, repair)
-    log.error("%s: %d shard(s) of %s left out; the rest of it is served", location, bad, arr.path)
-    return out
+            out[slab] = arr[slab]
+            continue
+        except Exception as exc:  # a damaged shard in the slab: found below, shard by shard
+            log.debug("%s: %s[%d:%d] fails to decode (%s); reading its shards one by one", location, arr.path,
+                      slab.start, slab.stop, exc)
+        inner = (range(slab.start, slab.stop, step[0]), *(range(0, n, s) for n, s in zip(arr.shape[1:], step[1:], strict=True)))
+        for corner in itertools.product(*inner):
+            region = tuple(slice(a, min(a + s, n)) for a, s, n in zip(corner, step, arr.shape, strict=True))
+            try:
+                out[region] = arr[region]
+            except Exception as exc:  # this shard is damaged: left out (NaN), named in the log
+                bad += 1
+                where = ", ".join(f"{d}[{r.start}:{r.stop}]" for d, r in zip(dims[:-2], region, strict=False))
+                log.error("%s: shard %s of %s is damaged and left out of the gamut (%s: %s); %s rewrites it", location,
+                          where or "0", arr.path, type(exc).__name__, exc, repair)
+    if bad:
+        log.error("%s: %d shard(s) of %s left out; the rest of it is served", location, bad, arr.path)
 
 
 def _printable_slice(location: str, name: str, axes: tuple[tuple[str, np.ndarray], ...], tables: np.ndarray,

@@ -218,11 +218,14 @@ class MatchService:
         Matches that run at once (:data:`MATCH_THREADS`), >= 1.
     queue : int
         Matches that may wait for a thread (:data:`MATCH_QUEUE`), >= 0.
+    table_cache : str, optional
+        Folder of the memory-mapped tables (:func:`api.gamut_store.load_gamut`); ``None`` or ``"memory"``: in memory.
     """
 
     def __init__(self, store: str | None, uploads_dir: Callable[[], Path] | None = None,
-                 threads: int = MATCH_THREADS, queue: int = MATCH_QUEUE) -> None:
+                 threads: int = MATCH_THREADS, queue: int = MATCH_QUEUE, table_cache: str | None = None) -> None:
         self.store = store
+        self.table_cache = None if table_cache in (None, "memory") else table_cache
         self._uploads_dir = uploads_dir
         self._lock = threading.Lock()
         self._gamut: Gamut | None = None
@@ -257,7 +260,7 @@ class MatchService:
                 if self.store is None:
                     raise ApiError(503, "no gamut store configured: set GAMUT_STORE to a sweep's store", code="unavailable")
                 try:
-                    gamut = load_gamut(self.store)
+                    gamut = load_gamut(self.store, table_cache=self.table_cache)
                     attrs = store_attrs(self.store) or {}
                 except (GamutStoreError, StoreError) as exc:
                     logger.warning("gamut store %s: %s", self.store, exc)

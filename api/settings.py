@@ -22,6 +22,9 @@ variable                    default                 meaning
                                                     meters ``rate / processes`` (set by
                                                     ``gamut serve --workers N``)
 ``GAMUT_MAX_BODY_BYTES``    ``67108864`` (64 MiB)   the largest request body [bytes]
+``GAMUT_TABLE_CACHE``       ``gamut-tables`` in     where a local store's tables are decoded once
+                            the temporary folder    and memory-mapped, one copy for all workers;
+                                                    ``memory``: each process reads its own
 ==========================  ======================  ==============================================
 
 The defaults run the embedded mode with nothing to configure. A deployed
@@ -37,6 +40,7 @@ stays on one process and gets only its share).
 
 from __future__ import annotations
 
+import tempfile
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -83,6 +87,10 @@ class Settings(BaseSettings):
         Worker processes serving these settings, 1..64; each meters ``rate / processes`` (module notes).
     max_body_bytes : int
         The largest request body [bytes], >= 1.
+    table_cache : str
+        Where a local store's tables are decoded once and memory-mapped, shared by the worker processes
+        (:func:`api.gamut_store.load_gamut`); default ``gamut-tables`` in the system's temporary folder;
+        ``memory``: every process reads the tables into its own memory.
 
     Raises
     ------
@@ -105,6 +113,7 @@ class Settings(BaseSettings):
     rate_burst: int = Field(default=200, ge=1)
     processes: int = Field(default=1, ge=1, le=MAX_PARALLEL)
     max_body_bytes: int = Field(default=DEFAULT_MAX_BODY_BYTES, ge=1)
+    table_cache: str = ""  # set by _defaults
 
     @model_validator(mode="after")
     def _defaults(self) -> Settings:
@@ -118,6 +127,8 @@ class Settings(BaseSettings):
             local = self.store is not None and "://" not in self.store
             self.store_root = (Path(self.store).parent if local else Path()) / "stores"
         self.store_root = Path(self.store_root).absolute()
+        if not self.table_cache.strip():
+            self.table_cache = str(Path(tempfile.gettempdir()) / "gamut-tables")
         return self
 
     @property

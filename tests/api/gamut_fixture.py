@@ -68,7 +68,7 @@ def dlp_entry(a: float, b: float) -> dict[str, Any]:
 def gamut_client(store: str | None, tmp: Path, *, settings: Settings | None = None, rate: RateLimit | None = None,
                  max_body_bytes: int = 64 * 1024 * 1024) -> Iterator[httpx.Client]:
     """Serve an app over ``store`` (recipes under ``tmp``; no rate limit unless asked) and yield a client."""
-    settings = settings or Settings(db_url=f"sqlite:///{tmp / 'catalog.db'}")
+    settings = settings or Settings(db_url=f"sqlite:///{tmp / 'catalog.db'}", table_cache=str(tmp / "tables"))
     app = create_app(settings, store=store, recipes_dir=tmp / "recipes", rate=rate, max_body_bytes=max_body_bytes)
     with serve(app) as client:
         yield client

@@ -299,3 +299,65 @@ def test_a_damaged_chunk_header_does_not_stop_the_service(store, tmp_path):
     gamut = load_gamut(location)
     dlp = next(f for f in gamut.families if f.family == "dlp_noise")
     assert int((~dlp.complete).sum()) == 1 and not dlp.complete[1, 3]
+
+
+# -- the memory-mapped copy -----------------------------------------------------------------------------
+
+
+def _mapped(a: np.ndarray) -> bool:
+    """Whether ``a`` is a view of a memory map."""
+    import mmap
+
+    while a is not None:
+        if isinstance(a, np.memmap | mmap.mmap):
+            return True
+        a = getattr(a, "base", None)
+    return False
+
+
+def test_a_table_cache_serves_the_same_tables_memory_mapped_and_decodes_once(store, tmp_path):
+    cache = tmp_path / "tables"
+    clean = load_gamut(store)
+    first = load_gamut(store, table_cache=cache)
+    files = sorted(cache.rglob("*.npy"))
+    assert [p.stem.rsplit("-", 1)[0] for p in files] == sorted(f.family for f in clean.families)
+    assert not list(cache.rglob("*.partial"))
+    for fam, ref in zip(first.families, clean.families, strict=True):
+        assert _mapped(fam.tables) and not fam.tables.flags.writeable
+        np.testing.assert_array_equal(fam.tables, ref.tables)  # NaN where not computed included
+    stamps = [p.stat().st_mtime_ns for p in files]
+    second = load_gamut(store, table_cache=cache)  # another worker process: the same files, not written again
+    assert [p.stat().st_mtime_ns for p in sorted(cache.rglob("*.npy"))] == stamps
+    (a,) = Matcher(first).match(aniso_target(100.0, 30.0, 0.5))
+    (b,) = Matcher(second).match(aniso_target(100.0, 30.0, 0.5))
+    assert a.params == b.params and a.error == b.error < 1e-5
+
+
+def test_a_store_written_since_gets_a_new_copy_and_the_old_one_goes(store, tmp_path):
+    location = _copy(store, tmp_path)
+    cache = tmp_path / "tables"
+    before = load_gamut(location, table_cache=cache)
+    assert np.all(np.isnan(before.families[0].tables[1, 2]))
+    old = set(cache.rglob("*.npy"))
+    fam = synthetic_gamut().families[0]  # the sweep resumed: the missing table is written
+    write_block(location, fam.family, (1, 2), (2, 3), fam.tables[1:2, 2:3], 0.01 * fam.tables[1:2, 2:3])
+    after = load_gamut(location, table_cache=cache)
+    np.testing.assert_array_equal(after.families[0].tables[1, 2], fam.tables[1, 2].astype(np.float32))
+    new = set(cache.rglob("*.npy"))
+    assert len(new) == len(old) == 3 and len(new - old) == 1  # polyjet_isotropic's copy replaced, the others kept
+    np.testing.assert_array_equal(before.families[0].tables[0], after.families[0].tables[0])  # old map still readable
+
+
+def test_a_damaged_shard_is_nan_in_the_copy_too(store, tmp_path, caplog):
+    location = _copy(store, tmp_path)
+    path = _shard(location, "polyjet_isotropic", 2, 4)
+    data = bytearray(path.read_bytes())
+    for k in range(64):
+        data[160 + k] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with caplog.at_level(logging.ERROR, logger="api.gamut_store"):
+        gamut = load_gamut(location, table_cache=tmp_path / "tables")
+    fam = gamut.families[0]
+    assert np.all(np.isnan(fam.tables[2, 4])) and not fam.complete[2, 4]
+    assert np.isfinite(fam.tables[2, 3]).all()
+    assert any("m[2:3], alpha[4:5] of polyjet_isotropic is damaged" in r.getMessage() for r in caplog.records)
