@@ -37,14 +37,17 @@ page cache, and a gamut larger than the memory is read from disk on demand
 exactly). The file is named after the store's absolute path and a
 fingerprint of the family's files (relative paths, sizes, modification
 times): a store that a sweep has written to since gets a new one, and the
-store's older ones are removed. A process writes under a temporary name and
-renames, so another process sees the whole file or none. Consolidated
+store's older ones are removed. One process decodes a family while the
+others wait on a lock file and then map the same file (two copies would
+not be shared); it writes under a temporary name and renames, so a reader
+sees the whole file or none. Consolidated
 metadata (written at the end of a sweep) is used where present, so an
 object store answers with one request for the whole hierarchy.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import itertools
 import logging
@@ -207,18 +210,22 @@ def cached_array(arr: Any, location: str, sweep_id: object, cache: Path) -> np.n
     final = folder / f"{name}-{digest.hexdigest()[:16]}.npy"
     if not final.exists():
         folder.mkdir(parents=True, exist_ok=True)
-        part = folder / f"{name}.{os.getpid()}.partial"
-        out = np.lib.format.open_memmap(part, mode="w+", dtype=arr.dtype, shape=arr.shape)
-        out[...] = np.nan
-        read_shards(arr, out, location, sweep_id)
-        out.flush()
-        del out
-        os.replace(part, final)
-        log.info("%s: %s decoded into %s (%.2f GiB, memory-mapped)", location, arr.path, final,
-                 final.stat().st_size / 2**30)
-        for old in folder.glob(f"{name}-*.npy"):  # the family's copies from before the store's last write
-            if old != final:
-                old.unlink(missing_ok=True)  # a process that maps it keeps reading it
+        with open(folder / f"{name}.lock", "a+b") as lock:
+            # one process decodes, the others wait and map its file: two copies of one inode are not shared
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not final.exists():
+                part = folder / f"{name}.{os.getpid()}.partial"
+                out = np.lib.format.open_memmap(part, mode="w+", dtype=arr.dtype, shape=arr.shape)
+                out[...] = np.nan
+                read_shards(arr, out, location, sweep_id)
+                out.flush()
+                del out
+                os.replace(part, final)
+                log.info("%s: %s decoded into %s (%.2f GiB, memory-mapped)", location, arr.path, final,
+                         final.stat().st_size / 2**30)
+                for old in folder.glob(f"{name}-*.npy"):  # the family's copies from before the store's last write
+                    if old != final:
+                        old.unlink(missing_ok=True)  # a process that maps it keeps reading it
     return np.load(final, mmap_mode="r")
 
 

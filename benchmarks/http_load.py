@@ -81,12 +81,17 @@ GOAL_P99_MS = 50.0
 FIXED = 8
 
 
-def start_server(store: str, port: int, folder: Path, workers: int, tree: Path | None = None) -> subprocess.Popen[bytes]:
-    """Start ``gamut serve`` over ``store`` on ``127.0.0.1:port`` with ``workers`` processes, from checkout ``tree``."""
+def start_server(store: str, port: int, folder: Path, workers: int, tree: Path | None = None,
+                 extra_env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+    """Start ``gamut serve`` over ``store`` on ``127.0.0.1:port`` with ``workers`` processes, from checkout ``tree``.
+
+    The ``GAMUT_*`` variables of this process are not passed on; ``extra_env`` is added.
+    """
     cmd = [sys.executable, "-m", "gamut.cli.main", "serve", "--store", store, "--db", f"sqlite:///{folder / 'catalog.db'}",
            "--recipes-dir", str(folder / "recipes"), "--port", str(port), "--workers", str(workers), "--rate", "0",
            "--no-access-log"]
     env = {k: v for k, v in os.environ.items() if not k.startswith("GAMUT_")}
+    env |= extra_env or {}
     if tree is not None:
         env["PYTHONPATH"] = str(tree)
     return subprocess.Popen(cmd, env=env, cwd=tree)  # noqa: S603

@@ -236,6 +236,11 @@ class BlinnPhongTarget:
         return blinn_phong_brdf(wi, wo, self.kd, self.ks, self.m)
 
     @property
+    def rotation_invariant(self) -> bool:
+        """Whether ``f`` is unchanged by rotating ``wi`` and ``wo`` together about the normal: always."""
+        return True
+
+    @property
     def lobe_width(self) -> float:
         """``2 / sqrt(m)`` [rad]: ``(n.h)^m ~ exp(-m theta_h^2 / 2)`` and ``theta_o`` moves twice as fast as ``theta_h``."""
         return 2.0 / math.sqrt(self.m)
@@ -295,6 +300,11 @@ class AshikhminShirleyTarget:
         if self.fresnel == "schlick":
             return np.asarray(_diffuse(wi, wo, self.kd) + self.specular(wi, wo))
         return ashikhmin_shirley_brdf(wi, wo, self.kd, self.ks, self.nu, self.nv)
+
+    @property
+    def rotation_invariant(self) -> bool:
+        """Whether ``f`` is unchanged by rotating ``wi`` and ``wo`` together about the normal: ``nu == nv``."""
+        return bool(self.nu == self.nv)
 
     @property
     def lobe_width(self) -> float:
@@ -438,6 +448,11 @@ class MicrofacetTarget:
         """Return ``f(wi, wo)`` [1/sr] for local unit vectors (..., 3)."""
         wi, wo = np.broadcast_arrays(np.asarray(wi, float), np.asarray(wo, float))
         return np.asarray(np.where(_above(wi, wo), self.kd / np.pi, 0.0) + self.specular(wi, wo))
+
+    @property
+    def rotation_invariant(self) -> bool:
+        """Whether ``f`` is unchanged by rotating ``wi`` and ``wo`` together about the normal: ``alpha_u == alpha_v``."""
+        return bool(self.alpha_u == self.alpha_v)
 
     @property
     def lobe_width(self) -> float:
@@ -647,12 +662,23 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     analytic targets settle well within it). A Beckmann lobe of ``alpha = 0.01`` at normal incidence then integrates to
     its albedo within 1e-4, where the plain rule at 6 x 6 sub-cells is 1 % off.
 
-    Every analytic target here is even in x and in y (``mirror_symmetric``),
-    and so is the grid (:func:`mirror_domain`): for an incidence with
-    ``wi_y = 0`` (the gamut's plane of incidence) the bins of one half are
-    integrated and copied to their mirror images, and at ``wi_x = wi_y = 0``
-    those of one quarter; the same table as integrating every bin, to
-    rounding, in half (a quarter) of the evaluations.
+    Symmetry. The grid is unchanged by the eight symmetries of its square
+    (:data:`SQUARE_SYMMETRIES`: rotations by multiples of 90 degrees about
+    the normal, mirrors in x, y and the diagonals). Every analytic target
+    here is even in x and in y (``mirror_symmetric``), and an isotropic one
+    (``rotation_invariant``: Blinn-Phong, Ashikhmin-Shirley with ``nu = nv``, a
+    microfacet target with ``alpha_u = alpha_v``) is unchanged by all eight
+    (:func:`symmetry_group`). An incidence that one of the target's
+    symmetries maps onto an incidence already integrated is that row with
+    its bins permuted (:func:`bin_permutation`): for an isotropic target the
+    ``phi = 90`` degree row of the ``phi = 0`` one. An incidence that some
+    of them leave in place (its stabiliser) is integrated on one bin of each
+    orbit and copied to the rest (:func:`symmetry_domain`): half the bins for
+    ``wi_y = 0`` (mirror in y) or, isotropic, ``phi = 45`` degrees (the
+    diagonal mirror), an eighth at the pole. The same table as integrating
+    every bin, to rounding; at the ``default`` preset's 16 incidences (phi 0,
+    45 and 90 degrees) an isotropic target costs about 5 rows' integrations
+    instead of 10.
     """
     w = _check_directions(wi_dir)
     if isinstance(target, TabulatedTarget):
@@ -672,47 +698,99 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
         return out
     if sub is not None and not (isinstance(sub, int) and 1 <= sub <= 32):
         raise InvalidParameterError("sub", f"must be an integer in [1, 32], got {sub!r}")
-    mirrored = bool(getattr(target, "mirror_symmetric", False))
     # a lobe on the mirror direction: one sub-cell to start with, the lobe's order near the lobe (Notes)
     lobe_aware = sub is None and bool(getattr(target, "lobe_at_mirror", False))
     orders = np.array([quadrature_order(target, grid, float(v[2])) if sub is None else sub for v in w])
     if lobe_aware:  # a lobe at least a bin wide is sampled by one sub-cell per bin: no bin needs a higher start
         narrow = [_lobe_cells(target, grid, float(v[2])) > 1.0 for v in w]
         orders = np.where(narrow, orders, 1)
-    keys = [(1 if lobe_aware else int(o), mirrored and bool(v[0] == 0.0), mirrored and bool(v[1] == 0.0))
-            for o, v in zip(orders, w, strict=True)]
+    group = symmetry_group(target)
     rows = np.empty((len(w), grid.size))
-    for key in sorted(set(keys)):  # incidences with the same starting order (and mirrors) are integrated together
-        chosen = np.array([i for i, kk in enumerate(keys) if kk == key])
-        k, mirror_x, mirror_y = key
+    copy_of: dict[int, tuple[int, int]] = {}  # incidence -> (the incidence it is an image of, the element mapping it)
+    keys: dict[int, tuple[int, tuple[int, ...]]] = {}  # integrated incidences -> (starting order, their stabiliser)
+    for i, v in enumerate(w):
+        image = next(((j, g) for j in keys for g in group if orders[j] == orders[i]
+                      and np.allclose(SQUARE_SYMMETRIES[g] @ w[j], v, rtol=0.0, atol=SYMMETRY_ATOL)), None)
+        if image is not None:
+            copy_of[i] = image
+        else:
+            stabiliser = tuple(g for g in group if np.allclose(SQUARE_SYMMETRIES[g] @ v, v, rtol=0.0, atol=SYMMETRY_ATOL))
+            keys[i] = (1 if lobe_aware else int(orders[i]), stabiliser)
+    for key in sorted(set(keys.values())):  # incidences with the same starting order and stabiliser: together
+        chosen = np.array([i for i, kk in keys.items() if kk == key])
+        k, stabiliser = key
         near = orders[chosen] if lobe_aware else None
-        if mirror_x or mirror_y:
-            fundamental, expand = mirror_domain(grid.n, mirror_x, mirror_y)
+        if len(stabiliser) > 1:
+            fundamental, expand = symmetry_domain(grid.n, stabiliser)
             copies = np.bincount(expand, minlength=len(fundamental))  # bins each fundamental one stands for
             rows[chosen] = _specular_rows(target, w[chosen], grid, k, fundamental, near, copies)[:, expand]
         else:
             rows[chosen] = _specular_rows(target, w[chosen], grid, k, None, near)
+    for i, (j, g) in copy_of.items():  # f(g wi, wo) = f(wi, g^-1 wo): bin b of row i is bin P_g^-1(b) of row j
+        rows[i] = rows[j][bin_permutation(grid.n, INVERSE[g])]
     return np.asarray(target.kd / np.pi + rows)
 
 
-@lru_cache(maxsize=64)
-def mirror_domain(n: int, mirror_x: bool, mirror_y: bool) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Return the bins of an ``n x n`` grid that mirrors in x (``a -> -a``) and / or y (``b -> -b``) leave distinct.
+#: the symmetries of the square ``[-1, 1]^2`` (the dihedral group of order 8) acting on directions' (x, y): the
+#: identity, rotations by 90, 180, 270 degrees about the normal, mirrors in x and in y, and in the two diagonals. The
+#: concentric map commutes with each, so each maps the grid's bins (and their sub-cells) onto bins.
+SQUARE_SYMMETRIES = tuple(np.array([[a, b, 0.0], [c, d, 0.0], [0.0, 0.0, 1.0]]) for a, b, c, d in (
+    (1, 0, 0, 1), (0, -1, 1, 0), (-1, 0, 0, -1), (0, 1, -1, 0), (-1, 0, 0, 1), (1, 0, 0, -1), (0, 1, 1, 0), (0, -1, -1, 0)))
+#: each element's inverse (its position in SQUARE_SYMMETRIES)
+INVERSE = (0, 3, 2, 1, 4, 5, 6, 7)
+#: the mirrors in x and y (and the rotation by 180 degrees they compose to): what an analytic target even in x and y keeps
+MIRRORS = (0, 2, 4, 5)
+#: how far apart two incidences may be [unit-vector components] and still be taken as images of each other
+SYMMETRY_ATOL = 1e-12
 
-    Returns ``(fundamental, expand)``: the bins ``row * n + col`` with ``col < ceil(n / 2)`` (mirror in x) and
-    ``row < ceil(n / 2)`` (mirror in y), and for every bin of the grid the position in ``fundamental`` of the bin it
-    is the mirror image of. The concentric map commutes with both mirrors, so bin ``(row, col)`` and
-    ``(n - 1 - row, col)`` hold mirror-image directions (their sub-cells too).
+
+def symmetry_group(target: Target) -> tuple[int, ...]:
+    """The elements of :data:`SQUARE_SYMMETRIES` that leave ``target`` unchanged (``f(g wi, g wo) = f(wi, wo)``).
+
+    All eight for an isotropic target (``rotation_invariant``), the mirrors for one even in x and in y
+    (``mirror_symmetric``), else the identity alone.
     """
-    r, c = np.divmod(np.arange(n * n), n)
-    fr = np.minimum(r, n - 1 - r) if mirror_y else r
-    fc = np.minimum(c, n - 1 - c) if mirror_x else c
-    full = fr * n + fc  # every bin's representative
+    if not getattr(target, "mirror_symmetric", False):
+        return (0,)
+    return tuple(range(8)) if getattr(target, "rotation_invariant", False) else MIRRORS
+
+
+@lru_cache(maxsize=64)
+def bin_permutation(n: int, g: int) -> NDArray[np.int64]:
+    """``P_g`` (n^2,): the bin that element ``g`` of :data:`SQUARE_SYMMETRIES` maps each bin of an ``n x n`` grid to."""
+    grid = HemisphereGrid(n)
+    out = np.asarray(grid.bin_index(grid.centres @ SQUARE_SYMMETRIES[g].T), np.int64)
+    if np.any(np.sort(out) != np.arange(n * n)):  # pragma: no cover - the concentric map commutes with the square's symmetries
+        raise AssertionError("a symmetry of the square does not permute the grid's bins")
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=64)
+def symmetry_domain(n: int, elements: tuple[int, ...]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Return the bins of an ``n x n`` grid that a group of :data:`SQUARE_SYMMETRIES` elements leaves distinct.
+
+    Returns ``(fundamental, expand)``: one bin of each orbit (its lowest index), increasing, and for every bin of the
+    grid the position in ``fundamental`` of its orbit's bin. A row unchanged by the group (an incidence it fixes, for
+    a target it leaves unchanged) is its values on ``fundamental``, indexed by ``expand``.
+    """
+    full = np.min(np.stack([bin_permutation(n, g) for g in elements]), axis=0)  # every bin's representative
     fundamental = np.unique(full)
     expand = np.searchsorted(fundamental, full)
     fundamental.setflags(write=False)
     expand.setflags(write=False)
     return fundamental, expand
+
+
+def mirror_domain(n: int, mirror_x: bool, mirror_y: bool) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Return the bins of an ``n x n`` grid that mirrors in x (``a -> -a``) and / or y (``b -> -b``) leave distinct.
+
+    :func:`symmetry_domain` of the group they generate: ``(fundamental, expand)``, the bins ``row * n + col`` with
+    ``col < ceil(n / 2)`` (mirror in x) and ``row < ceil(n / 2)`` (mirror in y), and for every bin the position in
+    ``fundamental`` of the bin it is the mirror image of.
+    """
+    elements = (0,) + ((4,) if mirror_x else ()) + ((5,) if mirror_y else ()) + ((2,) if mirror_x and mirror_y else ())
+    return symmetry_domain(n, tuple(sorted(elements)))
 
 
 @lru_cache(maxsize=16)

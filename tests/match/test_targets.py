@@ -17,6 +17,7 @@ from gamut.match.targets import (
     TabulatedTarget,
     microfacet_ndf,
     mirror_domain,
+    symmetry_domain,
     quadrature_order,
     smith_lambda,
     target_mask,
@@ -375,7 +376,7 @@ def test_mirrored_tables_equal_the_whole_grid_integration():
     """Incidences in the xz-plane (mirror in y) and at the pole (x and y): the same table as integrating every bin."""
 
     def unmirrored(t):
-        cls = type(type(t).__name__ + "Plain", (type(t),), {"mirror_symmetric": False})
+        cls = type(type(t).__name__ + "Plain", (type(t),), {"mirror_symmetric": False, "rotation_invariant": False})
         return cls(**{f.name: getattr(t, f.name) for f in dataclasses.fields(t)})
 
     wi = incidence_directions([0, 35, 70])
@@ -383,6 +384,60 @@ def test_mirrored_tables_equal_the_whole_grid_integration():
         plain = unmirrored(t)
         assert not type(plain).mirror_symmetric
         np.testing.assert_allclose(target_table(t, wi, SMALL), target_table(plain, wi, SMALL), rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("target", [BlinnPhongTarget(0.05, 0.5, 200.0), MicrofacetTarget.isotropic("ggx", 0.0, 0.6, 0.08),
+                                    AshikhminShirleyTarget(0.0, 0.5, 300.0, 300.0),
+                                    AshikhminShirleyTarget(0.0, 0.5, 300.0, 40.0),
+                                    MicrofacetTarget("beckmann", 0.1, 0.5, 0.05, 0.2)], ids=repr)
+def test_rotated_and_diagonal_incidences_equal_the_whole_grid_integration(target):
+    """Azimuths 0, 45, 90, 135, 180 and 270 degrees (the default preset's and their images) and the pole: an isotropic
+    target's rows come from the phi = 0 and 45 degree ones (rotations, the diagonal mirror), an anisotropic one's only
+    from the mirrors in x and y; every row is the one integrated over every bin."""
+    from gamut.match.targets import symmetry_group
+
+    theta = [0.0, 30.0, 30.0, 30.0, 30.0, 30.0, 30.0, 60.0, 60.0]
+    phi = [0.0, 0.0, 45.0, 90.0, 135.0, 180.0, 270.0, 45.0, 90.0]
+    wi = incidence_directions(theta, phi)
+    cls = type(type(target).__name__ + "Plain", (type(target),), {"mirror_symmetric": False, "rotation_invariant": False})
+    plain = cls(**{f.name: getattr(target, f.name) for f in dataclasses.fields(target)})
+    assert len(symmetry_group(target)) == (8 if target.rotation_invariant else 4) and symmetry_group(plain) == (0,)
+    np.testing.assert_allclose(target_table(target, wi, SMALL), target_table(plain, wi, SMALL), rtol=1e-9, atol=1e-14)
+
+
+def test_an_isotropic_target_integrates_about_half_the_rows_of_the_default_incidences(monkeypatch):
+    """The default preset's 16 incidences (phi 0, 45, 90), the starting orders alone (refinement off): 1/8 + 5/2 + 5/2
+    rows' worth of bins for Blinn-Phong (pole, phi = 0 and 45 halved, phi = 90 copied), 1/4 + 5/2 + 5 + 5/2 for an
+    Ashikhmin-Shirley lobe with nu != nv (mirrors only)."""
+    import gamut.match.targets as targets
+    from gamut.simulate import HemisphereGrid
+
+    monkeypatch.setattr(targets, "POWER_TOLERANCE", 1e3)  # no bin refined: the integrations the symmetry leaves
+
+    grid = HemisphereGrid(32)
+    wi = incidence_directions([0.0] + [t for t in (15.0, 30.0, 45.0, 60.0, 75.0) for _ in range(3)],
+                              [0.0] + [0.0, 45.0, 90.0] * 5)
+
+    def evaluations(target):
+        calls = []
+
+        class Counted(type(target)):
+            def specular(self, w_in, w_out):
+                calls.append(int(np.prod(np.broadcast_shapes(np.shape(w_in), np.shape(w_out))[:-1])))
+                return super().specular(w_in, w_out)
+
+        target_table(Counted(**{f.name: getattr(target, f.name) for f in dataclasses.fields(target)}), wi, grid, sub=2)
+        return sum(calls)
+
+    iso, aniso = evaluations(BlinnPhongTarget(0.0, 0.5, 30.0)), evaluations(AshikhminShirleyTarget(0.0, 0.5, 30.0, 20.0))
+    per_row = grid.size * (2 * 2 + 4 * 4)  # the two starting orders at sub = 2
+    def share(*elements):  # the fraction of the bins integrated for an incidence these elements fix
+        return len(symmetry_domain(grid.n, elements)[0]) / grid.size
+
+    # a mirror halves an even grid; the diagonal mirror also keeps the diagonal's bins, so a little over half
+    assert share(0, 5) == share(0, 4) == 0.5 and 0.5 < share(0, 6) < 0.52 and 0.125 < share(*range(8)) < 0.14
+    assert iso / per_row == pytest.approx(share(*range(8)) + 5 * share(0, 5) + 5 * share(0, 6))
+    assert aniso / per_row == pytest.approx(share(0, 2, 4, 5) + 5 * share(0, 5) + 5 + 5 * share(0, 4))
 
 
 def test_a_huge_valued_function_is_integrated_without_refining_every_bin():
