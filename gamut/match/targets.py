@@ -745,7 +745,7 @@ SYMMETRY_ATOL = 1e-12
 
 
 def symmetry_group(target: Target) -> tuple[int, ...]:
-    """The elements of :data:`SQUARE_SYMMETRIES` that leave ``target`` unchanged (``f(g wi, g wo) = f(wi, wo)``).
+    """Return the elements of :data:`SQUARE_SYMMETRIES` that leave ``target`` unchanged (``f(g wi, g wo) = f(wi, wo)``).
 
     All eight for an isotropic target (``rotation_invariant``), the mirrors for one even in x and in y
     (``mirror_symmetric``), else the identity alone.

@@ -17,9 +17,9 @@ from gamut.match.targets import (
     TabulatedTarget,
     microfacet_ndf,
     mirror_domain,
-    symmetry_domain,
     quadrature_order,
     smith_lambda,
+    symmetry_domain,
     target_mask,
     target_table,
 )
