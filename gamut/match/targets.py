@@ -708,16 +708,16 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     rows = np.empty((len(w), grid.size))
     copy_of: dict[int, tuple[int, int]] = {}  # incidence -> (the incidence it is an image of, the element mapping it)
     keys: dict[int, tuple[int, tuple[int, ...]]] = {}  # integrated incidences -> (starting order, their stabiliser)
-    for i, v in enumerate(w):
-        image = next(((j, g) for j in keys for g in group if orders[j] == orders[i]
+    for row, v in enumerate(w):
+        image = next(((j, g) for j in keys for g in group if orders[j] == orders[row]
                       and np.allclose(SQUARE_SYMMETRIES[g] @ w[j], v, rtol=0.0, atol=SYMMETRY_ATOL)), None)
         if image is not None:
-            copy_of[i] = image
+            copy_of[row] = image
         else:
             stabiliser = tuple(g for g in group if np.allclose(SQUARE_SYMMETRIES[g] @ v, v, rtol=0.0, atol=SYMMETRY_ATOL))
-            keys[i] = (1 if lobe_aware else int(orders[i]), stabiliser)
+            keys[row] = (1 if lobe_aware else int(orders[row]), stabiliser)
     for key in sorted(set(keys.values())):  # incidences with the same starting order and stabiliser: together
-        chosen = np.array([i for i, kk in keys.items() if kk == key])
+        chosen = np.array([r for r, kk in keys.items() if kk == key])
         k, stabiliser = key
         near = orders[chosen] if lobe_aware else None
         if len(stabiliser) > 1:
@@ -726,8 +726,8 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
             rows[chosen] = _specular_rows(target, w[chosen], grid, k, fundamental, near, copies)[:, expand]
         else:
             rows[chosen] = _specular_rows(target, w[chosen], grid, k, None, near)
-    for i, (j, g) in copy_of.items():  # f(g wi, wo) = f(wi, g^-1 wo): bin b of row i is bin P_g^-1(b) of row j
-        rows[i] = rows[j][bin_permutation(grid.n, INVERSE[g])]
+    for row, (j, g) in copy_of.items():  # f(g wi, wo) = f(wi, g^-1 wo): bin b of this row is bin P_g^-1(b) of row j
+        rows[row] = rows[j][bin_permutation(grid.n, INVERSE[g])]
     return np.asarray(target.kd / np.pi + rows)
 
 
