@@ -15,8 +15,9 @@ reductions it holds, and the process's RSS growth), then p50 / p99 of
   integrated, reduced, searched);
 * ``repeated``: the same target again (its prepared form from the matcher's cache);
 * ``uploaded``: a measured-like target (a :class:`FunctionTarget` over a
-  glossy lobe, and one with values of 1e30) prepared once, the preparation
-  timed apart, then matched;
+  glossy lobe, one with values of 1e30, and a MERL ``.binary`` file of a
+  glossy lobe parsed by :func:`gamut.io.read_brdf`) prepared once, the
+  parsing and the preparation timed apart, then matched;
 
 for k = 1 and k = 5. ``--baseline COMMIT`` runs the same queries in a
 subprocess with the matcher of that commit (a ``git worktree`` in a temporary
@@ -87,6 +88,16 @@ def uploaded_targets() -> list:
                                                                              1e30)))]
 
 
+def merl_upload(folder: Path) -> tuple[str, bytes]:
+    """A MERL ``.binary`` file (33 MB) of a glossy Blinn-Phong material, as a client uploads it."""
+    from gamut.io.merl import write_merl
+    from gamut.match.targets import BlinnPhongTarget
+
+    lobe = BlinnPhongTarget(0.02, 0.3, 300.0)
+    path = write_merl(folder / "glossy.binary", lambda wi, wo: np.repeat(lobe.brdf(wi, wo)[:, None], 3, axis=1))
+    return "MERL file (Blinn-Phong m=300)", path.read_bytes()
+
+
 def percentiles(ms: list[float]) -> str:
     return f"p50 {np.percentile(ms, 50):8.2f} ms  p99 {np.percentile(ms, 99):8.2f} ms"
 
@@ -140,7 +151,16 @@ def run_size(n: int, args: argparse.Namespace, folder: Path) -> dict:
     res = time_queries(matcher, queries[3:], (1, 5))
     for name, ms in res.items():
         print(f"  {name:<16} {percentiles(ms)}", flush=True)
-    for label, up in uploaded_targets():
+    for label, up in [*uploaded_targets(), merl_upload(folder)]:
+        t_parse = 0.0
+        if isinstance(up, bytes):  # a file: parsed as the service does at upload (gamut.io.read_brdf), timed apart
+            from gamut.io import read_brdf
+            from gamut.match.targets import FunctionTarget
+
+            t0 = time.perf_counter()
+            up = FunctionTarget(read_brdf(up).luminance)
+            t_parse = time.perf_counter() - t0
+            label += f", parsed in {t_parse:.2f} s"
         t0 = time.perf_counter()
         prepared = matcher.prepare(up)
         t_prep = time.perf_counter() - t0
