@@ -324,8 +324,8 @@ class _FamilyTarget:
 
     table: FloatArray  # (n_wi, n_wo) [1/sr]
     mask: FloatArray | None  # (n_wi, n_wo) weights, or None (every bin)
-    gy: dict[type, np.ndarray]  # (n,) g(target), flattened, in float32 and float64
-    weights: dict[type, np.ndarray | float]  # (n,) metric weights in both, or the scalar where all are equal
+    gy: dict[type, np.ndarray]  # (n,) g(target), flattened, in the precision of the family's tables (its dtype the key)
+    weights: dict[type, np.ndarray | float]  # (n,) metric weights in that precision, or the scalar where all are equal
     z: FloatArray  # reduced coordinates
     e: float  # left-out norm
     quad: FloatArray | None  # the masked form (reduced.Reduction.masked_form), or None
@@ -491,12 +491,12 @@ class Matcher:
             g = np.asarray(spec.transform(y, fam.wi_dir[:, 2]), float)
             feat = (g * np.sqrt(metric_weights(fam.wi_dir, grid))).ravel()  # unmasked features: the reduced space's
             z, e = red.project(feat)
-            weights: dict[type, np.ndarray | float] = {t: (float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t))
-                                                        for t in (np.float32, np.float64)}
-            # g(target) as the exact stage computes g(table), in each precision: an entry's own distance is then 0
+            # g(target) as the exact stage computes g(table), in the family's precision (its tables': float32 from a
+            # store): an entry's own distance is then 0
+            t = np.float64 if fam.tables.dtype == np.float64 else np.float32
+            weights: dict[type, np.ndarray | float] = {t: float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t)}
             cos = np.repeat(fam.wi_dir[:, 2], grid.size)
-            gy: dict[type, np.ndarray] = {t: np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t)
-                                          for t in (np.float32, np.float64)}
+            gy: dict[type, np.ndarray] = {t: np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t)}
             quad = None if mask is None else red.masked_form(w.ravel())
             size = float(np.sqrt(np.sum(w * g * g)))
             fams.append(_FamilyTarget(y, mask, gy, weights, z, e, quad, size))

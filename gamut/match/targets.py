@@ -708,13 +708,15 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     rows = np.empty((len(w), grid.size))
     copy_of: dict[int, tuple[int, int]] = {}  # incidence -> (the incidence it is an image of, the element mapping it)
     keys: dict[int, tuple[int, tuple[int, ...]]] = {}  # integrated incidences -> (starting order, their stabiliser)
-    for row, v in enumerate(w):
-        image = next(((j, g) for j in keys for g in group if orders[j] == orders[row]
-                      and np.allclose(SQUARE_SYMMETRIES[g] @ w[j], v, rtol=0.0, atol=SYMMETRY_ATOL)), None)
+    # maps[e, j, i]: element group[e] takes incidence j onto incidence i
+    images = np.einsum("gab,jb->gja", np.stack([SQUARE_SYMMETRIES[g] for g in group]), w)
+    maps = np.max(np.abs(images[:, :, None, :] - w[None, None, :, :]), axis=-1) <= SYMMETRY_ATOL
+    for row in range(len(w)):
+        image = next(((j, group[e]) for j in keys for e in range(len(group)) if maps[e, j, row]), None)
         if image is not None:
             copy_of[row] = image
         else:
-            stabiliser = tuple(g for g in group if np.allclose(SQUARE_SYMMETRIES[g] @ v, v, rtol=0.0, atol=SYMMETRY_ATOL))
+            stabiliser = tuple(g for e, g in enumerate(group) if maps[e, row, row])
             keys[row] = (1 if lobe_aware else int(orders[row]), stabiliser)
     for key in sorted(set(keys.values())):  # incidences with the same starting order and stabiliser: together
         chosen = np.array([r for r, kk in keys.items() if kk == key])
