@@ -104,6 +104,9 @@ ALPHA_RANGE = (0.002, 1.0)
 SUB_RANGE = (2, 8)
 #: sub-cells per lobe width (1 sigma) at the starting order
 SAMPLES_PER_WIDTH = 1.0
+#: the lobe-aware start (below) only for tables of at least this many (incidence, bin) pairs: on fewer its grouping
+#: costs more than the evaluations it saves (16 x 16 bins at 3 incidences: 2.7 ms a table with it, 1.6 ms without)
+LOBE_AWARE_MIN_BINS = 8192
 #: a lobe centred on the mirror direction starts at the lobe's order only in the bins within this many lobe widths
 #: (plus a bin's reach) of it; the other bins start at one sub-cell (:func:`target_table`, Notes)
 NEAR_WIDTHS = 4.0
@@ -662,6 +665,19 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     analytic targets settle well within it). A Beckmann lobe of ``alpha = 0.01`` at normal incidence then integrates to
     its albedo within 1e-4, where the plain rule at 6 x 6 sub-cells is 1 % off.
 
+    Lobe-aware start. The analytic targets' lobes are centred on the mirror
+    direction of ``wi`` (``lobe_at_mirror``). On a table of at least
+    ``LOBE_AWARE_MIN_BINS`` (8192) incidence-bin pairs, every bin starts at
+    one sub-cell a side (orders 1 and 2) except the outermost ring (the
+    horizon, where ``cos theta_o`` falls to 0 across a bin: 2 and 4) and,
+    where the lobe is narrower than a bin, the bins within ``NEAR_WIDTHS``
+    (4) lobe widths plus a bin's reach of the mirror direction, which start
+    at :func:`quadrature_order`; the error estimate then refines the rest as
+    above. Most bins of a 64 x 64 table then cost 5 evaluations instead of
+    20 or more, with the same error in metric units against a reference
+    integrated to 1e-9. Smaller tables, :class:`FunctionTarget` and an
+    explicit ``sub`` start every bin at the order.
+
     Symmetry. The grid is unchanged by the eight symmetries of its square
     (:data:`SQUARE_SYMMETRIES`: rotations by multiples of 90 degrees about
     the normal, mirrors in x, y and the diagonals). Every analytic target
@@ -699,7 +715,8 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     if sub is not None and not (isinstance(sub, int) and 1 <= sub <= 32):
         raise InvalidParameterError("sub", f"must be an integer in [1, 32], got {sub!r}")
     # a lobe on the mirror direction: one sub-cell to start with, the lobe's order near the lobe (Notes)
-    lobe_aware = sub is None and bool(getattr(target, "lobe_at_mirror", False))
+    lobe_aware = (sub is None and bool(getattr(target, "lobe_at_mirror", False))
+                  and len(w) * grid.size >= LOBE_AWARE_MIN_BINS)
     orders = np.array([quadrature_order(target, grid, float(v[2])) if sub is None else sub for v in w])
     if lobe_aware:  # a lobe at least a bin wide is sampled by one sub-cell per bin: no bin needs a higher start
         narrow = [_lobe_cells(target, grid, float(v[2])) > 1.0 for v in w]

@@ -98,9 +98,12 @@ def test_a_lobe_far_narrower_than_a_bin_is_found_off_the_pole(theta):
     ones around the mirror direction at the lobe's order; the lobe's albedo comes back to 1e-3 whatever the incidence."""
     from gamut.simulate import HemisphereGrid
 
+    from gamut.match.targets import LOBE_AWARE_MIN_BINS
+
     grid = HemisphereGrid(64)
     target = BlinnPhongTarget(0.0, 0.9, 1e5)
-    wi = incidence_directions([theta], [30.0])
+    wi = incidence_directions([theta, 10.0], [30.0, 0.0])  # two rows: a table the lobe-aware start is used for
+    assert len(wi) * grid.size >= LOBE_AWARE_MIN_BINS
     albedo = float(target_table(target, wi, grid)[0] @ grid.projected_solid_angle)
     # the lobe's own directional albedo, by a fine quadrature around the mirror direction alone
     mirror = wi[0] * np.array([-1.0, -1.0, 1.0])
