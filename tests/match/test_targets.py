@@ -96,9 +96,8 @@ def test_narrow_lobe_integrates_to_its_albedo():
 def test_a_lobe_far_narrower_than_a_bin_is_found_off_the_pole(theta):
     """Blinn-Phong m = 1e5 (width 0.006 rad against 64 x 64 bins of 0.04 rad): most bins start at one sub-cell, the
     ones around the mirror direction at the lobe's order; the lobe's albedo comes back to 1e-3 whatever the incidence."""
-    from gamut.simulate import HemisphereGrid
-
     from gamut.match.targets import LOBE_AWARE_MIN_BINS
+    from gamut.simulate import HemisphereGrid
 
     grid = HemisphereGrid(64)
     target = BlinnPhongTarget(0.0, 0.9, 1e5)
