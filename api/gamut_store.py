@@ -40,18 +40,22 @@ times): a store that a sweep has written to since gets a new one, and the
 store's older ones are removed. One process decodes a family while the
 others wait on a lock file and then map the same file (two copies would
 not be shared); it writes under a temporary name and renames, so a reader
-sees the whole file or none. Consolidated
+sees the whole file or none. A family with a shard that fails to read is
+not kept (the next start reads the store again). The folder must belong to
+the service's user and not be writable by others (a shared temporary folder
+is refused, with a message naming ``GAMUT_TABLE_CACHE``). Consolidated
 metadata (written at the end of a sweep) is used where present, so an
 object store answers with one request for the whole hierarchy.
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import itertools
 import logging
 import os
+import stat
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -62,7 +66,12 @@ from gamut.io.attrs import decode_attrs
 from gamut.match.gamut import FamilyTables, Gamut
 from gamut.simulate.bins import HemisphereGrid
 from workers.spec import FAMILIES
-from workers.store import FORMAT, StoreError, is_url, open_store
+from workers.store import FORMAT, StoreError, is_url, local_path, open_store
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not on Windows: the table cache is off there
+    fcntl = None  # type: ignore[assignment]
 
 log = logging.getLogger(__name__)
 #: the model switch old stores swept as an axis, and the value a printer makes
@@ -197,44 +206,68 @@ def read_array(arr: Any, location: str, sweep_id: object = None) -> np.ndarray:
 def cached_array(arr: Any, location: str, sweep_id: object, cache: Path) -> np.ndarray:
     """Return a family's array as a read-only memory map of its copy in ``cache``, written first if absent (module notes).
 
-    Damaged shards are NaN in the copy, as :func:`read_array` leaves them; the copy is written shard by shard, so
-    reading a gamut larger than the memory needs one shard of it at a time.
+    The copy is written a slab of shards at a time, so reading a gamut larger than the memory needs one slab of it
+    at a time. An array with a damaged shard (or one that cannot be read now, e.g. a shard a sweep is writing) is
+    not kept: its copy, NaN where a shard failed (as :func:`read_array` leaves it), is mapped by this process alone
+    and unlinked, so the next start reads the store again. An array whose folder lists no files, and every array
+    where the platform has no ``fcntl`` (the lock below), is read into memory by :func:`read_array`.
     """
-    root = Path(location).resolve()
+    root = local_path(location).expanduser().resolve()
+    files = sorted(p for p in (root / arr.path).rglob("*") if p.is_file())
+    if fcntl is None or not files:
+        return read_array(arr, location, sweep_id)
     digest = hashlib.sha256()
-    for path in sorted(p for p in (root / arr.path).rglob("*") if p.is_file()):
+    for path in files:
         st = path.stat()
         digest.update(f"{path.relative_to(root)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
-    folder = cache / hashlib.sha256(str(root).encode()).hexdigest()[:16]  # this store's copies
+    folder = _private_folder(cache) / hashlib.sha256(str(root).encode()).hexdigest()[:16]  # this store's copies
+    folder.mkdir(mode=0o700, exist_ok=True)
     name = arr.path.replace("/", "_")
     final = folder / f"{name}-{digest.hexdigest()[:16]}.npy"
-    if not final.exists():
-        folder.mkdir(parents=True, exist_ok=True)
-        with open(folder / f"{name}.lock", "a+b") as lock:
-            # one process decodes, the others wait and map its file: two copies of one inode are not shared
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            if not final.exists():
-                part = folder / f"{name}.{os.getpid()}.partial"
-                out = np.lib.format.open_memmap(part, mode="w+", dtype=arr.dtype, shape=arr.shape)
-                out[...] = np.nan
-                read_shards(arr, out, location, sweep_id)
-                out.flush()
-                del out
-                os.replace(part, final)
-                log.info("%s: %s decoded into %s (%.2f GiB, memory-mapped)", location, arr.path, final,
-                         final.stat().st_size / 2**30)
-                for old in folder.glob(f"{name}-*.npy"):  # the family's copies from before the store's last write
-                    if old != final:
-                        old.unlink(missing_ok=True)  # a process that maps it keeps reading it
-    return np.load(final, mmap_mode="r")
+    with open(folder / f"{name}.lock", "a+b") as lock:
+        # one process decodes, the others wait and map its file: two copies of one inode are not shared
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not final.exists():
+            for stale in folder.glob(f"{name}.*.partial"):  # left by a process that died while decoding
+                stale.unlink(missing_ok=True)
+            fd, part_name = tempfile.mkstemp(dir=folder, prefix=f"{name}.", suffix=".partial")
+            os.close(fd)
+            part = Path(part_name)
+            out = np.lib.format.open_memmap(part, mode="w+", dtype=arr.dtype, shape=arr.shape)
+            out[...] = np.nan
+            bad = read_shards(arr, out, location, sweep_id)
+            out.flush()
+            del out
+            if bad:  # mapped, then unlinked: this process's alone, gone when it exits, read again at the next start
+                private = np.load(part, mmap_mode="r")
+                part.unlink(missing_ok=True)
+                log.warning("%s: %s is not cached while %d shard(s) fail to read", location, arr.path, bad)
+                return private
+            os.replace(part, final)
+            log.info("%s: %s decoded into %s (%.2f GiB, memory-mapped)", location, arr.path, final,
+                     final.stat().st_size / 2**30)
+            for old in folder.glob(f"{name}-*.npy"):  # the family's copies from before the store's last write
+                if old != final:
+                    old.unlink(missing_ok=True)  # a process that maps it keeps reading it
+        return np.load(final, mmap_mode="r")  # under the lock: no other process replaces it meanwhile
+
+
+def _private_folder(cache: Path) -> Path:
+    """Make ``cache`` (mode 0700) if absent; refuse one that is a link or belongs to another user (a shared /tmp)."""
+    cache.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = os.lstat(cache)
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o022:
+        raise GamutStoreError(f"the table cache {cache} is a link, belongs to another user or is writable by others; "
+                              "set GAMUT_TABLE_CACHE to a folder of this user's (or 'memory')")
+    return cache
 
 
 #: bytes of an array read at once by :func:`read_shards` (whole shards along the first axis)
 SLAB_BYTES = 1 << 28
 
 
-def read_shards(arr: Any, out: np.ndarray, location: str, sweep_id: object = None) -> None:
-    """Read ``arr`` into ``out`` (NaN-filled, the array's shape) a slab of whole shards at a time.
+def read_shards(arr: Any, out: np.ndarray, location: str, sweep_id: object = None) -> int:
+    """Read ``arr`` into ``out`` (NaN-filled, the array's shape) a slab of whole shards at a time; return the bad shards.
 
     A slab is :data:`SLAB_BYTES` (or one shard's extent along the first axis, if larger); one that fails to decode is
     read again shard by shard, and a damaged shard stays NaN, logged.
@@ -265,6 +298,7 @@ def read_shards(arr: Any, out: np.ndarray, location: str, sweep_id: object = Non
                           where or "0", arr.path, type(exc).__name__, exc, repair)
     if bad:
         log.error("%s: %d shard(s) of %s left out; the rest of it is served", location, bad, arr.path)
+    return bad
 
 
 def _printable_slice(location: str, name: str, axes: tuple[tuple[str, np.ndarray], ...], tables: np.ndarray,

@@ -22,7 +22,7 @@ variable                    default                 meaning
                                                     meters ``rate / processes`` (set by
                                                     ``gamut serve --workers N``)
 ``GAMUT_MAX_BODY_BYTES``    ``67108864`` (64 MiB)   the largest request body [bytes]
-``GAMUT_TABLE_CACHE``       ``gamut-tables`` in     where a local store's tables are decoded once
+``GAMUT_TABLE_CACHE``       ``gamut-tables-UID`` in where a local store's tables are decoded once
                             the temporary folder    and memory-mapped, one copy for all workers;
                                                     ``memory``: each process reads its own
 ==========================  ======================  ==============================================
@@ -40,6 +40,7 @@ stays on one process and gets only its share).
 
 from __future__ import annotations
 
+import os
 import tempfile
 from functools import lru_cache
 from pathlib import Path
@@ -89,7 +90,8 @@ class Settings(BaseSettings):
         The largest request body [bytes], >= 1.
     table_cache : str
         Where a local store's tables are decoded once and memory-mapped, shared by the worker processes
-        (:func:`api.gamut_store.load_gamut`); default ``gamut-tables`` in the system's temporary folder;
+        (:func:`api.gamut_store.load_gamut`); default ``gamut-tables-UID`` (the user's id) in the system's
+        temporary folder, mode 0700;
         ``memory``: every process reads the tables into its own memory.
 
     Raises
@@ -128,7 +130,8 @@ class Settings(BaseSettings):
             self.store_root = (Path(self.store).parent if local else Path()) / "stores"
         self.store_root = Path(self.store_root).absolute()
         if not self.table_cache.strip():
-            self.table_cache = str(Path(tempfile.gettempdir()) / "gamut-tables")
+            uid = os.getuid() if hasattr(os, "getuid") else 0
+            self.table_cache = str(Path(tempfile.gettempdir()) / f"gamut-tables-{uid}")
         return self
 
     @property

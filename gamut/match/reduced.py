@@ -145,13 +145,17 @@ class Reduction:
 
         ``e_y^2 = |x|^2 - |z_y|^2`` (orthonormal rows, in float64): reconstructing ``x - V^T z_y`` instead cost
         8 ms at D = 65,536 against 0.5 ms (the float64 product widened the float32 basis, 32 MiB, every query);
-        the difference cancels only where the target lies within about 1e-4 of the subspace, where ``e_y``
-        hardly changes the ranking (it adds the same ``e_y^2`` to every score of the family).
+        where ``e_y^2`` is below 1e-3 of ``|x|^2`` the difference would cancel, and ``x - V^T z_y`` is
+        reconstructed in float32 instead (the families' scores are ranked together, so ``e_y`` matters).
         """
         x = np.asarray(features, np.float32) - self.mean
         z = (self.basis @ x).astype(float)
         x64 = x.astype(float)
-        return z, float(np.sqrt(max(float(x64 @ x64) - float(z @ z), 0.0)))
+        xx = float(x64 @ x64)
+        e2 = xx - float(z @ z)
+        if e2 < 1e-3 * xx:  # near the subspace the difference cancels: reconstruct (in float32, no widening)
+            return z, float(np.linalg.norm(x - z.astype(np.float32) @ self.basis))
+        return z, float(np.sqrt(e2))
 
     def scores(self, z: FloatArray, e: float, quad: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Score every table and segment for a target at ``(z, e)`` (module docstring).

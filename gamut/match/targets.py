@@ -107,9 +107,9 @@ SAMPLES_PER_WIDTH = 1.0
 #: the lobe-aware start (below) only for tables of at least this many (incidence, bin) pairs: on fewer its grouping
 #: costs more than the evaluations it saves (16 x 16 bins at 3 incidences: 2.7 ms a table with it, 1.6 ms without)
 LOBE_AWARE_MIN_BINS = 8192
-#: a lobe centred on the mirror direction starts at the lobe's order only in the bins within this many lobe widths
+#: a lobe centred on the mirror direction starts at the lobe's order only in the bins within this many lobe lengths
 #: (plus a bin's reach) of it; the other bins start at one sub-cell (:func:`target_table`, Notes)
-NEAR_WIDTHS = 4.0
+NEAR_WIDTHS = 6.0
 #: a bin is refined while its error estimate (:func:`target_table`, Notes) exceeds this fraction of the incident power
 POWER_TOLERANCE = 1e-6
 #: the reflected power [fraction of the incident] below which the tolerance stops following it (an absolute 1e-9)
@@ -314,6 +314,11 @@ class AshikhminShirleyTarget:
         """``2 / sqrt(max(nu, nv))`` [rad], the lobe's narrow direction."""
         return 2.0 / math.sqrt(max(self.nu, self.nv))
 
+    @property
+    def lobe_length(self) -> float:
+        """``2 / sqrt(min(nu, nv))`` [rad], the lobe's wide direction."""
+        return 2.0 / math.sqrt(min(self.nu, self.nv))
+
 
 def microfacet_ndf(h: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_v: float) -> FloatArray:
     """Evaluate the anisotropic GGX or Beckmann NDF ``D(h)`` [1/sr], area-normalised (``int D (h.n) d omega = 1``).
@@ -461,6 +466,11 @@ class MicrofacetTarget:
     def lobe_width(self) -> float:
         """``2 min(alpha_u, alpha_v)`` [rad]: the slope spread is ``alpha``, the exit direction's twice that."""
         return 2.0 * min(self.alpha_u, self.alpha_v)
+
+    @property
+    def lobe_length(self) -> float:
+        """``2 max(alpha_u, alpha_v)`` [rad], the lobe's wide direction."""
+        return 2.0 * max(self.alpha_u, self.alpha_v)
 
 
 @dataclass(frozen=True, eq=False)
@@ -671,7 +681,9 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     one sub-cell a side (orders 1 and 2) except the outermost ring (the
     horizon, where ``cos theta_o`` falls to 0 across a bin: 2 and 4) and,
     where the lobe is narrower than a bin, the bins within ``NEAR_WIDTHS``
-    (4) lobe widths plus a bin's reach of the mirror direction, which start
+    (6) standard deviations of the lobe's wide direction (``lobe_length``;
+    an anisotropic lobe is narrow across, long along) plus a bin's reach of
+    the mirror direction, which start
     at :func:`quadrature_order`; the error estimate then refines the rest as
     above. Most bins of a 64 x 64 table then cost 5 evaluations instead of
     20 or more, with the same error in metric units against a reference
@@ -834,7 +846,7 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
 
     ``sub``: the starting order of every bin. ``only``: the bins to integrate (default all), giving (m, len(only));
     ``copies``: how many bins of the row each of them stands for (mirror images), for the row's power.
-    ``near_orders`` (m,): the starting order of the bins within ``NEAR_WIDTHS`` lobe widths plus :func:`bin_reach`
+    ``near_orders`` (m,): the starting order of the bins within ``NEAR_WIDTHS`` lobe lengths plus :func:`bin_reach`
     of each incidence's mirror direction, where it exceeds ``sub``, and the outermost ring of bins starts at 2 or
     more (None: every bin starts at ``sub``).
 
@@ -867,7 +879,8 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     order = np.full(out.shape, 2 * sub)  # the finer order behind each value
     if near_orders is not None:
         mirror = wis * np.array([-1.0, -1.0, 1.0])
-        reach = NEAR_WIDTHS * target.lobe_width + bin_reach(grid.n)
+        # an elongated lobe is narrow across and long along: the region runs out to its length
+        reach = NEAR_WIDTHS * float(getattr(target, "lobe_length", target.lobe_width)) + bin_reach(grid.n)
         near = mirror @ grid.centres[bins_all].T >= math.cos(min(reach, math.pi))  # (m, len(bins_all))
         # the outermost ring of bins (the horizon, where cos theta_o falls to 0 across a bin) starts at 2 or more
         row, col = np.divmod(bins_all, grid.n)

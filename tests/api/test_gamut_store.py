@@ -348,16 +348,42 @@ def test_a_store_written_since_gets_a_new_copy_and_the_old_one_goes(store, tmp_p
     np.testing.assert_array_equal(before.families[0].tables[0], after.families[0].tables[0])  # old map still readable
 
 
-def test_a_damaged_shard_is_nan_in_the_copy_too(store, tmp_path, caplog):
+def test_a_damaged_shard_is_nan_and_its_family_is_not_kept(store, tmp_path, caplog):
+    """The damaged family is served from a copy of this process's alone (NaN where the shard failed), not kept: the
+    next start reads the store again (the shard may have been a sweep's, half written, or a transient error)."""
     location = _copy(store, tmp_path)
     path = _shard(location, "polyjet_isotropic", 2, 4)
     data = bytearray(path.read_bytes())
     for k in range(64):
         data[160 + k] ^= 0xFF
     path.write_bytes(bytes(data))
+    cache = tmp_path / "tables"
     with caplog.at_level(logging.ERROR, logger="api.gamut_store"):
-        gamut = load_gamut(location, table_cache=tmp_path / "tables")
+        gamut = load_gamut(location, table_cache=cache)
     fam = gamut.families[0]
     assert np.all(np.isnan(fam.tables[2, 4])) and not fam.complete[2, 4]
-    assert np.isfinite(fam.tables[2, 3]).all()
+    assert np.isfinite(fam.tables[2, 3]).all() and _mapped(fam.tables)
     assert any("m[2:3], alpha[4:5] of polyjet_isotropic is damaged" in r.getMessage() for r in caplog.records)
+    kept = sorted(p.name.rsplit("-", 1)[0] for p in cache.rglob("*.npy"))
+    assert kept == ["dlp_noise", "polyjet_anisotropic"] and not list(cache.rglob("*.partial"))
+
+
+def test_a_file_url_store_is_cached_by_its_folder(store, tmp_path):
+    """``file://`` names the same folder: its files fingerprint the copy (an empty walk would never see a write)."""
+    location = _copy(store, tmp_path)
+    cache = tmp_path / "tables"
+    load_gamut(f"file://{location}", table_cache=cache)
+    old = set(cache.rglob("*.npy"))
+    assert len(old) == 3
+    fam = synthetic_gamut().families[0]
+    write_block(location, fam.family, (1, 2), (2, 3), fam.tables[1:2, 2:3], 0.01 * fam.tables[1:2, 2:3])
+    after = load_gamut(f"file://{location}", table_cache=cache)
+    assert np.isfinite(after.families[0].tables[1, 2]).all() and len(set(cache.rglob("*.npy")) - old) == 1
+
+
+def test_a_table_cache_another_user_can_write_is_refused(store, tmp_path):
+    cache = tmp_path / "shared"
+    cache.mkdir()
+    cache.chmod(0o777)
+    with pytest.raises(GamutStoreError, match="GAMUT_TABLE_CACHE"):
+        load_gamut(store, table_cache=cache)

@@ -135,8 +135,10 @@ def test_gamut_serve_with_two_workers_answers_on_every_connection(store: str, tm
             assert c.health()["status"] == "ok"
             target_id = c.upload_target(write_merl(tmp_path / "l.binary", lambda wi, wo: np.full((len(wi), 3), KD / np.pi)))
         # the recipes folder, and the memory-mapped tables both workers share (GAMUT_TABLE_CACHE's default)
-        assert sorted(p.name[:14] for p in scratch.iterdir()) == ["gamut-recipes-", "gamut-tables"]
-        assert len(list((scratch / "gamut-tables").rglob("*.npy"))) == 2  # one copy per family, not one per worker
+        tables = scratch / f"gamut-tables-{os.getuid()}"
+        assert sorted(p.name[:14] for p in scratch.iterdir()) == ["gamut-recipes-", tables.name[:14]]
+        assert len(list(tables.rglob("*.npy"))) == 2  # one copy per family, not one per worker
+        assert tables.stat().st_mode & 0o777 == 0o700
         for _ in range(12):  # a new connection each time: the kernel hands them to either worker
             with Client(url) as c:
                 assert c.match({"target_id": target_id}, k=1)[0].error >= 0.0

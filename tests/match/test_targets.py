@@ -119,6 +119,22 @@ def test_a_lobe_far_narrower_than_a_bin_is_found_off_the_pole(theta):
     assert albedo == pytest.approx(expected, rel=1e-3)
 
 
+@pytest.mark.parametrize("target", [AshikhminShirleyTarget(0.0, 0.9, 1e5, 100.0),
+                                    MicrofacetTarget("ggx", 0.0, 0.9, 0.003, 0.15)], ids=repr)
+def test_an_elongated_narrow_lobe_is_not_lost_along_its_length(target):
+    """Narrow across (0.006 rad), long along (0.2 rad): the region started at the lobe's order runs out to the lobe's
+    length, so the far bins along it are not sampled once and missed (the width alone lost 8 % of the row's power).
+    Against every bin started at the lobe's order (sub = 8): each bin within 2e-5 of the incident power."""
+    from gamut.simulate import HemisphereGrid
+
+    grid = HemisphereGrid(64)
+    wi = incidence_directions([20.0, 50.0], [0.0, 30.0])
+    aware, fixed = target_table(target, wi, grid), target_table(target, wi, grid, sub=8)
+    psa = grid.projected_solid_angle
+    assert np.max(np.abs(aware - fixed) * psa) < 2e-5
+    assert np.abs((aware - fixed) @ psa).max() < 2e-5
+
+
 @pytest.mark.parametrize("target", [BlinnPhongTarget(0.0, 0.9, 40.0), AshikhminShirleyTarget(0.0, 0.9, 500.0, 60.0),
                                     MicrofacetTarget.isotropic("ggx", 0.0, 0.9, 0.1)], ids=repr)
 def test_a_lobe_scaled_by_a_weight_integrates_to_the_scaled_table(target):
