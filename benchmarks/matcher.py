@@ -42,7 +42,7 @@ def main() -> None:
     from api.schemas import MatchRequest
     from benchmarks.http_load import random_target
     from gamut.match.gamut import Matcher
-    from gamut.match.targets import target_table
+    from gamut.match.quadrature import target_table
     from tests.api.gamut_fixture import write_store
 
     with tempfile.TemporaryDirectory(prefix="gamut-bench-matcher-") as tmp:

@@ -15,7 +15,7 @@ Tables, from the analytic models of :mod:`gamut.match.targets`:
 * ``dlp_sinusoid[lambda_u, lambda_v]``: anisotropic Beckmann, roughness ``6 um / lambda`` per axis;
 * ``dlp_ridges[pitch, inclination]``: anisotropic GGX, ``tan(inclination)`` across, ``20 um / pitch`` along.
 
-The lobes are integrated (:func:`~gamut.match.targets.target_table`) at a
+The lobes are integrated (:func:`~gamut.match.quadrature.target_table`) at a
 few anchor values per axis (log-spaced) and interpolated geometrically in
 between (``L = L_a^(1 - w) L_b^w``, bilinear in the log of the axis value
 for two axes): smooth in the parameters, as a sweep's tables are, and cheap
@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from gamut.match.gamut import FamilyTables, Gamut
-from gamut.match.targets import AshikhminShirleyTarget, BlinnPhongTarget, MicrofacetTarget, target_table
+from gamut.match.quadrature import target_table
+from gamut.match.targets import AshikhminShirleyTarget, BlinnPhongTarget, MicrofacetTarget
 from gamut.simulate.bins import HemisphereGrid
 
 #: the default preset's tables per family (workers/presets/default.yaml)

@@ -28,6 +28,7 @@ from gamut.match.limits import (
     incidence_stats,
 )
 from gamut.match.metrics import METRICS, distance, distances, feature_map, metric_weights
+from gamut.match.quadrature import target_mask, target_table
 from gamut.match.targets import (
     AshikhminShirleyTarget,
     BlinnPhongTarget,
@@ -35,8 +36,6 @@ from gamut.match.targets import (
     MicrofacetTarget,
     TabulatedTarget,
     Target,
-    target_mask,
-    target_table,
 )
 
 __all__ = [

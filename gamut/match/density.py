@@ -169,14 +169,14 @@ def solve_density(alphas: ArrayLike, tables: ArrayLike, target: ArrayLike, wi_di
     tables : (k+1, n_wi, n_wo) float [1/sr]
         One candidate's tables along its alpha axis (the other axes fixed).
     target : (n_wi, n_wo) float [1/sr]
-        The target's table (:func:`gamut.match.targets.target_table`).
+        The target's table (:func:`gamut.match.quadrature.target_table`).
     wi_dir : (n_wi, 3) float
         Incident directions.
     grid : HemisphereGrid
         Exit bins.
     metric : {"log", "cuberoot"}
     mask : (n_wi, n_wo) bool or float, optional
-        Bins that count (:func:`gamut.match.targets.target_mask`).
+        Bins that count (:func:`gamut.match.quadrature.target_mask`).
 
     Returns
     -------

@@ -17,7 +17,7 @@ Algorithm of :meth:`Matcher.match`
    :data:`TARGET_CACHE` prepared targets, keyed by the target, which is
    hashable: frozen dataclasses compare by value, function and tabulated
    targets by identity): its table on each distinct incidence set
-   (:func:`gamut.match.targets.target_table`), per family its metric map,
+   (:func:`gamut.match.quadrature.target_table`), per family its metric map,
    weights and reduced coordinates, and per printer the reach reasons
    (:func:`gamut.match.limits.reach_reasons`).
 2. Every setting of every eligible family is scored in the reduced space
@@ -76,8 +76,9 @@ from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.density import TIE, TIE_ABSOLUTE, refine_segment, solve_densities, solve_density, solve_density_albedo
 from gamut.match.limits import GamutReach, gamut_reach, outside_reason, reach_reasons
 from gamut.match.metrics import distances, get_metric, metric_weights
+from gamut.match.quadrature import target_mask, target_table
 from gamut.match.reduced import Reduction, reduce_family
-from gamut.match.targets import TabulatedTarget, Target, target_mask, target_table
+from gamut.match.targets import TabulatedTarget, Target
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
 
@@ -471,7 +472,7 @@ class Matcher:
         """Evaluate ``target`` on the gamut once and reduce it for ``metric`` (default the matcher's).
 
         What a service does once for an uploaded target: its tables on each incidence set of the gamut
-        (:func:`gamut.match.targets.target_table`: the costly part for measured BRDFs), their metric maps and
+        (:func:`gamut.match.quadrature.target_table`: the costly part for measured BRDFs), their metric maps and
         reduced coordinates per family, and the printers' reach reasons. Pass the result to :meth:`match`.
         """
         if isinstance(target, PreparedTarget):

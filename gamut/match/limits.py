@@ -292,7 +292,7 @@ def explain_limits(targets: Sequence[ArrayLike], reach: GamutReach, grid: Hemisp
     ----------
     targets : sequence of (n_wi, n_wo) float [1/sr]
         The target evaluated on each family of ``reach.families``, in that order
-        (:func:`gamut.match.targets.target_table` at the family's ``wi_dir``).
+        (:func:`gamut.match.quadrature.target_table` at the family's ``wi_dir``).
     reach : GamutReach
         The printer's ranges (:func:`gamut_reach`).
     grid : HemisphereGrid
@@ -304,7 +304,7 @@ def explain_limits(targets: Sequence[ArrayLike], reach: GamutReach, grid: Hemisp
     metric : str
         The metric's name, for the message.
     masks : sequence of (n_wi, n_wo) arrays or None, optional
-        Per family, the bins where the target is known (:func:`gamut.match.targets.target_mask`); an incidence
+        Per family, the bins where the target is known (:func:`gamut.match.quadrature.target_mask`); an incidence
         without a known bin is skipped.
 
     Returns

@@ -2,7 +2,7 @@
 
 Both tables are ``(n_wi, n_wo)`` cosine-weighted bin averages [1/sr] on the
 same incidences ``wi_dir`` and :class:`~gamut.simulate.bins.HemisphereGrid`
-(what the store holds and :func:`gamut.match.targets.target_table` returns).
+(what the store holds and :func:`gamut.match.quadrature.target_table` returns).
 Every metric is a weighted RMS of the difference of a pointwise map ``g``:
 
 ``d(a, b) = sqrt( sum_ik W_ik (g_i(a_ik) - g_i(b_ik))^2 )``,
@@ -232,7 +232,7 @@ def distance(a: ArrayLike, b: ArrayLike, wi_dir: ArrayLike, grid: HemisphereGrid
         Their exit bins.
     metric : {"log", "cuberoot"}
     mask : (n_wi, n_wo) bool or float, optional
-        Bins that count (e.g. :func:`gamut.match.targets.target_mask`).
+        Bins that count (e.g. :func:`gamut.match.quadrature.target_mask`).
 
     Returns
     -------

@@ -34,7 +34,7 @@ squared norm ``(1 - t)^2 e_j^2 + t^2 e_{j+1}^2``). These scores rank the
 candidates only; :mod:`gamut.match.gamut` evaluates the best few with the
 exact metric (:func:`gamut.match.density.refine_segment`).
 
-A masked target (its mask ``m`` weights the bins, :func:`gamut.match.targets.target_mask`)
+A masked target (its mask ``m`` weights the bins, :func:`gamut.match.quadrature.target_mask`)
 is scored with the quadratic form of the masked metric restricted to the
 subspace, ``(z - z_y)^T A (z - z_y)`` with ``A = V diag(m W / W_0) V^T``
 (``W_0`` the unmasked weight), and no left-out term: a ranking, not a bound.

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 from gamut.errors import InvalidParameterError
 from gamut.match.density import interpolate_tables, solve_densities, solve_density, solve_density_albedo
 from gamut.match.metrics import distance, distances
-from gamut.match.targets import BlinnPhongTarget, target_table
+from gamut.match.quadrature import target_table
+from gamut.match.targets import BlinnPhongTarget
 from gamut.simulate import HemisphereGrid, incidence_directions
 
 GRID = HemisphereGrid(16)

@@ -6,13 +6,8 @@ import numpy as np
 import pytest
 
 from gamut.errors import InvalidParameterError
-from gamut.match.targets import (
-    AshikhminShirleyTarget,
-    BlinnPhongTarget,
-    MicrofacetTarget,
-    schlick_fresnel,
-    target_table,
-)
+from gamut.match.quadrature import target_table
+from gamut.match.targets import AshikhminShirleyTarget, BlinnPhongTarget, MicrofacetTarget, schlick_fresnel
 from gamut.simulate.bins import HemisphereGrid
 
 GRID = HemisphereGrid(32)

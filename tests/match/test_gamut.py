@@ -18,14 +18,8 @@ import pytest
 from gamut.errors import InvalidParameterError
 from gamut.match.gamut import FamilyTables, Gamut, Matcher, NoCandidatesError
 from gamut.match.metrics import distance
-from gamut.match.targets import (
-    AshikhminShirleyTarget,
-    BlinnPhongTarget,
-    MicrofacetTarget,
-    TabulatedTarget,
-    target_mask,
-    target_table,
-)
+from gamut.match.quadrature import target_mask, target_table
+from gamut.match.targets import AshikhminShirleyTarget, BlinnPhongTarget, MicrofacetTarget, TabulatedTarget
 from gamut.simulate import HemisphereGrid, incidence_directions
 
 GRID = HemisphereGrid(16)

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from gamut.match.gamut import FamilyTables, Gamut, Matcher
+from gamut.match.quadrature import target_table
 from gamut.match.reduced import RANK
-from gamut.match.targets import FunctionTarget, MicrofacetTarget, target_table
+from gamut.match.targets import FunctionTarget, MicrofacetTarget
 from gamut.simulate import HemisphereGrid, incidence_directions
 
 GRID = HemisphereGrid(16)

@@ -15,7 +15,8 @@ from gamut.match.limits import (
     gamut_reach,
     incidence_stats,
 )
-from gamut.match.targets import AshikhminShirleyTarget, BlinnPhongTarget, FunctionTarget, MicrofacetTarget, target_table
+from gamut.match.quadrature import target_table
+from gamut.match.targets import AshikhminShirleyTarget, BlinnPhongTarget, FunctionTarget, MicrofacetTarget
 from gamut.simulate.table import lobe_widths
 from tests.match.test_gamut import GRID, KD_BASE, KS, WI, dlp_target, iso_target, matcher
 

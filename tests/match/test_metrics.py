@@ -8,7 +8,8 @@ from hypothesis.extra.numpy import arrays
 
 from gamut.errors import InvalidParameterError
 from gamut.match.metrics import METRICS, distance, distances, feature_map, metric_weights
-from gamut.match.targets import BlinnPhongTarget, target_table
+from gamut.match.quadrature import target_table
+from gamut.match.targets import BlinnPhongTarget
 from gamut.simulate import HemisphereGrid, incidence_directions
 
 TINY = HemisphereGrid(4)

@@ -43,7 +43,8 @@ from gamut.match.hnsw import MIN_CANDIDATES, HNSWIndex, available
 from gamut.match.index import ExactIndex
 from gamut.match.limits import MARGIN
 from gamut.match.metrics import distance, feature_map
-from gamut.match.targets import BlinnPhongTarget, FunctionTarget, MicrofacetTarget, Target, target_table
+from gamut.match.quadrature import target_table
+from gamut.match.targets import BlinnPhongTarget, FunctionTarget, MicrofacetTarget, Target
 from gamut.simulate import HemisphereGrid
 from gamut.simulate.materials import blinn_phong_albedo
 from tests.workers.conftest import cli_env, run_cli

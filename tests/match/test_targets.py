@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gamut.errors import InvalidParameterError
+from gamut.match.quadrature import quadrature_order, symmetry_domain, target_mask, target_table
 from gamut.match.targets import (
     AshikhminShirleyTarget,
     BlinnPhongTarget,
@@ -16,12 +17,7 @@ from gamut.match.targets import (
     MicrofacetTarget,
     TabulatedTarget,
     microfacet_ndf,
-    mirror_domain,
-    quadrature_order,
     smith_lambda,
-    symmetry_domain,
-    target_mask,
-    target_table,
 )
 from gamut.simulate import HemisphereGrid, blinn_phong, incidence_directions
 from gamut.simulate.fit import ashikhmin_shirley_brdf, blinn_phong_brdf, fit_table
@@ -96,7 +92,7 @@ def test_narrow_lobe_integrates_to_its_albedo():
 def test_a_lobe_far_narrower_than_a_bin_is_found_off_the_pole(theta):
     """Blinn-Phong m = 1e5 (width 0.006 rad against 64 x 64 bins of 0.04 rad): most bins start at one sub-cell, the
     ones around the mirror direction at the lobe's order; the lobe's albedo comes back to 1e-3 whatever the incidence."""
-    from gamut.match.targets import LOBE_AWARE_MIN_BINS
+    from gamut.match.quadrature import LOBE_AWARE_MIN_BINS
     from gamut.simulate import HemisphereGrid
 
     grid = HemisphereGrid(64)
@@ -376,10 +372,12 @@ def test_analytic_targets_are_even_in_x_and_y(ti, pi_, to, po):
 
 @pytest.mark.parametrize("n", [5, 16])
 def test_mirror_domain_maps_every_bin_to_its_mirror_image(n):
+    """symmetry_domain of the mirrors in x (element 4), y (5) and both (with the rotation by 180 degrees, 2)."""
     grid = HemisphereGrid(n)
     half = (n + 1) // 2
-    for mirror_x, mirror_y, size in ((True, False, n * half), (False, True, n * half), (True, True, half * half)):
-        fundamental, expand = mirror_domain(n, mirror_x, mirror_y)
+    for mirror_x, mirror_y, size, elements in ((True, False, n * half, (0, 4)), (False, True, n * half, (0, 5)),
+                                               (True, True, half * half, (0, 2, 4, 5))):
+        fundamental, expand = symmetry_domain(n, elements)
         assert len(fundamental) == size and len(expand) == n * n
         image = grid.centres[fundamental[expand]]  # each bin's representative
         sign = np.array([-1.0 if mirror_x else 1.0, -1.0 if mirror_y else 1.0, 1.0])
@@ -412,7 +410,7 @@ def test_rotated_and_diagonal_incidences_equal_the_whole_grid_integration(target
     """Azimuths 0, 45, 90, 135, 180 and 270 degrees (the default preset's and their images) and the pole: an isotropic
     target's rows come from the phi = 0 and 45 degree ones (rotations, the diagonal mirror), an anisotropic one's only
     from the mirrors in x and y; every row is the one integrated over every bin."""
-    from gamut.match.targets import symmetry_group
+    from gamut.match.quadrature import symmetry_group
 
     theta = [0.0, 30.0, 30.0, 30.0, 30.0, 30.0, 30.0, 60.0, 60.0]
     phi = [0.0, 0.0, 45.0, 90.0, 135.0, 180.0, 270.0, 45.0, 90.0]
@@ -427,10 +425,10 @@ def test_an_isotropic_target_integrates_about_half_the_rows_of_the_default_incid
     """The default preset's 16 incidences (phi 0, 45, 90), the starting orders alone (refinement off): 1/8 + 5/2 + 5/2
     rows' worth of bins for Blinn-Phong (pole, phi = 0 and 45 halved, phi = 90 copied), 1/4 + 5/2 + 5 + 5/2 for an
     Ashikhmin-Shirley lobe with nu != nv (mirrors only)."""
-    import gamut.match.targets as targets
+    import gamut.match.quadrature as quadrature
     from gamut.simulate import HemisphereGrid
 
-    monkeypatch.setattr(targets, "POWER_TOLERANCE", 1e3)  # no bin refined: the integrations the symmetry leaves
+    monkeypatch.setattr(quadrature, "POWER_TOLERANCE", 1e3)  # no bin refined: the integrations the symmetry leaves
 
     grid = HemisphereGrid(32)
     wi = incidence_directions([0.0] + [t for t in (15.0, 30.0, 45.0, 60.0, 75.0) for _ in range(3)],
@@ -478,7 +476,7 @@ def test_a_huge_valued_function_is_integrated_without_refining_every_bin():
 
 def test_a_function_that_never_settles_stops_at_the_refinement_budget():
     """A checkerboard finer than any sub-cell is discontinuous in every bin: refinement stops at REFINE_BUDGET."""
-    from gamut.match.targets import REFINE_BUDGET
+    from gamut.match.quadrature import REFINE_BUDGET
     from gamut.simulate import HemisphereGrid, incidence_directions
 
     grid, wi = HemisphereGrid(32), incidence_directions([0.0, 45.0])
