@@ -75,7 +75,7 @@ T = TypeVar("T")
 #: matches run at once per process (the rest wait in arrival order, holding no thread)
 MATCH_THREADS = 2
 #: matches that may wait for a thread at once per process; more are answered 503 with ``Retry-After`` at once, so
-#: that an overload is refused in milliseconds instead of queueing without bound (a new 64 x 64 target costs ~50 ms)
+#: that an overload is refused in milliseconds instead of queueing without bound (a new 64 x 64 target: 30-60 ms)
 MATCH_QUEUE = 8
 #: uploaded targets kept in memory per process (a MERL file is 35 MB as float64)
 MAX_UPLOADS = 16
