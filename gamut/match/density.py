@@ -450,27 +450,13 @@ def refine_segment(alphas: FloatArray, table: Callable[[int], np.ndarray], gy: n
             read[i] = table(i)
         return read[i]
 
+    evaluate = _log_terms(at, gy, weights, cos) if metric == "log" else _metric_terms(at, gy, weights, cos, spec)
     j = int(segment)
     s = 0.0 if s0 < SNAP else (1.0 if s0 > 1.0 - SNAP else float(s0))
     best: SegmentFit | None = None
     visited: set[tuple[int, float]] = set()
-    steps: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per segment: T_{j+1} - T_j and its square
     for _ in range(REFINE_STEPS):
-        lo, hi = at(j), at(j + 1)
-        if j not in steps:
-            steps[j] = (hi - lo, np.square(hi - lo))
-        d, dd = steps[j]
-        f = hi if s == 1.0 else (lo if s == 0.0 else lo + lo.dtype.type(s) * d)
-        g, d1, d2 = spec.derivatives(f, cos)
-        r = g - gy
-        wr = r * weights
-        sq = float(np.dot(wr, r))
-        grad = 2.0 * float(np.dot(wr * d1, d))
-        d1 *= d1
-        d2 *= r
-        d1 += d2
-        hess = (2.0 * float(weights) * float(np.dot(d1, dd)) if not isinstance(weights, np.ndarray)
-                else 2.0 * float(np.dot(d1 * weights, dd)))  # phi'' = 2 sum W (g'^2 + r g'') d^2
+        sq, grad, hess = evaluate(j, s)
         visited.add((j, s))
         point = s in (0.0, 1.0)
         if best is None or sq < best.sq or (sq == best.sq and point and best.s not in (0.0, 1.0)):
@@ -491,3 +477,83 @@ def refine_segment(alphas: FloatArray, table: Callable[[int], np.ndarray], gy: n
     if best is None:  # unreachable: the loop runs at least once (REFINE_STEPS >= 1)
         raise AssertionError("refine_segment evaluated no point")
     return best
+
+
+_Terms = Callable[[int, float], tuple[float, float, float]]
+
+
+def _metric_terms(at: Callable[[int], np.ndarray], gy: np.ndarray, weights: np.ndarray | float, cos: np.ndarray,
+                  spec: Metric) -> _Terms:
+    """``(phi, phi', phi'')`` at ``(j, s)`` for any metric, from its analytic derivatives (:func:`refine_segment`)."""
+    steps: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per segment: T_{j+1} - T_j and its square
+
+    def evaluate(j: int, s: float) -> tuple[float, float, float]:
+        lo, hi = at(j), at(j + 1)
+        if j not in steps:
+            steps[j] = (hi - lo, np.square(hi - lo))
+        d, dd = steps[j]
+        f = hi if s == 1.0 else (lo if s == 0.0 else lo + lo.dtype.type(s) * d)
+        g, d1, d2 = spec.derivatives(f, cos)
+        r = g - gy
+        wr = r * weights
+        sq = float(np.dot(wr, r))
+        grad = 2.0 * float(np.dot(wr * d1, d))
+        d1 *= d1
+        d2 *= r
+        d1 += d2
+        hess = (2.0 * float(weights) * float(np.dot(d1, dd)) if not isinstance(weights, np.ndarray)
+                else 2.0 * float(np.dot(d1 * weights, dd)))  # phi'' = 2 sum W (g'^2 + r g'') d^2
+        return sq, grad, hess
+
+    return evaluate
+
+
+def _log_terms(at: Callable[[int], np.ndarray], gy: np.ndarray, weights: np.ndarray | float, cos: np.ndarray) -> _Terms:
+    """:func:`_metric_terms` for the log metric in fewer passes over the values: the same quantities.
+
+    With ``u(s) = 1 + f(s) cos theta_i = U_j + s B_j`` (``U_j = 1 + T_j cos theta_i``, kept per table;
+    ``B_j = U_{j+1} - U_j``, per segment), ``g' d = q = B_j / u`` and ``g'' = -g'^2``, so
+    ``phi' = 2 sum W r q`` and ``phi'' = 2 sum W q^2 (1 - r)`` (``r = ln u - g(y)``). At a sweep point ``u`` is
+    that table's ``U`` itself, computed as :mod:`gamut.match.metrics` computes ``g(y)`` (an entry's own distance
+    is then exactly 0). About 10 passes over the values an evaluation instead of 17.
+    """
+    dtype = gy.dtype
+    c = np.asarray(cos, dtype)
+    one = dtype.type(1.0)
+    wa = np.asarray(weights, dtype) if isinstance(weights, np.ndarray) else None
+    w = float(weights) if wa is None else 1.0
+    u_of: dict[int, np.ndarray] = {}
+    b_of: dict[int, np.ndarray] = {}
+
+    def u_at(i: int) -> np.ndarray:
+        if i not in u_of:
+            u = at(i) * c
+            u += one
+            u_of[i] = u
+        return u_of[i]
+
+    def evaluate(j: int, s: float) -> tuple[float, float, float]:
+        lo = u_at(j)
+        if j not in b_of:
+            b_of[j] = u_at(j + 1) - lo
+        b = b_of[j]
+        if s == 0.0:
+            u = lo
+        elif s == 1.0:
+            u = u_at(j + 1)
+        else:
+            u = b * dtype.type(s)
+            u += lo
+        r = np.log(u)
+        r -= gy
+        q = b / u
+        if wa is None:
+            sq, grad, qq = float(np.dot(r, r)), float(np.dot(r, q)), float(np.dot(q, q))
+            q *= q
+            return w * sq, 2.0 * w * grad, 2.0 * w * (qq - float(np.dot(r, q)))
+        wr = wa * r
+        sq, grad = float(np.dot(wr, r)), float(np.dot(wr, q))
+        q *= q
+        return sq, 2.0 * grad, 2.0 * (float(np.dot(wa, q)) - float(np.dot(wr, q)))
+
+    return evaluate

@@ -74,7 +74,7 @@ import numpy as np
 
 from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.density import TIE, TIE_ABSOLUTE, refine_segment, solve_densities, solve_density, solve_density_albedo
-from gamut.match.limits import GamutReach, gamut_reach, outside_reason, reach_reasons
+from gamut.match.limits import GamutReach, IncidenceStats, gamut_reach, incidence_stats, outside_reason, reach_reasons
 from gamut.match.metrics import distances, get_metric, metric_weights
 from gamut.match.quadrature import target_mask, target_table
 from gamut.match.reduced import Reduction, reduce_family
@@ -482,30 +482,44 @@ class Matcher:
         reductions = self.reductions(metric)
         grid = self.gamut.grid
         tables = self._target_tables(target)
+        # what depends on the incidence set alone (and the tables' dtype) is computed once per set: families on the
+        # same incidences (three of the default preset's five) share the target's features, weights and g(target)
+        per_set: dict[bytes, tuple[FloatArray, FloatArray, FloatArray, float]] = {}
+        per_dtype: dict[tuple[bytes, type], tuple[np.ndarray, np.ndarray | float]] = {}
         fams: list[_FamilyTarget | None] = []
         for fam, red, key in zip(self.gamut.families, reductions, self._wi_keys, strict=True):
             if red is None:
                 fams.append(None)
                 continue
             y, mask = tables[key]
-            w = metric_weights(fam.wi_dir, grid, mask)
-            g = np.asarray(spec.transform(y, fam.wi_dir[:, 2]), float)
-            feat = (g * np.sqrt(metric_weights(fam.wi_dir, grid))).ravel()  # unmasked features: the reduced space's
+            if key not in per_set:
+                w = metric_weights(fam.wi_dir, grid, mask)
+                g = np.asarray(spec.transform(y, fam.wi_dir[:, 2]), float)
+                w0 = w if mask is None else metric_weights(fam.wi_dir, grid)
+                feat = (g * np.sqrt(w0)).ravel()  # unmasked features: the reduced space's
+                per_set[key] = (w, g, feat, float(np.sqrt(np.sum(w * g * g))))
+            w, g, feat, size = per_set[key]
             z, e = red.project(feat)
             # g(target) as the exact stage computes g(table), in the family's precision (its tables': float32 from a
             # store): an entry's own distance is then 0
             t = np.float64 if fam.tables.dtype == np.float64 else np.float32
-            weights: dict[type, np.ndarray | float] = {t: float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t)}
-            cos = np.repeat(fam.wi_dir[:, 2], grid.size)
-            gy: dict[type, np.ndarray] = {t: np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t)}
+            if (key, t) not in per_dtype:
+                cos = np.repeat(fam.wi_dir[:, 2], grid.size)
+                per_dtype[key, t] = (np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t),
+                                     float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t))
+            gy_t, w_t = per_dtype[key, t]
             quad = None if mask is None else red.masked_form(w.ravel())
-            size = float(np.sqrt(np.sum(w * g * g)))
-            fams.append(_FamilyTarget(y, mask, gy, weights, z, e, quad, size))
+            fams.append(_FamilyTarget(y, mask, {t: gy_t}, {t: w_t}, z, e, quad, size))
         reasons: dict[str, list[str]] = {}
+        stats: dict[bytes, IncidenceStats] = {}  # the target's statistics per incidence set, shared by the printers
         for printer in dict.fromkeys(f.printer for f, r in zip(self.gamut.families, reductions, strict=True) if r is not None):
             reach = self.reach(printer)
-            evals = [tables[self.gamut.family(f.family).wi_dir.tobytes()] for f in reach.families]
-            reasons[printer] = reach_reasons([e[0] for e in evals], reach, grid, [e[1] for e in evals])
+            keys = [self.gamut.family(f.family).wi_dir.tobytes() for f in reach.families]
+            for key in keys:
+                if key not in stats:
+                    stats[key] = incidence_stats(tables[key][0], grid)
+            reasons[printer] = reach_reasons([tables[key][0] for key in keys], reach, grid, [tables[key][1] for key in keys],
+                                             stats=[stats[key] for key in keys])
         return PreparedTarget(target, metric, tuple(fams), reasons, reductions)
 
     def _target_tables(self, target: Target) -> dict[bytes, tuple[FloatArray, FloatArray | None]]:

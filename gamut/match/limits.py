@@ -239,10 +239,11 @@ def _deg(w: FloatArray) -> str:
     return f"theta_i = {theta:.0f} deg" + (f", phi_i = {phi:.0f} deg" if phi > 1e-6 else "")
 
 
-def _violations(table: ArrayLike, fam: FamilyReach, grid: HemisphereGrid, known: np.ndarray,
-                printer: str) -> dict[str, tuple[float, str]]:
-    """Return the worst violation of each reason over one family's incidences: key -> (excess factor > 1, message)."""
-    stats = incidence_stats(table, grid)
+def _violations(stats: IncidenceStats, fam: FamilyReach, known: np.ndarray, printer: str) -> dict[str, tuple[float, str]]:
+    """Return the worst violation of each reason over one family's incidences: key -> (excess factor > 1, message).
+
+    ``stats``: the target's :func:`incidence_stats` on the family's incidences.
+    """
     worst: dict[str, tuple[float, str]] = {}
 
     def note(key: str, excess: float, message: str) -> None:
@@ -317,13 +318,17 @@ def explain_limits(targets: Sequence[ArrayLike], reach: GamutReach, grid: Hemisp
 
 
 def reach_reasons(targets: Sequence[ArrayLike], reach: GamutReach, grid: HemisphereGrid,
-                  masks: Sequence[ArrayLike | None] | None = None) -> list[str]:
+                  masks: Sequence[ArrayLike | None] | None = None,
+                  stats: Sequence[IncidenceStats] | None = None) -> list[str]:
     """Return the reasons of :func:`explain_limits` that hold whatever the match: the target beyond the printer's reach.
 
     They depend on the target and the printer only, so a query computes them once for all its matches.
-    ``targets``, ``reach``, ``grid`` and ``masks`` are those of :func:`explain_limits`.
+    ``targets``, ``reach``, ``grid`` and ``masks`` are those of :func:`explain_limits`; ``stats``, optional, the
+    :func:`incidence_stats` of each of ``targets`` where the caller has them (families on the same incidences
+    share them).
     """
-    if len(targets) != len(reach.families) or (masks is not None and len(masks) != len(targets)):
+    if len(targets) != len(reach.families) or (masks is not None and len(masks) != len(targets)) or (
+            stats is not None and len(stats) != len(targets)):
         raise InvalidParameterError("targets", f"need one table (and mask) per family of the reach ({len(reach.families)}), "
                                                f"got {len(targets)}")
     per_family = []
@@ -331,7 +336,7 @@ def reach_reasons(targets: Sequence[ArrayLike], reach: GamutReach, grid: Hemisph
         known = np.ones(len(fam.wi_dir), bool)
         if masks is not None and masks[n] is not None:
             known = np.asarray(masks[n], float).sum(axis=-1) > 0.0
-        per_family.append(_violations(table, fam, grid, known, reach.printer))
+        per_family.append(_violations(incidence_stats(table, grid) if stats is None else stats[n], fam, known, reach.printer))
     reasons = []
     for key in ("specular", "diffuse", "dark", "bright", "anisotropy"):
         if per_family and all(key in v for v in per_family):
