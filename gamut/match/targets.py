@@ -132,9 +132,9 @@ def schlick_fresnel(wi: FloatArray, wo: FloatArray, f0: float) -> FloatArray:
     (``h.wi = h.wo``); ``f0`` where ``wi + wo`` vanishes (the two directions opposite).
     """
     wi, wo = np.asarray(wi, float), np.asarray(wo, float)
-    h = wi + wo
-    norm = np.sqrt(np.sum(h * h, axis=-1))
-    c = np.clip(np.sum(h * wi, axis=-1) / np.where(norm > 0.0, norm, 1.0), 0.0, 1.0)
+    hx, hy, hz = wi[..., 0] + wo[..., 0], wi[..., 1] + wo[..., 1], wi[..., 2] + wo[..., 2]  # no (..., 3) temporaries
+    norm = np.sqrt(hx * hx + hy * hy + hz * hz)
+    c = np.clip((hx * wi[..., 0] + hy * wi[..., 1] + hz * wi[..., 2]) / np.where(norm > 0.0, norm, 1.0), 0.0, 1.0)
     return np.asarray(np.where(norm > 0.0, f0 + (1.0 - f0) * (1.0 - c) ** 5, f0))
 
 
@@ -314,17 +314,34 @@ def microfacet_ndf(h: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_
     alpha_u, alpha_v : float [dimensionless]
         Roughness along u (+x) and v (+y).
     """
-    hz = np.asarray(h[..., 2])
+    h = np.asarray(h, float)
+    return _ndf(h[..., 0], h[..., 1], h[..., 2], model, alpha_u, alpha_v)
+
+
+def _ndf(hx: FloatArray, hy: FloatArray, hz: FloatArray, model: MicrofacetModel, alpha_u: float,
+         alpha_v: float) -> FloatArray:
+    """:func:`microfacet_ndf` of the micro-normals' components (any length)."""
     pos = hz > 0.0
-    hz2 = np.where(pos, hz * hz, 1.0)
+    every = bool(pos.all())  # the quadrature's case (both directions above the surface): no masking passes
+    hz2 = hz * hz if every else np.where(pos, hz * hz, 1.0)
     # written for any length of h (|h| cancels from the slopes): a caller may pass wi + wo unnormalised
-    h2 = h[..., 0] ** 2 + h[..., 1] ** 2 + hz * hz
-    slope2 = h[..., 0] ** 2 / alpha_u**2 + h[..., 1] ** 2 / alpha_v**2
+    x2, y2 = hx * hx, hy * hy
+    h2 = x2 + y2
+    h2 += hz * hz
+    x2 *= 1.0 / alpha_u**2
+    y2 *= 1.0 / alpha_v**2
+    slope2 = x2
+    slope2 += y2
+    h2 *= h2
     if model == "ggx":
-        d = h2 * h2 / (np.pi * alpha_u * alpha_v * (slope2 + hz2) ** 2)
+        slope2 += hz2
+        slope2 *= slope2
+        d = h2 / ((np.pi * alpha_u * alpha_v) * slope2)
     else:
-        d = np.exp(-slope2 / hz2) * (h2 * h2) / (np.pi * alpha_u * alpha_v * hz2 * hz2)
-    return np.asarray(np.where(pos, d, 0.0))
+        d = np.exp(-slope2 / hz2)
+        hz2 *= hz2
+        d *= h2 / ((np.pi * alpha_u * alpha_v) * hz2)
+    return np.asarray(d if every else np.where(pos, d, 0.0))
 
 
 def smith_lambda(w: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_v: float) -> FloatArray:
@@ -422,12 +439,19 @@ class MicrofacetTarget:
     def specular(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return the lobe ``ks D G / (4 cos theta_i cos theta_o)`` [1/sr] for local unit vectors (..., 3)."""
         wi, wo = np.asarray(wi, float), np.asarray(wo, float)  # broadcasting: one incidence is evaluated once
-        ok = _above(wi, wo)
         ci = np.where(wi[..., 2] > 0.0, wi[..., 2], 1.0)
         co = np.where(wo[..., 2] > 0.0, wo[..., 2], 1.0)
-        spec = self.ndf(wi + wo) * (self.g1(wi) / (4.0 * ci)) * (self.g1(wo) / co)  # D of the unnormalised half vector
-        f = schlick_fresnel(wi, wo, self.ks) if self.fresnel == "schlick" else self.ks
-        return np.asarray(np.where(ok, f * spec, 0.0))
+        # D of the unnormalised half vector, from its components (no (..., 3) temporaries)
+        spec = _ndf(wi[..., 0] + wo[..., 0], wi[..., 1] + wo[..., 1], wi[..., 2] + wo[..., 2], self.model, self.alpha_u,
+                    self.alpha_v)
+        spec *= self.g1(wi) * (self.ks if self.fresnel == "none" else 1.0) / (4.0 * ci)
+        spec *= self.g1(wo) / co
+        if self.fresnel == "schlick":
+            spec *= schlick_fresnel(wi, wo, self.ks)
+        up_i, up_o = wi[..., 2] > 0.0, wo[..., 2] > 0.0
+        if up_i.all() and up_o.all():  # the quadrature's case: no masking pass over the broadcast product
+            return np.asarray(spec)
+        return np.asarray(np.where(up_i & up_o, spec, 0.0))
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return ``f(wi, wo)`` [1/sr] for local unit vectors (..., 3)."""

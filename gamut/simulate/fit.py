@@ -44,11 +44,6 @@ MAX_EXPONENT = 1.0e5
 SUB = 4
 
 
-def _half(wi: FloatArray, wo: FloatArray) -> FloatArray:
-    h = wi + wo
-    return np.asarray(h / np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300))
-
-
 def _cos_half(wi: FloatArray, wo: FloatArray) -> FloatArray:
     """``n.h`` of the half vector of unit vectors (..., 3), in [0, 1], without forming ``h``."""
     hx = wi[..., 0] + wo[..., 0]
@@ -57,23 +52,45 @@ def _cos_half(wi: FloatArray, wo: FloatArray) -> FloatArray:
     return np.asarray(np.clip(hz / np.sqrt(np.maximum(hx * hx + hy * hy + hz * hz, 1e-300)), 0.0, 1.0))
 
 
+def _above(wi: FloatArray, wo: FloatArray, f: FloatArray) -> FloatArray:
+    """``f`` where both directions are above the surface, 0 elsewhere (no pass over ``f`` when all of them are)."""
+    up_i, up_o = wi[..., 2] > 0.0, wo[..., 2] > 0.0
+    if up_i.all() and up_o.all():  # the quadrature's case: a pass over the inputs, not over their broadcast product
+        return np.asarray(f)
+    return np.asarray(np.where(up_i & up_o, f, 0.0))
+
+
 def blinn_phong_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float, m: float) -> FloatArray:
     """Lambert + energy-normalised Blinn-Phong [1/sr] for local unit vectors (..., 3)."""
-    ch = _cos_half(wi, wo)
-    f = kd / np.pi + ks * (m + 8.0) / (8.0 * np.pi) * ch**m
-    return np.where((wi[..., 2] > 0) & (wo[..., 2] > 0), f, 0.0)
+    wi, wo = np.asarray(wi, float), np.asarray(wo, float)
+    f = ks * (m + 8.0) / (8.0 * np.pi) * _cos_half(wi, wo) ** m
+    return _above(wi, wo, f + kd / np.pi if kd else f)
 
 
 def ashikhmin_shirley_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float, nu: float, nv: float) -> FloatArray:
-    """Lambert + Ashikhmin-Shirley specular lobe without Fresnel [1/sr] (u = +x)."""
-    h = _half(wi, wo)
-    ch = np.clip(h[..., 2], 0.0, 1.0)
-    s2 = np.maximum(1.0 - ch * ch, 1e-300)
-    e = (nu * h[..., 0] ** 2 + nv * h[..., 1] ** 2) / s2
-    hk = np.maximum(np.sum(h * wi, axis=-1), 1e-12)
-    denom = hk * np.maximum(wi[..., 2], wo[..., 2])
-    f = kd / np.pi + ks * np.sqrt((nu + 1.0) * (nv + 1.0)) / (8.0 * np.pi) * np.where(ch > 0, ch**e, 0.0) / denom
-    return np.where((wi[..., 2] > 0) & (wo[..., 2] > 0), f, 0.0)
+    """Lambert + Ashikhmin-Shirley specular lobe without Fresnel [1/sr] (u = +x), for local unit vectors (..., 3).
+
+    ``ks sqrt((nu + 1)(nv + 1)) / (8 pi) (n.h)^e / ((h.k) max(cos theta_i, cos theta_o))`` with
+    ``e = (nu h_u^2 + nv h_v^2) / (1 - (n.h)^2)`` [Ashikhmin2000]_. Written on the components of ``s = wi + wo``,
+    from which ``|s|`` cancels: ``e = (nu s_x^2 + nv s_y^2) / (s_x^2 + s_y^2)`` and, for unit vectors,
+    ``h.k = |s| / 2``.
+    """
+    wi, wo = np.asarray(wi, float), np.asarray(wo, float)
+    sx = wi[..., 0] + wo[..., 0]
+    sy = wi[..., 1] + wo[..., 1]
+    sz = wi[..., 2] + wo[..., 2]
+    x2, y2 = sx * sx, sy * sy
+    xy2 = x2 + y2
+    norm = np.sqrt(np.maximum(xy2 + sz * sz, 1e-300))
+    ch = np.clip(sz / norm, 0.0, 1.0)
+    x2 *= nu
+    y2 *= nv
+    x2 += y2
+    e = x2 / np.maximum(xy2, 1e-300)  # the lobe's exponent; 0 along the normal (any value gives (n.h)^e = 1 there)
+    lobe = np.where(ch > 0.0, ch**e, 0.0)
+    denom = np.maximum(0.5 * norm, 1e-12) * np.maximum(wi[..., 2], wo[..., 2])
+    f = (ks * np.sqrt((nu + 1.0) * (nv + 1.0)) / (8.0 * np.pi)) * lobe / denom
+    return _above(wi, wo, f + kd / np.pi if kd else f)
 
 
 @dataclass(frozen=True)
