@@ -56,11 +56,12 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
+from threadpoolctl import threadpool_limits
 
 from api.deps import ApiKeyDep, LazyCatalog, Services
 from api.errors import ErrorBody, install_error_handlers, responses
 from api.guards import HEALTH_PATHS, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
-from api.matching import MatchService
+from api.matching import BLAS_THREADS, MatchService
 from api.recipes import RecipeStore
 from api.routers import gamut, health, match, svbrdf, sweeps
 from api.routers import recipes as recipes_router
@@ -125,11 +126,16 @@ def create_app(settings: Settings | None = None, *, store: str | None = _UNSET, 
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
-        if preload:
-            await run_in_threadpool(service.preload)
-        yield
-        recipes.close()
-        lazy.close()
+        # one BLAS thread while serving (module docstring of api.matching, BLAS_THREADS); restored at shutdown
+        limits = threadpool_limits(limits=BLAS_THREADS, user_api="blas")
+        try:
+            if preload:
+                await run_in_threadpool(service.preload)
+            yield
+        finally:
+            recipes.close()
+            lazy.close()
+            limits.restore_original_limits()
 
     app = FastAPI(title="gamut", version=__version__, summary="The realisable BRDF gamut of 3D printers", lifespan=lifespan,
                   docs_url="/docs", generate_unique_id_function=lambda route: route.name)

@@ -15,7 +15,8 @@ offered load above what the cores can match is refused in milliseconds, and
 the requests taken are answered within about ``(MATCH_QUEUE + MATCH_THREADS)``
 match times). A match is CPU-bound Python and numpy that holds the GIL for
 most of its time: more threads would only take turns on it. ``gamut serve
---workers N`` adds processes. Answers to repeated requests are kept
+--workers N`` adds processes; each serves with one BLAS thread
+(:data:`BLAS_THREADS`). Answers to repeated requests are kept
 (:class:`AnswerCache`); a small request body that comes again byte for byte
 is answered from there on the event loop, without waiting in the queue.
 
@@ -74,6 +75,11 @@ T = TypeVar("T")
 
 #: matches run at once per process (the rest wait in arrival order, holding no thread)
 MATCH_THREADS = 2
+#: BLAS threads per serving process (the app's lifespan sets it with threadpoolctl). A match makes many small BLAS
+#: calls (its projections and scores); OpenBLAS's default of one thread per core made each fresh match cost 57 ms of
+#: CPU for 29 ms of wall time on the 10^4-table benchmark gamut, its extra thread spinning between calls, and with one
+#: thread 29 ms of both: the cores go to the requests (``gamut serve --workers N`` uses them all)
+BLAS_THREADS = 1
 #: matches that may wait for a thread at once per process; more are answered 503 with ``Retry-After`` at once, so
 #: that an overload is refused in milliseconds instead of queueing without bound (a new 64 x 64 target: 30-60 ms)
 MATCH_QUEUE = 8

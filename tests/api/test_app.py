@@ -133,3 +133,24 @@ def test_importing_the_module_touches_no_database(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "gamut"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_service_runs_with_one_blas_thread_and_restores_the_process_setting(tmp_path):
+    # a match's small BLAS calls left OpenBLAS's other threads spinning: twice the CPU for the same wall time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from threadpoolctl import threadpool_info
+
+    from api.matching import BLAS_THREADS
+
+    def blas_threads() -> set[int]:  # as a new thread sees it (the matches run in worker threads)
+        with ThreadPoolExecutor(1) as pool:
+            return pool.submit(lambda: {int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"}).result()
+
+    before = blas_threads()
+    if before == {1}:
+        pytest.skip("BLAS runs one thread here already")
+    with serve(create_app(Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}"))) as c:
+        assert c.get("/health").status_code == 200
+        assert blas_threads() == {BLAS_THREADS} == {1}
+    assert blas_threads() == before
