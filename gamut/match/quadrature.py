@@ -28,8 +28,8 @@ SAMPLES_PER_WIDTH = 1.0
 #: the lobe-aware start (below) only for tables of at least this many (incidence, bin) pairs: on fewer its grouping
 #: costs more than the evaluations it saves (16 x 16 bins at 3 incidences: 2.7 ms a table with it, 1.6 ms without)
 LOBE_AWARE_MIN_BINS = 8192
-#: a lobe centred on the mirror direction starts at the lobe's order only in the bins within this many lobe lengths
-#: (plus a bin's reach) of it; the other bins start at one sub-cell (:func:`target_table`, Notes)
+#: a lobe centred on the mirror direction starts at the lobe's order only in the bins within this many lobe widths
+#: along each of u and v (plus a bin's reach) of it; the other bins start at one sub-cell (:func:`_near_lobe`)
 NEAR_WIDTHS = 6.0
 #: a bin is refined while its error estimate (:func:`target_table`, Notes) exceeds this fraction of the incident power
 POWER_TOLERANCE = 1e-6
@@ -114,9 +114,10 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     one sub-cell a side (orders 1 and 2) except the outermost ring (the
     horizon, where ``cos theta_o`` falls to 0 across a bin: 2 and 4) and,
     where the lobe is narrower than a bin, the bins within ``NEAR_WIDTHS``
-    (6) standard deviations of the lobe's wide direction (``lobe_length``;
-    an anisotropic lobe is narrow across, long along) plus a bin's reach of
-    the mirror direction, which start
+    (6) standard deviations of the lobe along u and along v (``lobe_widths``;
+    an anisotropic lobe is narrow across, long along), measured on the half
+    vector, where the lobes are ellipses, plus a bin's reach
+    (:func:`_near_lobe`), which start
     at :func:`quadrature_order`; the error estimate then refines the rest as
     above. Most bins of a 64 x 64 table then cost 5 evaluations instead of
     20 or more, with the same error in metric units against a reference
@@ -261,6 +262,30 @@ def bin_reach(n: int) -> float:
     return worst
 
 
+def _near_lobe(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, bins: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Return which bins lie within ``NEAR_WIDTHS`` lobe widths of each incidence's lobe, (m, len(bins)) bool.
+
+    Measured on the half vector ``h`` of the incidence and the bin's centre, where the analytic lobes are ellipses
+    aligned with u and v: ``(h_x / s_u)^2 + (h_y / s_v)^2 <= 1`` with ``s = NEAR_WIDTHS w / 2`` for the lobe's widths
+    ``w`` along u and v (``lobe_widths``, exit directions, where angles are twice the half vector's), each
+    component first brought closer by the bin's reach in ``h`` (:func:`bin_reach` over ``|wi + wo|``, how far ``h``
+    moves as ``wo`` crosses the bin). An elongated lobe is so covered along its length without the band around it
+    across; a target without ``lobe_widths`` is taken as round, of its ``lobe_length`` (or ``lobe_width``).
+    """
+    widths = getattr(target, "lobe_widths", None)
+    if widths is None:
+        length = float(getattr(target, "lobe_length", target.lobe_width))
+        widths = (length, length)
+    s = wis[:, None, :] + grid.centres[bins][None, :, :]  # (m, len(bins), 3): the half vectors, unnormalised
+    norm = np.maximum(np.linalg.norm(s, axis=-1), 1e-12)
+    reach = bin_reach(grid.n) / norm  # how far h moves within the bin
+    q = np.zeros(norm.shape)
+    for axis, width in enumerate(widths):
+        c = np.maximum(np.abs(s[..., axis]) / norm - reach, 0.0) / (0.5 * NEAR_WIDTHS * float(width))
+        q += c * c
+    return np.asarray(q <= 1.0)
+
+
 def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, sub: int,
                    only: NDArray[np.int64] | None = None, near_orders: NDArray[np.int64] | None = None,
                    copies: NDArray[np.int64] | None = None) -> FloatArray:
@@ -268,9 +293,8 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
 
     ``sub``: the starting order of every bin. ``only``: the bins to integrate (default all), giving (m, len(only));
     ``copies``: how many bins of the row each of them stands for (mirror images), for the row's power.
-    ``near_orders`` (m,): the starting order of the bins within ``NEAR_WIDTHS`` lobe lengths plus :func:`bin_reach`
-    of each incidence's mirror direction, where it exceeds ``sub``, and the outermost ring of bins starts at 2 or
-    more (None: every bin starts at ``sub``).
+    ``near_orders`` (m,): the starting order of the bins near each incidence's lobe (:func:`_near_lobe`), where it
+    exceeds ``sub``, and the outermost ring of bins starts at 2 or more (None: every bin starts at ``sub``).
 
     The first two orders cover every bin of several incidences at once (what depends on ``wo`` alone, e.g. a
     microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); the bins near the lobe and each
@@ -300,10 +324,7 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     out = (4.0 * fine_all - coarse_all) / 3.0
     order = np.full(out.shape, 2 * sub)  # the finer order behind each value
     if near_orders is not None:
-        mirror = wis * np.array([-1.0, -1.0, 1.0])
-        # an elongated lobe is narrow across and long along: the region runs out to its length
-        reach = NEAR_WIDTHS * float(getattr(target, "lobe_length", target.lobe_width)) + bin_reach(grid.n)
-        near = mirror @ grid.centres[bins_all].T >= math.cos(min(reach, math.pi))  # (m, len(bins_all))
+        near = _near_lobe(target, wis, grid, bins_all)
         # the outermost ring of bins (the horizon, where cos theta_o falls to 0 across a bin) starts at 2 or more
         row, col = np.divmod(bins_all, grid.n)
         ring = (np.minimum(row, col) == 0) | (np.maximum(row, col) == grid.n - 1)

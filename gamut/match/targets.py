@@ -225,6 +225,11 @@ class BlinnPhongTarget:
         """``2 / sqrt(m)`` [rad]: ``(n.h)^m ~ exp(-m theta_h^2 / 2)`` and ``theta_o`` moves twice as fast as ``theta_h``."""
         return 2.0 / math.sqrt(self.m)
 
+    @property
+    def lobe_widths(self) -> tuple[float, float]:
+        """The lobe's width along u (+x) and v (+y) [rad, exit directions]: :attr:`lobe_width` both."""
+        return (self.lobe_width, self.lobe_width)
+
 
 @dataclass(frozen=True)
 class AshikhminShirleyTarget:
@@ -295,6 +300,11 @@ class AshikhminShirleyTarget:
     def lobe_length(self) -> float:
         """``2 / sqrt(min(nu, nv))`` [rad], the lobe's wide direction."""
         return 2.0 / math.sqrt(min(self.nu, self.nv))
+
+    @property
+    def lobe_widths(self) -> tuple[float, float]:
+        """``(2 / sqrt(nu), 2 / sqrt(nv))`` [rad, exit directions]: the lobe's width along u (+x) and v (+y)."""
+        return (2.0 / math.sqrt(self.nu), 2.0 / math.sqrt(self.nv))
 
 
 def microfacet_ndf(h: FloatArray, model: MicrofacetModel, alpha_u: float, alpha_v: float) -> FloatArray:
@@ -472,6 +482,11 @@ class MicrofacetTarget:
     def lobe_length(self) -> float:
         """``2 max(alpha_u, alpha_v)`` [rad], the lobe's wide direction."""
         return 2.0 * max(self.alpha_u, self.alpha_v)
+
+    @property
+    def lobe_widths(self) -> tuple[float, float]:
+        """``(2 alpha_u, 2 alpha_v)`` [rad, exit directions]: the lobe's width along u (+x) and v (+y)."""
+        return (2.0 * self.alpha_u, 2.0 * self.alpha_v)
 
 
 @dataclass(frozen=True, eq=False)

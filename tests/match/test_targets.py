@@ -131,6 +131,32 @@ def test_an_elongated_narrow_lobe_is_not_lost_along_its_length(target):
     assert np.abs((aware - fixed) @ psa).max() < 2e-5
 
 
+@pytest.mark.parametrize(("target", "most"), [(AshikhminShirleyTarget(0.0, 0.9, 20.0, 1e4), 30.0),
+                                              (AshikhminShirleyTarget(0.0, 0.9, 1e4, 20.0), 30.0),
+                                              (MicrofacetTarget("ggx", 0.0, 0.9, 0.004, 0.2), 100.0),
+                                              (MicrofacetTarget("beckmann", 0.0, 0.9, 0.2, 0.004), 100.0)], ids=repr)
+def test_an_elongated_lobe_starts_fine_in_a_band_not_the_hemisphere(target, most):
+    """Narrow across (0.008 to 0.02 rad), long along (0.4 rad): the bins near the lobe are taken along u and v apart,
+    on the half vector (a band along the lobe), not within six lengths of the mirror direction in every direction
+    (the whole hemisphere: 62 to 66 evaluations a bin for these Ashikhmin-Shirley lobes, 229 to 254 for these
+    microfacet ones; now 19 to 22 and 41 to 65); the table as good as every bin at the lobe's order (sub = 8)."""
+    from gamut.simulate import HemisphereGrid
+
+    grid = HemisphereGrid(64)
+    wi = incidence_directions([20.0, 50.0], [0.0, 30.0])
+    calls = []
+
+    class Counted(type(target)):
+        def specular(self, w_in, w_out):
+            calls.append(int(np.prod(np.broadcast_shapes(np.shape(w_in), np.shape(w_out))[:-1])))
+            return super().specular(w_in, w_out)
+
+    aware = target_table(Counted(**{f.name: getattr(target, f.name) for f in dataclasses.fields(target)}), wi, grid)
+    assert sum(calls) / (len(wi) * grid.size) < most
+    fixed = target_table(target, wi, grid, sub=8)
+    assert np.max(np.abs(aware - fixed) * grid.projected_solid_angle) < 2e-5
+
+
 @pytest.mark.parametrize("target", [BlinnPhongTarget(0.0, 0.9, 40.0), AshikhminShirleyTarget(0.0, 0.9, 500.0, 60.0),
                                     MicrofacetTarget.isotropic("ggx", 0.0, 0.9, 0.1)], ids=repr)
 def test_a_lobe_scaled_by_a_weight_integrates_to_the_scaled_table(target):
