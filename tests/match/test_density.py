@@ -141,3 +141,25 @@ def test_bad_inputs():
         solve_density(ALPHAS, SWEEP[:3], SWEEP[0], WI, GRID)
     with pytest.raises(InvalidParameterError, match="alpha"):
         interpolate_tables(ALPHAS, SWEEP, 0.95)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("masked", [False, True])
+def test_the_log_metrics_few_pass_newton_terms_are_the_generic_ones(dtype, masked):
+    """phi, phi' and phi'' of refine_segment's log path (U = 1 + T cos kept per table) against the metric's analytic
+    derivatives, in the middle of a segment and at both of its ends (where the value is the end table's own)."""
+    from gamut.match.density import _log_terms, _metric_terms
+    from gamut.match.metrics import get_metric
+
+    rng = np.random.default_rng(3)
+    n = 4096
+    tables = [np.asarray(rng.gamma(0.5, 2.0, n), dtype) for _ in range(3)]
+    cos = np.asarray(rng.uniform(0.1, 1.0, n), dtype)
+    spec = get_metric("log")
+    gy = np.asarray(spec.derivatives(np.asarray(0.3 * tables[1] + 0.7 * tables[2], dtype), cos)[0], dtype)
+    weights = np.asarray(rng.uniform(0.0, 2.0 / n, n), dtype) if masked else 1.0 / n
+    fast, generic = _log_terms(tables.__getitem__, gy, weights, cos), _metric_terms(tables.__getitem__, gy, weights, cos, spec)
+    rtol = 2e-4 if dtype == np.float32 else 1e-10
+    for j, s in [(0, 0.0), (0, 0.37), (0, 1.0), (1, 0.0), (1, 0.81), (1, 1.0)]:
+        np.testing.assert_allclose(fast(j, s), generic(j, s), rtol=rtol)
+    assert fast(1, 0.7)[0] < 1e-9 * fast(0, 0.0)[0]  # the target is the table 70 % of the way along segment 1
