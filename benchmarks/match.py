@@ -1,6 +1,6 @@
 """In-process matching at the scale of a real gamut: latency, memory, accuracy against the exact search, and a baseline.
 
-    python benchmarks/match.py [--sizes 345,1e4] [--queries 60] [--accuracy 200] [--baseline 42052c1]
+    python benchmarks/match.py [--sizes 345,1e4] [--queries 60] [--accuracy 200] [--baseline 369fdf8]
                                [--small /tmp/small.zarr] [--write-store PATH --store-size 1e4]
 
 Gamuts: :mod:`benchmarks.synthetic_gamut` (the ``default`` preset's shape: 64 x
@@ -312,7 +312,7 @@ def main() -> None:
     parser.add_argument("--sizes", default="345,1e4", help="synthetic gamut sizes in tables, e.g. 345,1e4,1e5")
     parser.add_argument("--queries", type=int, default=60, help="analytic queries per size")
     parser.add_argument("--accuracy", type=int, default=200, help="targets of the accuracy check (0: skip)")
-    parser.add_argument("--baseline", default="42052c1", help="commit whose matcher is the baseline ('' to skip)")
+    parser.add_argument("--baseline", default="369fdf8", help="commit whose matcher is the baseline ('' to skip)")
     parser.add_argument("--baseline-queries", type=int, default=15)
     parser.add_argument("--baseline-max", type=float, default=1e4, help="largest size the baseline runs on")
     parser.add_argument("--baseline-timeout", type=int, default=1800)
