@@ -81,7 +81,7 @@ MATCH_THREADS = 2
 #: thread 29 ms of both: the cores go to the requests (``gamut serve --workers N`` uses them all)
 BLAS_THREADS = 1
 #: matches that may wait for a thread at once per process; more are answered 503 with ``Retry-After`` at once, so
-#: that an overload is refused in milliseconds instead of queueing without bound (a new 64 x 64 target: 30-60 ms)
+#: that an overload is refused in milliseconds instead of queueing without bound (a new 64 x 64 target: 20-45 ms)
 MATCH_QUEUE = 8
 #: uploaded targets kept in memory per process (a MERL file is 35 MB as float64)
 MAX_UPLOADS = 16

@@ -40,8 +40,10 @@ def test_metric_axioms(a, b, c, name):
     assert distance(a, a, WI, TINY, name) == 0.0
     assert dab == pytest.approx(distance(b, a, WI, TINY, name), rel=1e-12, abs=0)
     assert dab <= distance(a, c, WI, TINY, name) + distance(c, b, WI, TINY, name) + 1e-12
-    if not np.array_equal(a, b):
-        assert dab > 0.0
+    # distinct tables are at a positive distance wherever their maps differ in floating point: two values one ulp apart
+    # can have the same cube root (1e-6 and its next float do), and then the same features
+    fa, fb = feature_map(np.stack([a, b]), WI, TINY, name)
+    assert (dab > 0.0) == (not np.array_equal(fa, fb))
 
 
 @given(table, table, metric, arrays(np.bool_, (2, 16)))
