@@ -305,7 +305,8 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
         d = grid.subcell_directions(k) if bins is None else grid.subcell_directions_of(bins, k)
         f = target.specular(wi, d)  # wi (..., 1, 1, 3) or (3,) broadcasts against the exit directions
         w = grid.projected_solid_angle if bins is None else grid.projected_solid_angle[bins]
-        return np.asarray(np.sum(f * d[..., 2], axis=-1) * (grid.solid_angle / (k * k)) / w)
+        # sum over the k^2 sub-cells of f cos theta_o: einsum, 4x faster than sum(f * cos, axis=-1) over a short axis
+        return np.asarray(np.einsum("...k,...k->...", f, d[..., 2]) * (grid.solid_angle / (k * k)) / w)
 
     bins_all = np.arange(grid.size) if only is None else np.asarray(only, np.int64)
 
@@ -324,7 +325,10 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     out = (4.0 * fine_all - coarse_all) / 3.0
     order = np.full(out.shape, 2 * sub)  # the finer order behind each value
     if near_orders is not None:
-        near = _near_lobe(target, wis, grid, bins_all)
+        # a lobe at least a bin wide at every incidence (orders of 1) has no bin that starts finer for it
+        lobe_orders = np.asarray(near_orders)
+        near = (_near_lobe(target, wis, grid, bins_all) if np.any(lobe_orders > sub)
+                else np.zeros((len(wis), len(bins_all)), bool))
         # the outermost ring of bins (the horizon, where cos theta_o falls to 0 across a bin) starts at 2 or more
         row, col = np.divmod(bins_all, grid.n)
         ring = (np.minimum(row, col) == 0) | (np.maximum(row, col) == grid.n - 1)

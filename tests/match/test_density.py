@@ -102,7 +102,10 @@ def test_candidates_solved_together_are_solved_as_alone():
         together = solve_densities(ALPHAS, sweeps, target, WI, GRID, metric)
         for sweep, fit in zip(sweeps, together, strict=True):
             alone = solve_density(ALPHAS, sweep, target, WI, GRID, metric)
-            assert (fit.alpha, fit.segment, fit.at_bound) == (alone.alpha, alone.segment, alone.at_bound)
+            # the same segment and bound; alpha to rounding: the batched sums add in another order (a last-bit
+            # difference, seen after an equal table's values were summed in another order)
+            assert (fit.segment, fit.at_bound) == (alone.segment, alone.at_bound)
+            assert fit.alpha == pytest.approx(alone.alpha, rel=1e-12, abs=1e-15)
             assert fit.error == pytest.approx(alone.error, rel=1e-12, abs=1e-15)
     assert together[2].alpha == pytest.approx(0.37, abs=1e-7)
 
