@@ -66,7 +66,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -355,8 +355,12 @@ class _Candidate:
     position: tuple[int, ...]  # grid position (continuous axes at the solved point's nearest sweep point)
     params: dict[str, float]
     error: float
-    table: FloatArray
+    table: FloatArray | Callable[[], FloatArray]  # or what makes it: only the k returned need their table
     neighbours: dict[str, tuple[float, float]]
+
+    def predicted(self) -> FloatArray:
+        """Return the candidate's table, making it now where it was left to be made."""
+        return self.table() if callable(self.table) else self.table
 
 
 def _first_min(values: FloatArray, starts: np.ndarray) -> tuple[FloatArray, np.ndarray]:
@@ -431,6 +435,7 @@ class Matcher:
         self._reach: dict[str, GamutReach] = {}
         self._prepared: OrderedDict[tuple[Target, str], PreparedTarget] = OrderedDict()
         self._wi_keys = [fam.wi_dir.tobytes() for fam in gamut.families]
+        self._cos: dict[tuple[int, type], np.ndarray] = {}  # _cosines (a dict's item assignment is atomic)
         self.reductions(metric)
 
     # -- state built once ------------------------------------------------------------------------------------------
@@ -639,9 +644,19 @@ class Matcher:
             ft = prepared.families[c.family]
             size = ft.size if ft is not None else 0.0
             limits = list(prepared.reasons[fam.printer]) or outside_reason(c.error, size, metric)
-            out.append(Match(rank, fam.printer, fam.family, fam.profile, c.params, c.error, metric, c.table,
+            out.append(Match(rank, fam.printer, fam.family, fam.profile, c.params, c.error, metric, c.predicted(),
                              fam.wi_dir, c.neighbours, limits))
         return out
+
+    def _cosines(self, i: int, dtype: type) -> np.ndarray:
+        """Each (incidence, bin) value's incidence cosine for family ``i``, flattened, in ``dtype`` (made once)."""
+        key = (i, dtype)
+        found = self._cos.get(key)
+        if found is None:
+            found = np.repeat(np.asarray(self.gamut.families[i].wi_dir[:, 2], dtype), self.gamut.grid.size)
+            found.setflags(write=False)
+            self._cos[key] = found
+        return found
 
     @staticmethod
     def _n_refine(k: int, masked: bool) -> int:
@@ -652,7 +667,6 @@ class Matcher:
                metric: str) -> _Candidate:
         """Evaluate one setting of family ``i`` with the exact metric, its density refined from the reduced ``t*``."""
         fam = self.gamut.families[i]
-        grid = self.gamut.grid
         flat = fam.tables.reshape(-1, *fam.tables.shape[-2:])
         shape = fam.shape
         cont = [fam.axis_names.index(n) for n in fam.continuous_axes]
@@ -661,7 +675,7 @@ class Matcher:
             pos0 = tuple(int(x) for x in np.unravel_index(int(red.ids[rows[0]]), shape))
             return self._solve2(fam, i, pos0, cont, ft, metric)
         dtype = np.float64 if fam.tables.dtype == np.float64 else np.float32  # the tables' precision (the store's: float32)
-        cos = np.repeat(np.asarray(fam.wi_dir[:, 2], dtype), grid.size)
+        cos = self._cosines(i, dtype)
         if not cont or len(rows) < 2:
             r = int(rows[0]) if where >= 0 else -1 - where
             pos = tuple(int(x) for x in np.unravel_index(int(red.ids[r]), shape))
@@ -673,7 +687,7 @@ class Matcher:
             return _Candidate(i, pos, fam.params(pos), err, table, neighbours)
         a_ax = cont[0]
         values = fam.axes[a_ax][1]
-        positions = [tuple(int(x) for x in np.unravel_index(int(red.ids[r]), shape)) for r in rows]  # along alpha
+        positions = list(zip(*(a.tolist() for a in np.unravel_index(red.ids[rows], shape)), strict=True))  # along alpha
         alphas = np.asarray([values[p[a_ax]] for p in positions])
         if where >= 0:  # a segment: its lower end's place along the setting's rows
             segment = int(np.flatnonzero(rows == red.seg_lo[where])[0])
@@ -686,18 +700,23 @@ class Matcher:
 
         fit = refine_segment(alphas, table_at, ft.gy[dtype], ft.weights[dtype], cos, metric, segment, t0)
         j, s = fit.segment, fit.s
-        lo, hi = np.asarray(flat[red.ids[rows[j]]], float), np.asarray(flat[red.ids[rows[j + 1]]], float)
+        lo_id, hi_id = int(red.ids[rows[j]]), int(red.ids[rows[j + 1]])
+
+        def interpolated() -> FloatArray:  # (1 - s) T_j + s T_{j+1} in float64, made for the returned candidates only
+            if s in (0.0, 1.0):
+                return np.asarray(flat[lo_id if s == 0.0 else hi_id], float)
+            return np.asarray((1.0 - s) * np.asarray(flat[lo_id], float) + s * np.asarray(flat[hi_id], float))
+
         if s == 0.0:
-            alpha, table, near = float(alphas[j]), lo, j
+            alpha, near = float(alphas[j]), j
         elif s == 1.0:
-            alpha, table, near = float(alphas[j + 1]), hi, j + 1
+            alpha, near = float(alphas[j + 1]), j + 1
         else:
             alpha = float(alphas[j] + s * (alphas[j + 1] - alphas[j]))
-            table = (1.0 - s) * lo + s * hi
             near = j if s < 0.5 else j + 1
         name = fam.axis_names[a_ax]
         error = float(np.sqrt(max(fit.sq, 0.0)))
-        return _Candidate(i, positions[near], {**fam.params(positions[near]), name: alpha}, error, np.asarray(table),
+        return _Candidate(i, positions[near], {**fam.params(positions[near]), name: alpha}, error, interpolated,
                           {name: _bracket(alphas, alpha)})
 
     def _exhaustive(self, i: int, ft: _FamilyTarget, metric: str) -> list[_Candidate]:
