@@ -100,7 +100,8 @@ def create_app(settings: Settings | None = None, *, store: str | None = _UNSET, 
         store, matching answers 503), ``recipes_dir``, ``max_body_bytes`` [bytes], ``rate`` (one process's token
         bucket; ``None`` turns the limit off).
     preload : bool
-        Read the gamut and build the log matcher at startup (before the first request is served), not lazily.
+        Read the gamut and build the log matcher and the printers' reach at startup (before the first request is
+        served), not lazily (:meth:`api.matching.MatchService.preload`).
 
     Returns
     -------

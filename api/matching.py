@@ -255,9 +255,16 @@ class MatchService:
         return await anyio.to_thread.run_sync(func, *args, limiter=self.limiter)
 
     def preload(self) -> None:
-        """Read the gamut and build the default (log) matcher now rather than at the first request; no-op without a store."""
+        """Read the gamut, build the default (log) matcher and each printer's reach now, not at the first request.
+
+        The reach (:meth:`gamut.match.gamut.Matcher.reach`, every table's per-incidence statistics) is what a
+        printer's first match would otherwise build: 7.8 s of CPU on a 10^4-table gamut of 64 x 64 bins, which that
+        request and the ones queued behind it waited for. No-op without a store.
+        """
         if self.store is not None:
-            self.matcher("log")
+            matcher = self.matcher("log")
+            for printer in matcher.gamut.printers:
+                matcher.reach(printer)
 
     def gamut(self) -> Gamut:
         """Return the gamut, read at the first call (again after a failure); 503 when it cannot be read."""

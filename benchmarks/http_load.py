@@ -25,7 +25,8 @@ phase starts, a few tens of microseconds of CPU a request, as a compiled
 tool such as wrk would cost. ``--client httpx`` drives the same phases from
 threads with one httpx client each (what a Python caller pays: about 1.5 ms
 of CPU a match request, which on two cores is taken from the service).
-Each phase is preceded by a warm-up (20 requests per worker).
+Before the phases: a wait until every worker has started (the service's processes idle), then a warm-up
+of 20 requests per worker over ``--connections`` connections at once.
 
 Two mixes of match targets, all inside the gamut (``k`` = 5, metric log):
 
@@ -223,6 +224,39 @@ def report(name: str, latencies: np.ndarray, failures: int, wall: float, goals: 
     print(line, flush=True)
 
 
+def wait_idle(server: subprocess.Popen[bytes], timeout: float = 300.0, busy: float = 0.05) -> None:
+    """Wait until the service's processes use less than ``busy`` of a core over a second: all of them have started.
+
+    A worker answers only once its startup (reading the gamut, building its matcher and reach) is over, so the
+    first answer to ``/v1/health`` means one worker is up, and the others may still be loading, on the cores the
+    phases are measured on.
+    """
+    deadline = time.monotonic() + timeout
+    last = tree_cpu(server.pid)
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        now = tree_cpu(server.pid)
+        if now - last < busy:
+            return
+        last = now
+    raise SystemExit(f"the server was still busy starting after {timeout:g} s")
+
+
+def warm_up(base_url: str, targets: list[dict], args: argparse.Namespace) -> None:
+    """Send ``targets`` over ``args.connections`` connections at once, so that every worker gets its first requests."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def send(part: list[dict]) -> None:
+        with httpx.Client(base_url=base_url, timeout=120.0) as client:  # its own connection
+            for target in part:
+                client.post("/v1/match", content=match_body(target, args.k),
+                            headers={"content-type": "application/json"}).raise_for_status()
+
+    n = max(1, args.connections)
+    with ThreadPoolExecutor(n) as pool:
+        list(pool.map(send, [targets[i::n] for i in range(n)]))
+
+
 def tree_cpu(pid: int) -> float:
     """CPU seconds (user + system) of process ``pid`` and its children so far (Linux ``/proc``; 0 elsewhere)."""
     total = 0.0
@@ -297,10 +331,8 @@ def measure(args: argparse.Namespace, store: str, folder: Path, workers: int, tr
     server = start_server(store, port, folder, workers, tree)
     try:
         wait_ready(base_url, server)
-        with httpx.Client(base_url=base_url, timeout=60.0) as client:  # warm-up: each worker's first requests
-            for target in targets_of("mixed", 20 * workers, 0):
-                client.post("/v1/match", content=match_body(target, args.k),
-                            headers={"content-type": "application/json"}).raise_for_status()
+        wait_idle(server)  # every worker has started (one answering /v1/health says nothing of the others)
+        warm_up(base_url, targets_of("mixed", 20 * workers, 0), args)
         print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}, store {store}, code {tree or 'this checkout'}",
               flush=True)
         seed = 1000 * workers  # fresh targets never repeat across phases

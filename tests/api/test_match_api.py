@@ -253,3 +253,15 @@ def test_a_full_queue_is_answered_503_at_once_and_loses_nothing():
     assert refused is not None and refused.status == 503 and refused.headers == {"Retry-After": "1"}
     assert elapsed < 0.05 and service.refused == 1
     assert results == [0, 1, 2] and 99 not in done
+
+
+def test_preload_builds_the_matcher_and_every_printers_reach(tmp_path) -> None:
+    """After preload the first match of either printer builds nothing: the reach (7.8 s of CPU on a 10^4-table gamut)
+    is built at startup, not by the first request and those queued behind it."""
+    from api.matching import MatchService
+
+    service = MatchService(write_store(str(tmp_path / "store")))
+    service.preload()
+    matcher = service.matcher("log")
+    assert sorted(matcher._reach) == sorted(matcher.gamut.printers) == ["dlp", "polyjet"]
+    assert MatchService(None).preload() is None  # no store: nothing to read, no error
