@@ -64,6 +64,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -108,6 +109,18 @@ class IncidenceStats:
     anisotropy: FloatArray
 
 
+@lru_cache(maxsize=8)
+def _moment_weights(n: int) -> tuple[FloatArray, FloatArray]:
+    """``(W, sum W)`` for an ``n x n`` grid: columns ``Omega_k (1, x_k, y_k, x_k^2, y_k^2)`` over its bins, (n^2, 5)."""
+    grid = HemisphereGrid(n)
+    x, y = grid.centres[:, 0], grid.centres[:, 1]
+    w = np.ascontiguousarray(np.stack([np.ones_like(x), x, y, x * x, y * y], axis=1) * grid.projected_solid_angle[:, None])
+    w.setflags(write=False)
+    totals = w.sum(axis=0)
+    totals.setflags(write=False)
+    return w, totals
+
+
 def incidence_stats(tables: ArrayLike, grid: HemisphereGrid) -> IncidenceStats:
     """Compute the per-incidence statistics of ``tables`` (..., n_wi, n_wo) [1/sr] (module docstring).
 
@@ -129,18 +142,22 @@ def incidence_stats(tables: ArrayLike, grid: HemisphereGrid) -> IncidenceStats:
         raise InvalidParameterError("tables", "must be finite [1/sr]; drop tables not computed yet (NaN)")
     # simulated bins may dip below 0 within their Monte Carlo noise; a lobe's statistics count them as 0
     t = np.maximum(t, 0.0)
-    omega = grid.projected_solid_angle
-    centres = grid.centres
-    albedo = t @ omega
-    peak = np.max(t * centres[:, 2], axis=-1)
+    weights, totals = _moment_weights(grid.n)
+    peak = np.max(t * grid.centres[:, 2], axis=-1)
+    # the lobe above the floor m = min f is (f - m) Omega, so its moments are those of f less m times the weights'
+    # sums: one product over the bins for all five (albedo, power, and the lobe's first and second moments in x, y).
+    # The subtraction cancels only where the lobe holds a small share of the row, below LOBE_POWER_FRACTION, where
+    # its widths are not used.
+    moments = t @ weights  # (..., 5)
+    floor = t.min(axis=-1)[..., None]
+    albedo = moments[..., 0]
+    lobe = moments - floor * totals  # [power, sum x, sum y, sum x^2, sum y^2] of the lobe, each weighted by Omega
+    power = lobe[..., 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         sharp = np.where(albedo > 0.0, peak / np.where(albedo > 0.0, albedo, 1.0), np.nan)
-    lobe = (t - t.min(axis=-1, keepdims=True)) * omega
-    power = lobe.sum(axis=-1)
     safe = np.where(power > 0.0, power, 1.0)
-    xy = centres[:, :2]
-    mean = (lobe @ xy) / safe[..., None]
-    second = (lobe @ (xy * xy)) / safe[..., None]
+    mean = lobe[..., 1:3] / safe[..., None]
+    second = lobe[..., 3:5] / safe[..., None]
     var = np.maximum(second - mean * mean, 0.0)
     su, sv = np.sqrt(var[..., 0]), np.sqrt(var[..., 1])
     resolved = MIN_WIDTH_BINS * math.sqrt(grid.solid_angle)
