@@ -258,7 +258,7 @@ class MatchService:
         """Read the gamut, build the default (log) matcher and each printer's reach now, not at the first request.
 
         The reach (:meth:`gamut.match.gamut.Matcher.reach`, every table's per-incidence statistics) is what a
-        printer's first match would otherwise build: 7.8 s of CPU on a 10^4-table gamut of 64 x 64 bins, which that
+        printer's first match would otherwise build: 3.5 s of CPU on a 10^4-table gamut of 64 x 64 bins, which that
         request and the ones queued behind it waited for. No-op without a store.
         """
         if self.store is not None:

@@ -256,7 +256,7 @@ def test_a_full_queue_is_answered_503_at_once_and_loses_nothing():
 
 
 def test_preload_builds_the_matcher_and_every_printers_reach(tmp_path) -> None:
-    """After preload the first match of either printer builds nothing: the reach (7.8 s of CPU on a 10^4-table gamut)
+    """After preload the first match of either printer builds nothing: the reach (3.5 s of CPU on a 10^4-table gamut)
     is built at startup, not by the first request and those queued behind it."""
     from api.matching import MatchService
 
