@@ -492,7 +492,7 @@ class Matcher:
         per_set: dict[bytes, tuple[FloatArray, FloatArray, FloatArray, float]] = {}
         per_dtype: dict[tuple[bytes, type], tuple[np.ndarray, np.ndarray | float]] = {}
         fams: list[_FamilyTarget | None] = []
-        for fam, red, key in zip(self.gamut.families, reductions, self._wi_keys, strict=True):
+        for i, (fam, red, key) in enumerate(zip(self.gamut.families, reductions, self._wi_keys, strict=True)):
             if red is None:
                 fams.append(None)
                 continue
@@ -509,8 +509,7 @@ class Matcher:
             # store): an entry's own distance is then 0
             t = np.float64 if fam.tables.dtype == np.float64 else np.float32
             if (key, t) not in per_dtype:
-                cos = np.repeat(fam.wi_dir[:, 2], grid.size)
-                per_dtype[key, t] = (np.asarray(spec.derivatives(y.ravel().astype(t), cos.astype(t))[0], t),
+                per_dtype[key, t] = (np.asarray(spec.derivatives(y.ravel().astype(t), self._cosines(i, t))[0], t),
                                      float(w.flat[0]) if mask is None else np.asarray(w.ravel(), t))
             gy_t, w_t = per_dtype[key, t]
             quad = None if mask is None else red.masked_form(w.ravel())

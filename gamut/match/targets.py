@@ -85,7 +85,7 @@ from scipy.special import erfcx
 from gamut.errors import InvalidParameterError
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
-from gamut.simulate.fit import ashikhmin_shirley_brdf, blinn_phong_brdf
+from gamut.simulate.fit import ashikhmin_shirley_brdf, blinn_phong_brdf, where_above
 from gamut.simulate.materials import blinn_phong_albedo
 
 BoolArray = NDArray[np.bool_]
@@ -458,10 +458,7 @@ class MicrofacetTarget:
         spec *= self.g1(wo) / co
         if self.fresnel == "schlick":
             spec *= schlick_fresnel(wi, wo, self.ks)
-        up_i, up_o = wi[..., 2] > 0.0, wo[..., 2] > 0.0
-        if up_i.all() and up_o.all():  # the quadrature's case: no masking pass over the broadcast product
-            return np.asarray(spec)
-        return np.asarray(np.where(up_i & up_o, spec, 0.0))
+        return where_above(wi, wo, spec)
 
     def brdf(self, wi: FloatArray, wo: FloatArray) -> FloatArray:
         """Return ``f(wi, wo)`` [1/sr] for local unit vectors (..., 3)."""

@@ -52,8 +52,8 @@ def _cos_half(wi: FloatArray, wo: FloatArray) -> FloatArray:
     return np.asarray(np.clip(hz / np.sqrt(np.maximum(hx * hx + hy * hy + hz * hz, 1e-300)), 0.0, 1.0))
 
 
-def _above(wi: FloatArray, wo: FloatArray, f: FloatArray) -> FloatArray:
-    """``f`` where both directions are above the surface, 0 elsewhere (no pass over ``f`` when all of them are)."""
+def where_above(wi: FloatArray, wo: FloatArray, f: FloatArray) -> FloatArray:
+    """Return ``f`` where both directions are above the surface, 0 elsewhere (no pass over ``f`` when all of them are)."""
     up_i, up_o = wi[..., 2] > 0.0, wo[..., 2] > 0.0
     if up_i.all() and up_o.all():  # the quadrature's case: a pass over the inputs, not over their broadcast product
         return np.asarray(f)
@@ -64,7 +64,7 @@ def blinn_phong_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float, m: fl
     """Lambert + energy-normalised Blinn-Phong [1/sr] for local unit vectors (..., 3)."""
     wi, wo = np.asarray(wi, float), np.asarray(wo, float)
     f = ks * (m + 8.0) / (8.0 * np.pi) * _cos_half(wi, wo) ** m
-    return _above(wi, wo, f + kd / np.pi if kd else f)
+    return where_above(wi, wo, f + kd / np.pi if kd else f)
 
 
 def ashikhmin_shirley_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float, nu: float, nv: float) -> FloatArray:
@@ -90,7 +90,7 @@ def ashikhmin_shirley_brdf(wi: FloatArray, wo: FloatArray, kd: float, ks: float,
     lobe = np.where(ch > 0.0, ch**e, 0.0)
     denom = np.maximum(0.5 * norm, 1e-12) * np.maximum(wi[..., 2], wo[..., 2])
     f = (ks * np.sqrt((nu + 1.0) * (nv + 1.0)) / (8.0 * np.pi)) * lobe / denom
-    return _above(wi, wo, f + kd / np.pi if kd else f)
+    return where_above(wi, wo, f + kd / np.pi if kd else f)
 
 
 @dataclass(frozen=True)
