@@ -435,6 +435,14 @@ class Matcher:
         self._reach: dict[str, GamutReach] = {}
         self._prepared: OrderedDict[tuple[Target, str], PreparedTarget] = OrderedDict()
         self._wi_keys = [fam.wi_dir.tobytes() for fam in gamut.families]
+        # the distinct incidence sets, and their union's distinct incidences with where each set's rows are in it: an
+        # incidence shared by several sets is integrated once for a new target (_target_tables)
+        self._wi_sets = {key: fam.wi_dir for fam, key in zip(gamut.families, self._wi_keys, strict=True)}
+        union = np.concatenate(list(self._wi_sets.values()))
+        _, first, inverse = np.unique(np.round(union, 12), axis=0, return_index=True, return_inverse=True)
+        self._wi_union = union[first]
+        splits = np.cumsum([len(w) for w in self._wi_sets.values()])[:-1]
+        self._wi_picks = dict(zip(self._wi_sets, np.split(np.asarray(inverse).ravel(), splits), strict=True))
         self._cos: dict[tuple[int, type], np.ndarray] = {}  # _cosines (a dict's item assignment is atomic)
         self.reductions(metric)
 
@@ -533,18 +541,10 @@ class Matcher:
         once; a tabulated target is binned per set, as its samples are assigned to a set's incidences.
         """
         grid = self.gamut.grid
-        sets = {key: fam.wi_dir for fam, key in zip(self.gamut.families, self._wi_keys, strict=True)}
-        if isinstance(target, TabulatedTarget):
-            rows = {key: (target_table(target, w, grid), target_mask(target, w, grid)) for key, w in sets.items()}
-        else:
-            union = np.concatenate(list(sets.values()))
-            _, first, inverse = np.unique(np.round(union, 12), axis=0, return_index=True, return_inverse=True)
-            y, m = target_table(target, union[first], grid), target_mask(target, union[first], grid)
-            rows, start = {}, 0
-            for key, w in sets.items():
-                pick = np.asarray(inverse).ravel()[start:start + len(w)]
-                rows[key] = (np.asarray(y[pick]), np.asarray(m[pick]))
-                start += len(w)
+        if not isinstance(target, TabulatedTarget):  # known in every bin (target_mask)
+            y = target_table(target, self._wi_union, grid)
+            return {key: (np.asarray(y[pick]), None) for key, pick in self._wi_picks.items()}
+        rows = {key: (target_table(target, w, grid), target_mask(target, w, grid)) for key, w in self._wi_sets.items()}
         return {key: (y, None if m.all() else m.astype(float)) for key, (y, m) in rows.items()}
 
     def _prepared_target(self, target: Target | PreparedTarget, metric: str) -> PreparedTarget:

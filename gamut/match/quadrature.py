@@ -171,16 +171,11 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     rows = np.empty((len(w), grid.size))
     copy_of: dict[int, tuple[int, int]] = {}  # incidence -> (the incidence it is an image of, the element mapping it)
     keys: dict[int, tuple[int, tuple[int, ...]]] = {}  # integrated incidences -> (starting order, their stabiliser)
-    # maps[e, j, i]: element group[e] takes incidence j onto incidence i
-    images = np.einsum("gab,jb->gja", np.stack([SQUARE_SYMMETRIES[g] for g in group]), w)
-    maps = np.max(np.abs(images[:, :, None, :] - w[None, None, :, :]), axis=-1) <= SYMMETRY_ATOL
-    for row in range(len(w)):
-        image = next(((j, group[e]) for j in keys for e in range(len(group)) if maps[e, j, row]), None)
-        if image is not None:
-            copy_of[row] = image
+    for row, (j, how) in enumerate(_incidence_plan(w.tobytes(), group)):
+        if j >= 0:
+            copy_of[row] = (j, how[0])
         else:
-            stabiliser = tuple(g for e, g in enumerate(group) if maps[e, row, row])
-            keys[row] = (1 if lobe_aware else int(orders[row]), stabiliser)
+            keys[row] = (1 if lobe_aware else int(orders[row]), how)
     for key in sorted(set(keys.values())):  # incidences with the same starting order and stabiliser: together
         chosen = np.array([r for r, kk in keys.items() if kk == key])
         k, stabiliser = key
@@ -194,6 +189,32 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     for row, (j, g) in copy_of.items():  # f(g wi, wo) = f(wi, g^-1 wo): bin b of this row is bin P_g^-1(b) of row j
         rows[row] = rows[j][bin_permutation(grid.n, INVERSE[g])]
     return np.asarray(target.kd / np.pi + rows)
+
+
+@lru_cache(maxsize=64)
+def _incidence_plan(wi_key: bytes, group: tuple[int, ...]) -> tuple[tuple[int, tuple[int, ...]], ...]:
+    """How :func:`target_table` obtains each incidence's row under the target's symmetries ``group``.
+
+    ``wi_key``: the unit incidences (n_wi, 3) as float64 bytes. For each incidence in order, ``(j, (g,))`` where
+    element ``g`` of :data:`SQUARE_SYMMETRIES` maps an earlier integrated incidence ``j`` onto it (its row is row
+    ``j`` with the bins permuted), else ``(-1, stabiliser)``: it is integrated, on the bins that the elements of
+    ``group`` leaving it in place (its stabiliser) keep distinct. It depends on the incidences and the group alone,
+    so it is worked out once per incidence set and kind of target.
+    """
+    w = np.frombuffer(wi_key).reshape(-1, 3)
+    # maps[e, j, i]: element group[e] takes incidence j onto incidence i
+    images = np.einsum("gab,jb->gja", np.stack([SQUARE_SYMMETRIES[g] for g in group]), w)
+    maps = np.max(np.abs(images[:, :, None, :] - w[None, None, :, :]), axis=-1) <= SYMMETRY_ATOL
+    plan: list[tuple[int, tuple[int, ...]]] = []
+    integrated: list[int] = []
+    for row in range(len(w)):
+        image = next(((j, group[e]) for j in integrated for e in range(len(group)) if maps[e, j, row]), None)
+        if image is not None:
+            plan.append((image[0], (image[1],)))
+        else:
+            integrated.append(row)
+            plan.append((-1, tuple(g for e, g in enumerate(group) if maps[e, row, row])))
+    return tuple(plan)
 
 
 #: the symmetries of the square ``[-1, 1]^2`` (the dihedral group of order 8) acting on directions' (x, y): the
@@ -334,8 +355,10 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
         ring = (np.minimum(row, col) == 0) | (np.maximum(row, col) == grid.n - 1)
         start = np.where(near, np.asarray(near_orders)[:, None], sub)
         start[:, ring] = np.maximum(start[:, ring], 2)
-        for kn in sorted({int(o) for o in np.unique(start) if o > sub}):
+        for kn in sorted({int(o) for o in lobe_orders if o > sub} | ({2} if sub < 2 and ring.any() else set())):
             rows, cols = np.nonzero(start == kn)
+            if not len(rows):  # no bin near the lobe at that order (the lobe lies beyond the bins integrated)
+                continue
             coarse, fine = entries(rows, cols, kn), entries(rows, cols, 2 * kn)
             out[rows, cols], fine_all[rows, cols], order[rows, cols] = (4.0 * fine - coarse) / 3.0, fine, 2 * kn
     psa = grid.projected_solid_angle[bins_all]
