@@ -6,19 +6,23 @@ at the first request that needs it, keeps one
 targets. :func:`to_target` turns a request's target (:mod:`api.schemas`) into
 a target of :mod:`gamut.match.targets`.
 
-Every match runs in a worker thread (:meth:`MatchService.run`), at most
-:data:`MATCH_THREADS` at once per process; further requests wait their turn
+Every match runs in a worker thread (:meth:`MatchService.run`), one at a
+time per process (:data:`MATCH_THREADS`); further requests wait their turn
 in arrival order without holding a thread (``anyio.CapacityLimiter``), so the
 event loop only reads and writes sockets; beyond :data:`MATCH_QUEUE` waiting,
 a request is answered 503 with ``Retry-After`` at once (load shedding: an
 offered load above what the cores can match is refused in milliseconds, and
-the requests taken are answered within about ``(MATCH_QUEUE + MATCH_THREADS)``
-match times). A match is CPU-bound Python and numpy that holds the GIL for
-most of its time: more threads would only take turns on it. ``gamut serve
---workers N`` adds processes; each serves with one BLAS thread
-(:data:`BLAS_THREADS`). Answers to repeated requests are kept
-(:class:`AnswerCache`); a small request body that comes again byte for byte
-is answered from there on the event loop, without waiting in the queue.
+the requests taken are answered within about ``MATCH_QUEUE + 1`` match
+times). A match is CPU-bound Python and numpy that holds the GIL for most of
+its time, so a second match thread in the same process only takes turns on
+it, at a cost: ``gamut serve --workers N`` adds processes instead; each
+serves with one BLAS thread (:data:`BLAS_THREADS`). Uploads (seconds of
+work each) run on a thread of their own (:meth:`MatchService.run_upload`),
+and so does reading back a target another worker took
+(:meth:`MatchService.load_upload`), so that neither holds the match thread.
+Answers to repeated requests are kept (:class:`AnswerCache`); a small
+request body that comes again byte for byte is answered from there on the
+event loop, without waiting in the queue.
 
 Uploaded files (``POST /v1/targets``) are read by
 :func:`gamut.io.read_brdf` (MERL ``.binary`` or RGL ``.bsdf``, the format told
@@ -73,8 +77,15 @@ logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
-#: matches run at once per process (the rest wait in arrival order, holding no thread)
-MATCH_THREADS = 2
+#: matches run at once per process (the rest wait in arrival order, holding no thread). One: a match holds the GIL
+#: for most of its time, so a second thread in the same process adds no speed and costs CPU (two threads answering
+#: fresh targets on the 10^4-table benchmark gamut: 10.0 ms of wall time a match against 10.1 ms for one, and
+#: 13.1 ms of CPU against 10.1 ms), CPU that the other worker processes of ``gamut serve --workers N`` could use
+MATCH_THREADS = 1
+#: uploads prepared at once per process (:meth:`MatchService.run_upload`: seconds each, beside the match thread)
+UPLOAD_THREADS = 1
+#: uploads that may wait for the upload thread at once per process; more are answered 503 with ``Retry-After``
+UPLOAD_QUEUE = 4
 #: BLAS threads per serving process (the app's lifespan sets it with threadpoolctl). A match makes many small BLAS
 #: calls (its projections and scores); OpenBLAS's default of one thread per core made each fresh match cost 57 ms of
 #: CPU for 29 ms of wall time on the 10^4-table benchmark gamut, its extra thread spinning between calls, and with one
@@ -240,19 +251,46 @@ class MatchService:
         self._uploads: OrderedDict[str, Upload] = OrderedDict()
         self.limiter = CapacityLimiter(threads)
         self.queue = queue
-        self.refused = 0  # requests answered 503 by the queue bound
+        self.upload_limiter = CapacityLimiter(UPLOAD_THREADS)
+        self.refused = 0  # requests answered 503 by the queue bounds
         self.answers = AnswerCache()
 
     async def run(self, func: Callable[..., T], *args: Any) -> T:
-        """Run ``func(*args)`` in a worker thread once one of the :attr:`limiter`'s tokens is free (arrival order).
+        """Run ``func(*args)`` in a worker thread once the :attr:`limiter`'s token is free (arrival order).
 
         503 with ``Retry-After: 1`` when every thread is busy and :data:`MATCH_QUEUE` requests wait already.
         """
-        if self.limiter.available_tokens < 1 and self.limiter.statistics().tasks_waiting >= self.queue:
+        return await self._run(self.limiter, self.queue, "the matcher", func, *args)
+
+    async def run_upload(self, func: Callable[..., T], *args: Any) -> T:
+        """Run ``func(*args)`` on the upload thread (:attr:`upload_limiter`), beside the match thread.
+
+        503 with ``Retry-After: 1`` when :data:`UPLOAD_QUEUE` uploads wait already.
+        """
+        return await self._run(self.upload_limiter, UPLOAD_QUEUE, "the upload thread", func, *args)
+
+    async def _run(self, limiter: CapacityLimiter, queue: int, what: str, func: Callable[..., T], *args: Any) -> T:
+        if limiter.available_tokens < 1 and limiter.statistics().tasks_waiting >= queue:
             self.refused += 1
-            raise ApiError(503, f"the matcher is busy ({self.queue} requests are waiting); retry after 1 s",
+            raise ApiError(503, f"{what} is busy ({queue} requests are waiting); retry after 1 s",
                            code="unavailable", headers={"Retry-After": "1"})
-        return await anyio.to_thread.run_sync(func, *args, limiter=self.limiter)
+        return await anyio.to_thread.run_sync(func, *args, limiter=limiter)
+
+    async def load_upload(self, target_id: str) -> None:
+        """Have the uploaded target ``target_id`` in this process's memory before a match needs it.
+
+        A target another worker took is read back from disk and prepared (seconds for a measured file) on the upload
+        thread (:meth:`run_upload`), not on the match thread, where every match queued behind it would wait. Unknown
+        ids are left to the match, which answers them 404.
+        """
+        with self._lock:
+            if target_id in self._uploads:
+                return
+        try:
+            await self.run_upload(self.uploaded, target_id)
+        except ApiError as exc:
+            if exc.status != 404:
+                raise
 
     def preload(self) -> None:
         """Read the gamut, build the default (log) matcher and each printer's reach now, not at the first request.

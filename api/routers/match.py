@@ -162,7 +162,22 @@ async def match(request: Request, service: MatchingDep, recipes: RecipesDep) -> 
     kept = service.answers.get(body) if len(body) <= RAW_KEY_BYTES else None  # a dict lookup: no thread, no queue
     if kept is not None:
         return Response(kept, media_type="application/json")
+    target_id = uploaded_id(body) if len(body) <= RAW_KEY_BYTES else None
+    if target_id is not None:  # another worker's upload is read back on the upload thread, not the match thread
+        await service.load_upload(target_id)
     return Response(await service.run(answer, body, service, recipes), media_type="application/json")
+
+
+def uploaded_id(body: bytes) -> str | None:
+    """Return the ``target_id`` of a body that matches an uploaded target, else None (the match validates the body)."""
+    try:
+        data = orjson.loads(body)
+    except orjson.JSONDecodeError:
+        return None
+    target = data.get("target") if isinstance(data, dict) else None
+    if isinstance(target, dict) and target.get("model") == "uploaded" and isinstance(target.get("target_id"), str):
+        return str(target["target_id"])
+    return None
 
 
 @router.post("/targets", operation_id="upload_target", response_model=UploadedTarget, status_code=201,
@@ -179,6 +194,6 @@ async def upload_target(request: Request, service: MatchingDep,
         data, filename = await request.body(), ""
     if not data:
         raise ApiError(422, "the file is empty: send a MERL .binary or RGL .bsdf", field="file")
-    up = await service.run(service.upload, data, filename)
+    up = await service.run_upload(service.upload, data, filename)
     return UploadedTarget(target_id=up.target_id, format=up.format, name=up.name,  # type: ignore[arg-type]
                           missing_fraction=up.missing_fraction)

@@ -255,6 +255,54 @@ def test_a_full_queue_is_answered_503_at_once_and_loses_nothing():
     assert results == [0, 1, 2] and 99 not in done
 
 
+def test_uploads_being_prepared_hold_no_match(store, tmp_path):
+    """Matches are answered at once while uploads are prepared: the uploads run on a thread of their own, not on the
+    match thread (one per process), where every match would queue behind them."""
+    import threading
+    import time
+
+    from api.app import create_app
+    from api.settings import Settings
+    from gamut.simulate.fit import blinn_phong_brdf
+    from tests.api.test_app import serve
+
+    glossy = write_merl(tmp_path / "glossy.binary",
+                        lambda wi, wo: np.repeat(blinn_phong_brdf(wi, wo, 0.05, 0.5, 300.0)[:, None], 3, axis=1)).read_bytes()
+    app = create_app(Settings(db_url=f"sqlite:///{tmp_path / 'catalog.db'}", table_cache=str(tmp_path / "tables")),
+                     store=store, recipes_dir=tmp_path / "recipes", rate=None)
+    service = app.state.services.matching
+    with serve(app) as client:
+        assert match(client, polyjet_entry(30.0, 0.4))  # the matcher is built
+        statuses: list[int] = []
+
+        def upload() -> None:
+            with httpx.Client(base_url=client.base_url, timeout=60) as other:
+                statuses.append(other.post("/v1/targets", content=glossy).status_code)
+
+        uploads = [threading.Thread(target=upload) for _ in range(4)]
+        for t in uploads:
+            t.start()
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:  # every upload's body read: one prepared, three waiting for the upload thread
+            lim = service.upload_limiter
+            if lim.borrowed_tokens == 1 and lim.statistics().tasks_waiting == 3:
+                break
+            time.sleep(0.005)
+        else:
+            pytest.fail("the four uploads never waited together")
+        t0 = time.perf_counter()
+        for i in range(5):
+            assert match(client, polyjet_entry(20.0 + i, 0.3 + 0.1 * i))
+        took = time.perf_counter() - t0
+        waiting = service.upload_limiter.statistics().tasks_waiting
+        for t in uploads:
+            t.join()
+        spent = time.perf_counter() - t0
+    assert statuses == [201] * 4
+    assert waiting >= 1, "the uploads ended before the matches: the test shows nothing"
+    assert took < 0.5 * spent, f"5 matches took {took:.2f} s of the uploads' {spent:.2f} s"
+
+
 def test_preload_builds_the_matcher_and_every_printers_reach(tmp_path) -> None:
     """After preload the first match of either printer builds nothing: the reach (3.5 s of CPU on a 10^4-table gamut)
     is built at startup, not by the first request and those queued behind it."""
