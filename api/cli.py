@@ -41,7 +41,8 @@ def serve_command(
     recipes_dir: Annotated[Path | None, typer.Option("--recipes-dir", help="Where issued recipes, their files, print jobs and "
                                                                            "uploaded targets are kept (env GAMUT_RECIPES_DIR; "
                                                                            "default: a temporary folder).")] = None,
-    workers: Annotated[int, typer.Option("--workers", help="Worker processes (each holds the gamut in memory).")] = 1,
+    workers: Annotated[int, typer.Option("--workers", help="Worker processes (each holds the gamut in memory and runs one "
+                                                                  "match at a time: one per core).")] = 1,
     rate: Annotated[float | None, typer.Option("--rate", help="Requests per second per client over all workers, each "
                                                               "allowing rate / workers (env GAMUT_RATE; default 20; 0: "
                                                               "no limit).")] = None,
