@@ -181,7 +181,8 @@ def uploaded_id(body: bytes) -> str | None:
 
 
 @router.post("/targets", operation_id="upload_target", response_model=UploadedTarget, status_code=201,
-             openapi_extra=_RAW_UPLOAD, responses=responses(413, 422, _422="not a MERL or RGL file, or a malformed one"))
+             openapi_extra=_RAW_UPLOAD, responses=responses(413, 422, 503, _422="not a MERL or RGL file, or a malformed one",
+                                                            _503="too many uploads waiting (Retry-After)"))
 async def upload_target(request: Request, service: MatchingDep,
                         file: Annotated[UploadFile | None, File(description="a MERL .binary or RGL .bsdf")] = None,
                         ) -> UploadedTarget:

@@ -13,9 +13,10 @@ from fastapi.responses import FileResponse
 from starlette.concurrency import run_in_threadpool
 
 from api.deps import JobsDep, MatchingDep, RecipesDep
-from api.errors import responses
+from api.downloads import Download
+from api.errors import error_response, responses
 from api.routers.match import match_out
-from api.svbrdf import SVJobOut, SVRegionOut, make_job, parse_request
+from api.svbrdf import JobStore, SVJobOut, SVRegionOut, make_job, parse_request
 
 router = APIRouter(tags=["svbrdf"])
 
@@ -48,13 +49,18 @@ async def post_svbrdf(
             responses={**_FILE_ERRORS, 200: {"content": {t: {} for t in _FILE_TYPES}, "description": "the file"}})
 def get_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
     """Download one file of a spatially varying job (PNG, layer archive, STL, JSON)."""
-    path, media_type = jobs.file(job_id, name)
-    return FileResponse(path, media_type=media_type, filename=name)
+    return _job_file(job_id, name, jobs)
 
 
 @router.head("/v1/jobs/{job_id}/files/{name}", response_class=FileResponse, operation_id="job_file_head",
              responses=_FILE_ERRORS)
 def head_job_file(job_id: str, name: str, jobs: JobsDep) -> FileResponse:
     """Return the headers of a job file's download (type, length) without its body."""
+    return _job_file(job_id, name, jobs)
+
+
+def _job_file(job_id: str, name: str, jobs: JobStore) -> Download:
+    """Return the job's file as a download; 404 also where newer jobs push the job out before the file is sent."""
     path, media_type = jobs.file(job_id, name)
-    return FileResponse(path, media_type=media_type, filename=name)
+    return Download(path, media_type=media_type, filename=name, missing=lambda: error_response(
+        404, f"job {job_id} expired while its file was asked for: newer jobs took its place"))
