@@ -312,7 +312,10 @@ class JobStore:
     def file(self, job_id: str, name: str) -> tuple[Path, str]:
         """Return the path and media type of the job's file ``name``; 404 for an unknown (or deleted) job or file."""
         folder = self.folder / job_id
-        names = sorted(p.name for p in folder.iterdir() if p.is_file()) if _JOB_ID.fullmatch(job_id) and folder.is_dir() else None
+        try:
+            names = sorted(p.name for p in folder.iterdir() if p.is_file()) if _JOB_ID.fullmatch(job_id) else None
+        except (FileNotFoundError, NotADirectoryError):  # never made, or pushed out (by another worker, too) meanwhile
+            names = None
         if names is None:
             raise ApiError(404, f"no job {job_id!r}: job ids come with the answers of POST /v1/svbrdf, and the "
                                 f"{self.max_jobs} newest jobs are kept")
