@@ -286,6 +286,9 @@ class MatchService:
         with self._lock:
             if target_id in self._uploads:
                 return
+        stored = self._stored(target_id)
+        if stored is None or not stored.is_file():  # unknown: no thread, no wait
+            return
         try:
             await self.run_upload(self.uploaded, target_id)
         except ApiError as exc:
@@ -376,20 +379,23 @@ class MatchService:
             while len(self._uploads) > MAX_UPLOADS:
                 self._uploads.popitem(last=False)
 
+    def _stored(self, target_id: str) -> Path | None:
+        """Where an upload ``target_id`` is kept on disk (it may not be there); None without a folder or for a bad id."""
+        well_formed = target_id.startswith(TARGET_ID_PREFIX) and target_id[len(TARGET_ID_PREFIX):].isalnum()
+        return self._uploads_dir() / f"{target_id}.upload" if self._uploads_dir is not None and well_formed else None
+
     def uploaded(self, target_id: str) -> Target | PreparedTarget:
         """Return the uploaded target ``target_id`` (read back from disk if another worker took it); 404 when unknown."""
         with self._lock:
             up = self._uploads.get(target_id)
-        well_formed = target_id.startswith(TARGET_ID_PREFIX) and target_id[len(TARGET_ID_PREFIX):].isalnum()
-        if up is None and self._uploads_dir is not None and well_formed:
-            path = self._uploads_dir() / f"{target_id}.upload"
-            if path.is_file():
-                raw = path.read_bytes()
-                size = int.from_bytes(raw[:4], "little")
-                filename = raw[4:4 + size].decode()
-                fmt, name, missing, target = read_target_file(raw[4 + size:], filename)
-                up = Upload(target_id, fmt, name, missing, self.prepare(target))
-                self._remember(up)
+        path = self._stored(target_id)
+        if up is None and path is not None and path.is_file():
+            raw = path.read_bytes()
+            size = int.from_bytes(raw[:4], "little")
+            filename = raw[4:4 + size].decode()
+            fmt, name, missing, target = read_target_file(raw[4 + size:], filename)
+            up = Upload(target_id, fmt, name, missing, self.prepare(target))
+            self._remember(up)
         if up is None:
             kept = MAX_STORED_UPLOADS if self._uploads_dir is not None else MAX_UPLOADS
             raise ApiError(404, f"no uploaded target {target_id!r}: upload the file with POST /v1/targets (the service "
