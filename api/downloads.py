@@ -13,6 +13,7 @@ changes nothing.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -39,7 +40,7 @@ class Download(FileResponse):
 
         try:
             await super().__call__(scope, receive, tracked)
-        except (FileNotFoundError, RuntimeError) as exc:  # Starlette: "File at path ... does not exist." on a HEAD
-            if started or (isinstance(exc, RuntimeError) and "does not exist" not in str(exc)):
+        except (FileNotFoundError, RuntimeError):  # Starlette raises RuntimeError for a file it cannot find
+            if started or os.path.exists(self.path):  # another failure, or one after the answer began: not ours
                 raise
             await self.missing()(scope, receive, send)

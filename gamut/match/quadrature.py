@@ -31,6 +31,8 @@ LOBE_AWARE_MIN_BINS = 8192
 #: a lobe centred on the mirror direction starts at the lobe's order only in the bins within this many lobe widths
 #: along each of u and v (plus a bin's reach) of it; the other bins start at one sub-cell (:func:`_near_lobe`)
 NEAR_WIDTHS = 6.0
+#: the lobe-aware start's order in the outermost ring of bins (the horizon, where cos theta_o falls to 0 across a bin)
+RING_ORDER = 2
 #: a bin is refined while its error estimate (:func:`target_table`, Notes) exceeds this fraction of the incident power
 POWER_TOLERANCE = 1e-6
 #: the reflected power [fraction of the incident] below which the tolerance stops following it (an absolute 1e-9)
@@ -350,12 +352,14 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
         lobe_orders = np.asarray(near_orders)
         near = (_near_lobe(target, wis, grid, bins_all) if np.any(lobe_orders > sub)
                 else np.zeros((len(wis), len(bins_all)), bool))
-        # the outermost ring of bins (the horizon, where cos theta_o falls to 0 across a bin) starts at 2 or more
+        # the outermost ring of bins starts at RING_ORDER or more
         row, col = np.divmod(bins_all, grid.n)
         ring = (np.minimum(row, col) == 0) | (np.maximum(row, col) == grid.n - 1)
         start = np.where(near, np.asarray(near_orders)[:, None], sub)
-        start[:, ring] = np.maximum(start[:, ring], 2)
-        for kn in sorted({int(o) for o in lobe_orders if o > sub} | ({2} if sub < 2 and ring.any() else set())):
+        start[:, ring] = np.maximum(start[:, ring], RING_ORDER)
+        # the orders present in start, from the incidences' orders (not a pass over every incidence and bin)
+        levels = {int(o) for o in lobe_orders} | ({RING_ORDER} if ring.any() else set())
+        for kn in sorted(o for o in levels if o > sub):
             rows, cols = np.nonzero(start == kn)
             if not len(rows):  # no bin near the lobe at that order (the lobe lies beyond the bins integrated)
                 continue
