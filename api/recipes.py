@@ -8,6 +8,9 @@ same match issues the same id and the insert is idempotent (two processes
 recording one id at once store it once). Any worker process then resolves
 any id with one read, and an id the catalog does not hold is a 404 at once.
 An unreachable catalog is a 503 (:class:`workers.catalog.CatalogError`).
+Each process remembers the last :data:`MAX_RECORDED` ids it has recorded (the
+catalog never deletes one) and writes only ids new to it, so a match whose
+recipes were all issued before costs no catalog transaction.
 
 The options come from the sweep that made the gamut (the store's group
 attribute ``spec``), so a recipe prints what was simulated:
@@ -44,6 +47,7 @@ import re
 import shutil
 import tempfile
 import threading
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -61,6 +65,8 @@ MEDIA_TYPES = {".stl": "model/stl", ".3mf": "model/3mf", ".png": "image/png", ".
                ".json": "application/json"}
 #: built recipes kept on disk (a PolyJet dome's files are about 1 MB, a DLP stack's a few MB)
 MAX_BUILT = 256
+#: recipe ids a process remembers having recorded (about 100 B each), so that issuing them again writes nothing
+MAX_RECORDED = 65536
 #: what a recipe id looks like: ``r_`` and 24 hex digits (the only ids looked up)
 RECIPE_ID = re.compile(r"r_[0-9a-f]{24}")
 
@@ -157,6 +163,7 @@ class RecipeStore:
         self._catalog = catalog
         self._max_built = max_built
         self._lock = threading.Lock()
+        self._recorded: OrderedDict[str, None] = OrderedDict()  # ids this process has recorded, oldest first
 
     @property
     def folder(self) -> Path:
@@ -188,17 +195,32 @@ class RecipeStore:
     def issue_many(self, requests: Iterable[tuple[str, str, Mapping[str, Any], Mapping[str, Any]]]) -> list[str]:
         """Record several recipes in one transaction; return their ids in order. Nothing is built.
 
+        Ids this process has recorded before (the last :data:`MAX_RECORDED`) are not written again; when every id is
+        one of them, no transaction is made.
+
         Raises
         ------
         workers.catalog.CatalogError
             When the catalog cannot be written (a 503): no id is answered that another process could not resolve.
         """
-        rows = []
+        ids, rows = [], []
         for printer, family, params, options in requests:
             request = {"printer": printer, "family": family, "params": dict(params), "options": dict(options)}
-            rows.append(IssuedRecipe(recipe_id=recipe_id_of(request), request=request, created_at=utc_now()))
-        self._catalog().add_recipes(rows)
-        return [row.recipe_id for row in rows]
+            ids.append(recipe_id_of(request))
+            with self._lock:
+                known = ids[-1] in self._recorded
+                if known:
+                    self._recorded.move_to_end(ids[-1])
+            if not known:
+                rows.append(IssuedRecipe(recipe_id=ids[-1], request=request, created_at=utc_now()))
+        if rows:
+            self._catalog().add_recipes(rows)  # raises before any id is remembered or answered
+            with self._lock:
+                for row in rows:
+                    self._recorded[row.recipe_id] = None
+                while len(self._recorded) > MAX_RECORDED:
+                    self._recorded.popitem(last=False)
+        return ids
 
     def _request(self, recipe_id: str) -> dict[str, Any]:
         """Return the request of an issued recipe from the catalog; 404 naming the id when unknown."""

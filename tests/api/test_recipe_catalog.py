@@ -103,6 +103,35 @@ def test_an_unwritable_catalog_answers_no_id(stores, raw: Engine):
         store.issue(*DLP)
 
 
+def test_ids_a_store_recorded_are_not_written_again_and_new_ones_are(stores, raw: Engine, monkeypatch):
+    """Issuing recipes this process recorded before makes no catalog write: the catalog (its table migrated away
+    after the first issue) is not touched; an id new to the store is still written, and fails here."""
+    import api.recipes
+
+    monkeypatch.setattr(api.recipes, "MAX_RECORDED", 2)
+    store = stores()
+    ids = store.issue_many([dlp(1.0), dlp(2.0)])
+    downgrade(raw, "0001")  # from now on every write fails
+    assert store.issue_many([dlp(2.0), dlp(1.0), dlp(1.0)]) == [ids[1], ids[0], ids[0]]  # no write made
+    with pytest.raises(CatalogError, match="recipes"):
+        store.issue_many([dlp(1.0), dlp(3.0)])  # one new id: written with the rest, and the write fails
+    assert store.issue(*dlp(1.0)) == ids[0]  # the failed write remembered nothing and forgot nothing
+
+
+def test_a_store_remembers_a_bounded_number_of_recorded_ids(stores, raw: Engine, monkeypatch):
+    """Beyond MAX_RECORDED the least recently issued id is forgotten and written again when issued again."""
+    import api.recipes
+
+    monkeypatch.setattr(api.recipes, "MAX_RECORDED", 2)
+    store = stores()
+    store.issue_many([dlp(1.0), dlp(2.0)])
+    store.issue(*dlp(3.0))  # dlp(1.0) is forgotten
+    downgrade(raw, "0001")
+    assert store.issue_many([dlp(2.0), dlp(3.0)])  # both remembered: no write
+    with pytest.raises(CatalogError, match="recipes"):
+        store.issue(*dlp(1.0))
+
+
 def test_built_recipes_are_bounded_least_recently_used_first(stores, tmp_path):
     store = stores(tmp_path / "r", max_built=2)
     first, second, third = store.issue_many([dlp(1.0), dlp(2.0), dlp(3.0)])
