@@ -58,6 +58,7 @@ from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
 from threadpoolctl import threadpool_limits
 
+from api.connections import RecycleConnections
 from api.deps import ApiKeyDep, LazyCatalog, Services
 from api.errors import ErrorBody, install_error_handlers, responses
 from api.guards import HEALTH_PATHS, BodyLimitMiddleware, RateLimit, RateLimitMiddleware
@@ -143,6 +144,8 @@ def create_app(settings: Settings | None = None, *, store: str | None = _UNSET, 
     app.state.services = services
     install_error_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    if settings.keepalive_requests:
+        app.add_middleware(RecycleConnections, every=settings.keepalive_requests)
     limit = process_rate(settings)
     if limit is not None:
         app.add_middleware(RateLimitMiddleware, rate=limit)

@@ -22,6 +22,9 @@ variable                    default                 meaning
                                                     meters ``rate / processes`` (set by
                                                     ``gamut serve --workers N``)
 ``GAMUT_MAX_BODY_BYTES``    ``67108864`` (64 MiB)   the largest request body [bytes]
+``GAMUT_KEEPALIVE_REQUESTS`` ``25``                  answers a keep-alive connection gets before the
+                                                    answer closes it (the client reconnects; keeps
+                                                    worker processes evenly loaded); 0: never
 ``GAMUT_TABLE_CACHE``       ``gamut-tables-UID`` in where a local store's tables are decoded once
                             the temporary folder    and memory-mapped, one copy for all workers;
                                                     ``memory``: each process reads its own
@@ -48,6 +51,8 @@ from typing import Literal
 
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from api.connections import DEFAULT_EVERY
 
 #: The API key's placeholder: fine on one machine, refused when deployed.
 PLACEHOLDER_API_KEY = "change-me"
@@ -88,6 +93,9 @@ class Settings(BaseSettings):
         Worker processes serving these settings, 1..64; each meters ``rate / processes`` (module notes).
     max_body_bytes : int
         The largest request body [bytes], >= 1.
+    keepalive_requests : int
+        Answers a keep-alive connection gets before the answer says ``Connection: close``, >= 0; 0: connections
+        stay open (:mod:`api.connections`).
     table_cache : str
         Where a local store's tables are decoded once and memory-mapped, shared by the worker processes
         (:func:`api.gamut_store.load_gamut`); default ``gamut-tables-UID`` (the user's id) in the system's
@@ -115,6 +123,7 @@ class Settings(BaseSettings):
     rate_burst: int = Field(default=200, ge=1)
     processes: int = Field(default=1, ge=1, le=MAX_PARALLEL)
     max_body_bytes: int = Field(default=DEFAULT_MAX_BODY_BYTES, ge=1)
+    keepalive_requests: int = Field(default=DEFAULT_EVERY, ge=0)
     table_cache: str = ""  # set by _defaults
 
     @model_validator(mode="after")

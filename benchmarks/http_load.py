@@ -2,7 +2,8 @@
 
     python benchmarks/http_load.py [--seconds 30] [--fresh-seconds 15] [--health-seconds 5] [--connections 8]
                                    [--k 5] [--workers 1 2] [--rate 300] [--rate-seconds 15] [--client lean|httpx]
-                                   [--stores synthetic PATH ...] [--trees DIR ...] [--no-predicted]
+                                   [--stores synthetic PATH ...] [--trees DIR ...] [--keepalive N ...]
+                                   [--no-predicted]
 
 The service is the real ``gamut serve`` (a subprocess: ``gamut serve --store S
 --db sqlite:///... --recipes-dir D --workers W --rate 0 --no-access-log``: no
@@ -15,8 +16,10 @@ families on a 64 x 64 grid). ``--trees`` names code checkouts to serve from
 (each server runs with ``PYTHONPATH`` at that checkout, e.g. a
 ``git worktree`` of an older commit; default: this one), so the same client,
 stores and load compare two versions of the service side by side in one run.
-Every (store, tree, workers) combination is measured in turn, in the same run,
-so the figures compare on the same machine and load.
+``--keepalive`` names values of ``GAMUT_KEEPALIVE_REQUESTS`` to serve with
+(answers a keep-alive connection gets before it is closed; 0: never).
+Every (store, tree, workers, keepalive) combination is measured in turn, in
+the same run, so the figures compare on the same machine and load.
 
 This process is the load generator, on the same cores as the service. By
 default it is :mod:`benchmarks.loadgen` (``--client lean``): asyncio
@@ -323,18 +326,24 @@ def run_phase(args: argparse.Namespace, port: int, server: subprocess.Popen[byte
     report(name, *result, goals=kind != "health", server_cpu=tree_cpu(server.pid) - cpu0, offered=rate)
 
 
-def measure(args: argparse.Namespace, store: str, folder: Path, workers: int, tree: Path | None = None) -> None:
-    """Start ``gamut serve --workers workers`` over ``store`` (from ``tree``), warm it up and run every phase against it."""
+def measure(args: argparse.Namespace, store: str, folder: Path, workers: int, tree: Path | None = None,
+            keepalive: int | None = None) -> None:
+    """Start ``gamut serve --workers workers`` over ``store`` (from ``tree``), warm it up and run every phase against it.
+
+    ``keepalive``: the server's ``GAMUT_KEEPALIVE_REQUESTS`` (None: its default).
+    """
     port = free_port()
     base_url = f"http://127.0.0.1:{port}"
     folder.mkdir()
-    server = start_server(store, port, folder, workers, tree)
+    server = start_server(store, port, folder, workers, tree,
+                          None if keepalive is None else {"GAMUT_KEEPALIVE_REQUESTS": str(keepalive)})
     try:
         wait_ready(base_url, server)
         wait_idle(server)  # every worker has started (one answering /v1/health says nothing of the others)
         warm_up(base_url, targets_of("mixed", 20 * workers, 0), args)
-        print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}, store {store}, code {tree or 'this checkout'}",
-              flush=True)
+        recycle = "" if keepalive is None else f", GAMUT_KEEPALIVE_REQUESTS={keepalive}"
+        print(f"\ngamut serve --workers {workers} (uvicorn) on {base_url}, store {store}, code {tree or 'this checkout'}"
+              f"{recycle}", flush=True)
         seed = 1000 * workers  # fresh targets never repeat across phases
         run_phase(args, port, server, "GET /v1/health", "health", args.health_seconds, None, seed)
         run_phase(args, port, server, "match, mixed", "mixed", args.seconds, None, seed + 1)
@@ -366,6 +375,8 @@ def main() -> None:
                         help="gamut stores to serve: 'synthetic' (the benchmark store, written here) or a store's path")
     parser.add_argument("--trees", type=Path, nargs="+", default=[None],
                         help="code checkouts to serve from, each in turn (default: this one)")
+    parser.add_argument("--keepalive", type=int, nargs="+", default=[None],
+                        help="GAMUT_KEEPALIVE_REQUESTS values to serve with, each in turn (default: the service's)")
     args = parser.parse_args()
     global LEAN
     LEAN = args.no_predicted
@@ -380,8 +391,9 @@ def main() -> None:
         for i, store in enumerate(stores):
             for j, tree in enumerate(args.trees):
                 for workers in args.workers:
-                    measure(args, store, Path(tmp) / f"serve-{i}-{j}-{workers}", workers,
-                            None if tree is None else tree.resolve())
+                    for n, keepalive in enumerate(args.keepalive):
+                        measure(args, store, Path(tmp) / f"serve-{i}-{j}-{workers}-{n}", workers,
+                                None if tree is None else tree.resolve(), keepalive)
 
 
 if __name__ == "__main__":
