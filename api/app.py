@@ -42,10 +42,18 @@ opens no database: the catalog is
 opened at the first request that needs it (and again after a failure). In the
 embedded mode that first request also migrates the schema; a deployed service
 expects it migrated (``python -m workers.catalog URL``).
+
+With ``preload`` (``gamut serve``, the factory) the objects alive once the
+gamut is read (the modules, the matcher, about 170,000 objects) are taken out
+of the garbage collector's scans (:func:`gc.freeze`) until shutdown: a full
+collection over them took 100-160 ms, a pause of every request in the
+process, while matches allocate enough to trigger one every few thousand
+answers.
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 from collections.abc import AsyncIterator
@@ -133,8 +141,12 @@ def create_app(settings: Settings | None = None, *, store: str | None = _UNSET, 
         try:
             if preload:
                 await run_in_threadpool(service.preload)
+                gc.collect()
+                gc.freeze()  # module notes: no full collection scans what lives for the whole process
             yield
         finally:
+            if preload:
+                gc.unfreeze()
             recipes.close()
             lazy.close()
             limits.restore_original_limits()

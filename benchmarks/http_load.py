@@ -62,6 +62,7 @@ answered 200, the phase's requests per second at least 97 % of the rate
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import socket
@@ -72,6 +73,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -296,6 +298,18 @@ def run_phase(args: argparse.Namespace, port: int, server: subprocess.Popen[byte
     """Drive one phase (closed loop where ``rate`` is None, else open loop at ``rate``) and print its figures."""
     n = int(max(seconds * (rate or GOAL_RPS * 4), 64))  # enough that fresh targets do not come round
     pool = targets_of(kind, n, seed) if kind != "health" else []
+    gc.collect()
+    gc.freeze()  # a full collection of this process mid-phase would pause the load generator for ~0.1 s
+    try:
+        result = drive_phase(args, port, kind, seconds, rate, pool, server)
+    finally:
+        gc.unfreeze()
+    report(name, *result[:-1], goals=kind != "health", server_cpu=result[-1], offered=rate)
+
+
+def drive_phase(args: argparse.Namespace, port: int, kind: str, seconds: float, rate: float | None, pool: list[dict],
+                server: subprocess.Popen[bytes]) -> tuple[Any, ...]:
+    """Drive one phase; return the load generator's figures and the CPU time of the server over the phase [s]."""
     cpu0 = tree_cpu(server.pid)
     if args.client == "lean":
         if kind == "health":
@@ -323,7 +337,7 @@ def run_phase(args: argparse.Namespace, port: int, server: subprocess.Popen[byte
         base_url = f"http://127.0.0.1:{port}"
         result = (drive(base_url, seconds, args.connections, request) if rate is None
                   else drive_at(base_url, seconds, rate, 2 * args.connections, request))
-    report(name, *result, goals=kind != "health", server_cpu=tree_cpu(server.pid) - cpu0, offered=rate)
+    return (*result, tree_cpu(server.pid) - cpu0)
 
 
 def measure(args: argparse.Namespace, store: str, folder: Path, workers: int, tree: Path | None = None,

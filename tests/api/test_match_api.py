@@ -313,3 +313,22 @@ def test_preload_builds_the_matcher_and_every_printers_reach(tmp_path) -> None:
     matcher = service.matcher("log")
     assert sorted(matcher._reach) == sorted(matcher.gamut.printers) == ["dlp", "polyjet"]
     assert MatchService(None).preload() is None  # no store: nothing to read, no error
+
+
+def test_a_preloaded_service_keeps_what_it_read_at_startup_out_of_the_collector(tmp_path) -> None:
+    """With preload the startup's objects (modules, matcher) are frozen while serving (a full collection over them
+    pauses every request for 0.1 s) and handed back to the collector at shutdown."""
+    import gc
+
+    from api.app import create_app
+    from api.settings import Settings
+    from tests.api.test_app import serve
+
+    app = create_app(Settings(db_url=f"sqlite:///{tmp_path / 'c.db'}"), store=write_store(str(tmp_path / "store")),
+                     recipes_dir=tmp_path / "r", rate=None, preload=True)
+    assert gc.get_freeze_count() == 0
+    with serve(app) as client:
+        assert gc.get_freeze_count() > 10_000  # the matcher's and the modules' objects
+        target = polyjet_entry(30.0, 0.4)
+        assert client.post("/v1/match", json={"target": target, "k": 1}).status_code == 200
+    assert gc.get_freeze_count() == 0
