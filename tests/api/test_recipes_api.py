@@ -142,3 +142,29 @@ def test_a_recorded_ideal_printer_request_is_refused_and_a_printable_one_built(s
     recipe = client.get(f"/v1/recipes/{printable}")
     assert recipe.status_code == 200, recipe.text
     assert recipe.json()["params"] == {"A": 1.0, "B": 10.0}
+
+
+def test_a_match_whose_recipes_cannot_be_recorded_is_a_503_and_is_not_kept(tmp_path):
+    """The recipes are written off the match thread, but still before the answer: with the catalog's recipes table
+    migrated away the match is a 503 (no id answered that nobody can resolve), the answer is not kept, and once the
+    catalog is whole again the same request is matched afresh and its ids resolve."""
+    from sqlalchemy import create_engine
+
+    from workers.catalog.migrate import downgrade, upgrade
+
+    store = write_store(str(tmp_path / "store"))
+    body = {"target": polyjet_entry(30.0, 0.4), "k": 2}
+    with gamut_client(store, tmp_path) as client:
+        assert client.get("/v1/sweeps").status_code == 200  # the embedded catalog is made and migrated
+        engine = create_engine(f"sqlite:///{tmp_path / 'catalog.db'}")
+        downgrade(engine, "0001")
+        r = client.post("/v1/match", json=body)
+        assert_error(r, 503)
+        assert "catalog" in r.json()["error"]["message"]
+        assert client.post("/v1/match", json=body).status_code == 503  # not answered from a kept answer either
+        upgrade(engine)
+        engine.dispose()
+        r = client.post("/v1/match", json=body)
+        assert r.status_code == 200, r.text
+        for m in r.json()["matches"]:
+            assert client.get(f"/v1/recipes/{m['recipe_id']}").json()["params"] == m["params"]
