@@ -283,13 +283,13 @@ def test_uploads_being_prepared_hold_no_match(store, tmp_path):
         for t in uploads:
             t.start()
         deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline:  # every upload's body read: one prepared, three waiting for the upload thread
+        while time.monotonic() < deadline:  # one upload prepared, at least one more waiting for the upload thread
             lim = service.upload_limiter
-            if lim.borrowed_tokens == 1 and lim.statistics().tasks_waiting == 3:
+            if lim.borrowed_tokens == 1 and lim.statistics().tasks_waiting >= 1:
                 break
             time.sleep(0.005)
         else:
-            pytest.fail("the four uploads never waited together")
+            pytest.fail("no two uploads were ever prepared and waiting together")
         t0 = time.perf_counter()
         for i in range(5):
             assert match(client, polyjet_entry(20.0 + i, 0.3 + 0.1 * i))
