@@ -126,28 +126,33 @@ def test_health_answers_while_a_large_body_is_validated(store, tmp_path):
     samples = [{"wi": a, "wo": a, "value": 0.2} for a in wi.round(6).tolist()]
     body = json.dumps({"target": {"model": "tabulated", "samples": samples}, "k": 1}).encode()
     assert len(body) > 4 * 2**20
+    tries = []
     with gamut_client(store, tmp_path) as c:
         assert c.post("/v1/match", json={"target": polyjet_entry(30.0, 0.4), "k": 1}).status_code == 200  # gamut read
-        done: list[float] = []
+        for _ in range(2):  # a second try only where the first waited too long (below)
+            done: list[float] = []
 
-        def big() -> None:
-            start = time.perf_counter()
-            r = c.post("/v1/match", content=body, headers={"content-type": "application/json"}, timeout=120)
-            done.append(time.perf_counter() - start)
-            assert r.status_code in (200, 422), r.text[:300]
-
-        thread = threading.Thread(target=big)
-        thread.start()
-        waits = []
-        with httpx.Client(base_url=str(c.base_url), timeout=30) as probe:
-            time.sleep(0.1)  # the body is on its way (the request takes about 1 s: enough probes after it)
-            while thread.is_alive() and len(waits) < 200:
+            def big(done: list[float] = done) -> None:
                 start = time.perf_counter()
-                assert probe.get("/health").status_code == 200
-                waits.append(time.perf_counter() - start)
-                time.sleep(0.02)
-        thread.join()
-    assert done and len(waits) >= 3, (done, len(waits))
+                r = c.post("/v1/match", content=body, headers={"content-type": "application/json"}, timeout=120)
+                done.append(time.perf_counter() - start)
+                assert r.status_code in (200, 422), r.text[:300]
+
+            thread = threading.Thread(target=big)
+            thread.start()
+            waits = []
+            with httpx.Client(base_url=str(c.base_url), timeout=30) as probe:
+                time.sleep(0.1)  # the body is on its way (the request takes about 1 s: enough probes after it)
+                while thread.is_alive() and len(waits) < 200:
+                    start = time.perf_counter()
+                    assert probe.get("/health").status_code == 200
+                    waits.append(time.perf_counter() - start)
+                    time.sleep(0.02)
+            thread.join()
+            assert done and len(waits) >= 3, (done, len(waits))
+            tries.append((max(waits), done[0]))
+            if max(waits) < min(1.0, max(0.6, done[0] / 3)):
+                break
     # what is left is one JSON parse of the body (orjson: under 0.1 s for 4.5 MB on an idle core, the GIL held);
     # validating on the loop, as before, held it for most of the request's time. The bound is 1 s, not 0.5 s: with
     # the other test process on the second core one wait reached 0.59 s (twice in parallel runs), the GIL's
@@ -155,8 +160,9 @@ def test_health_answers_while_a_large_body_is_validated(store, tmp_path):
     # A third of the request's time, but not under 0.6 s: once the match got fast (the request in 0.9-1.0 s) a
     # third of it, 0.30 s, was within the single parse's own wait under load (0.33 s and 0.51 s seen; 2 runs in 10
     # failed so, also at 369fdf8); validating on the loop holds it for the parse and the validation, 0.4-0.5 s of
-    # CPU on an idle core for this body, more under load
-    assert max(waits) < min(1.0, max(0.6, done[0] / 3)), (max(waits), done[0])
+    # CPU on an idle core for this body, more under load. Two tries: on a loaded CI machine one wait of the parse
+    # alone reached 0.72 s of a 2.06 s request; a loop blocked by the validation waits that long on every try
+    assert any(w < min(1.0, max(0.6, d / 3)) for w, d in tries), tries
 
 
 def test_a_match_body_over_its_limit_is_413(store, tmp_path):
