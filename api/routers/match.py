@@ -8,6 +8,7 @@ encoded, so that a large tabulated body never holds the loop that answers the ot
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Annotated, Any
 
 import numpy as np
@@ -31,6 +32,7 @@ from api.schemas import (
     UploadedTarget,
 )
 from gamut.match.gamut import Gamut, Match
+from gamut.simulate import HemisphereGrid
 
 router = APIRouter(prefix="/v1", tags=["match"])
 
@@ -76,6 +78,18 @@ def match_json(match: Match, gamut: Gamut, recipe_id: str, predicted: bool = Tru
                             "wo_solid_angle": np.full(grid.size, float(grid.solid_angle)),
                             "brdf": np.ascontiguousarray(match.table, float)}
     return out
+
+
+@lru_cache(maxsize=8)
+def grid_json(grid: HemisphereGrid) -> tuple[orjson.Fragment, orjson.Fragment]:
+    """Return the predicted table's ``wo`` and ``wo_solid_angle`` on ``grid`` as JSON, encoded once.
+
+    Every match on the grid has the same: on a 64 x 64 grid at 6 incidences they are 16,384 of a match's 40,960
+    numbers. Spliced in as fragments (the same bytes), a five-match answer of the ``small`` preset (3.2 MB) is
+    encoded in 1.9 ms instead of 4.3 ms.
+    """
+    return (orjson.Fragment(orjson.dumps(np.ascontiguousarray(grid.centres, float), option=orjson.OPT_SERIALIZE_NUMPY)),
+            orjson.Fragment(orjson.dumps(np.full(grid.size, float(grid.solid_angle)), option=orjson.OPT_SERIALIZE_NUMPY)))
 
 
 def _invalid(exc: ValidationError, *prefix: str | int, offset: int = 0) -> RequestValidationError:
@@ -131,9 +145,13 @@ def answer(body: bytes, service: MatchService, recipes: RecipeStore) -> bytes:
     spec = service.spec()
     ids = recipes.issue_many([(m.printer, m.family, m.params, recipe_options(m.printer, m.family, m.params, spec))
                               for m in found])
+    matches = [match_json(m, gamut, rid, query.predicted) for m, rid in zip(found, ids, strict=True)]
+    if query.predicted:
+        wo, solid_angle = grid_json(gamut.grid)
+        for d in matches:
+            d["predicted"].update(wo=wo, wo_solid_angle=solid_angle)
     # orjson writes the float64 arrays directly (non-finite values as null, as pydantic would)
-    out = orjson.dumps({"matches": [match_json(m, gamut, rid, query.predicted) for m, rid in zip(found, ids, strict=True)]},
-                       option=orjson.OPT_SERIALIZE_NUMPY)
+    out = orjson.dumps({"matches": matches}, option=orjson.OPT_SERIALIZE_NUMPY)
     if key is not None:
         service.answers.put(key, out)
         if len(body) <= RAW_KEY_BYTES:

@@ -62,6 +62,10 @@ def test_the_prediction_is_on_the_gamut_grid(client):
     assert sum(p["wo_solid_angle"]) == pytest.approx(2 * np.pi)  # equal-area bins cover the hemisphere
     assert np.all(brdf >= 0.0)
     assert isinstance(best["limits"], list)
+    # the exit directions and solid angles (encoded once per grid) are the grid's, exactly
+    assert wo.tolist() == grid.centres.tolist() and p["wo_solid_angle"] == [grid.solid_angle] * grid.size
+    again = match(client, polyjet_entry(90.0, 0.6), k=2)  # another answer: the same arrays, the same numbers
+    assert all(m["predicted"]["wo"] == p["wo"] and m["predicted"]["wo_solid_angle"] == p["wo_solid_angle"] for m in again)
 
 
 def test_a_dlp_entry_with_the_printer_filter(client):
