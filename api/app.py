@@ -46,9 +46,9 @@ expects it migrated (``python -m workers.catalog URL``).
 With ``preload`` (``gamut serve``, the factory) the objects alive once the
 gamut is read (the modules, the matcher, about 170,000 objects) are taken out
 of the garbage collector's scans (:func:`gc.freeze`) until shutdown: a full
-collection over them took 100-160 ms, a pause of every request in the
-process, while matches allocate enough to trigger one every few thousand
-answers.
+collection over them took 105-161 ms, a pause of every request in the
+process, and the objects the answers leave behind triggered one about once
+a process in a benchmark run of 34,000 requests over two processes.
 """
 
 from __future__ import annotations

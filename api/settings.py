@@ -1,34 +1,34 @@
 """The service's settings: one typed object per process, read from ``GAMUT_*`` environment variables.
 
-==========================  ======================  ==============================================
-variable                    default                 meaning
-==========================  ======================  ==============================================
-``GAMUT_DB_URL``            ``sqlite:///gamut.db``  the catalog database (SQLAlchemy URL)
-``GAMUT_STORE``             ``gamut.zarr``          the gamut's Zarr store (path or ``s3://`` URL)
-``GAMUT_ENVIRONMENT``       ``embedded``            ``embedded`` (one machine) or ``deployed``
-``GAMUT_API_KEY``           ``change-me``           the API's secret: required in the ``X-API-Key``
-                                                    header whenever it is set to anything but the
-                                                    placeholder; must be set when deployed
-``GAMUT_RECIPES_DIR``       (a temporary folder)    issued recipes, their files, print jobs and
-                                                    uploaded targets; shared by all workers
-``GAMUT_STORE_ROOT``        ``stores/`` beside the  the folder under which ``POST /v1/sweeps``
-                            gamut store             writes the stores it is given by name
-``GAMUT_MAX_SWEEPS``        ``1``                   sweeps run at once over HTTP (1..64)
-``GAMUT_SWEEP_WORKERS``     ``1``                   workers of one sweep started over HTTP (1..64)
-``GAMUT_RATE``              ``20``                  requests per second per client address, over
-                                                    the whole service (token bucket); 0: no limit
-``GAMUT_RATE_BURST``        ``200``                 the bucket's size [requests]
-``GAMUT_PROCESSES``         ``1``                   worker processes serving these settings; each
-                                                    meters ``rate / processes`` (set by
-                                                    ``gamut serve --workers N``)
-``GAMUT_MAX_BODY_BYTES``    ``67108864`` (64 MiB)   the largest request body [bytes]
-``GAMUT_KEEPALIVE_REQUESTS`` ``25``                  answers a keep-alive connection gets before the
-                                                    answer closes it (the client reconnects; keeps
-                                                    worker processes evenly loaded); 0: never
-``GAMUT_TABLE_CACHE``       ``gamut-tables-UID`` in where a local store's tables are decoded once
-                            the temporary folder    and memory-mapped, one copy for all workers;
-                                                    ``memory``: each process reads its own
-==========================  ======================  ==============================================
+============================  ======================  ==============================================
+variable                      default                 meaning
+============================  ======================  ==============================================
+``GAMUT_DB_URL``              ``sqlite:///gamut.db``  the catalog database (SQLAlchemy URL)
+``GAMUT_STORE``               ``gamut.zarr``          the gamut's Zarr store (path or ``s3://`` URL)
+``GAMUT_ENVIRONMENT``         ``embedded``            ``embedded`` (one machine) or ``deployed``
+``GAMUT_API_KEY``             ``change-me``           the API's secret: required in the ``X-API-Key``
+                                                      header whenever it is set to anything but the
+                                                      placeholder; must be set when deployed
+``GAMUT_RECIPES_DIR``         (a temporary folder)    issued recipes, their files, print jobs and
+                                                      uploaded targets; shared by all workers
+``GAMUT_STORE_ROOT``          ``stores/`` beside the  the folder under which ``POST /v1/sweeps``
+                              gamut store             writes the stores it is given by name
+``GAMUT_MAX_SWEEPS``          ``1``                   sweeps run at once over HTTP (1..64)
+``GAMUT_SWEEP_WORKERS``       ``1``                   workers of one sweep started over HTTP (1..64)
+``GAMUT_RATE``                ``20``                  requests per second per client address, over
+                                                      the whole service (token bucket); 0: no limit
+``GAMUT_RATE_BURST``          ``200``                 the bucket's size [requests]
+``GAMUT_PROCESSES``           ``1``                   worker processes serving these settings; each
+                                                      meters ``rate / processes`` (set by
+                                                      ``gamut serve --workers N``)
+``GAMUT_MAX_BODY_BYTES``      ``67108864`` (64 MiB)   the largest request body [bytes]
+``GAMUT_KEEPALIVE_REQUESTS``  ``25``                  answers a keep-alive connection gets before the
+                                                      answer closes it (the client reconnects; keeps
+                                                      worker processes evenly loaded); 0: never
+``GAMUT_TABLE_CACHE``         ``gamut-tables-UID``    where a local store's tables are decoded once
+                              in the system's         and memory-mapped, one copy for all workers;
+                              temporary folder        ``memory``: each process reads its own
+============================  ======================  ==============================================
 
 The defaults run the embedded mode with nothing to configure. A deployed
 service refuses to start with the placeholder secret.
