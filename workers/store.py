@@ -173,6 +173,9 @@ def check_new_store(location: str) -> None:
         raise StoreError(f"{location} already holds a Zarr group{hint}; choose another --store")
     if not is_url(location):
         path = local_path(location)
+        if path.is_dir() and [p.name for p in path.iterdir()] == ["zarr.json"]:  # a claim being written (claim_store)
+            raise StoreClaimedError(f"{location} was claimed by {_claimant(None)} (or its zarr.json is unreadable); "
+                                    "choose another --store")
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise StoreError(f"{location} exists and is not empty; choose another --store")
         parent = path.parent if str(path.parent) else Path(".")

@@ -115,6 +115,24 @@ def test_a_claim_without_a_sweep_is_named_and_a_refused_recording_leaves_no_row(
     assert os.listdir(store) == ["zarr.json"]
 
 
+def test_a_claim_being_written_is_named_as_a_claim(tmp_path: Path) -> None:
+    """The instant between a winner's exclusive create of zarr.json and its content: the loser is told the store is
+    claimed (what the race test met once as the generic "exists and is not empty"), not that it holds data."""
+    from workers.store import StoreClaimedError
+
+    for content in (b"", b'{"zarr_format": 3, "node_ty'):  # created, half written
+        store = tmp_path / f"g{len(content)}.zarr"
+        store.mkdir()
+        (store / "zarr.json").write_bytes(content)
+        with pytest.raises(StoreClaimedError, match="was claimed by a sweep whose claim is being written"):
+            check_new_store(str(store))
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "data.bin").write_bytes(b"x")
+    with pytest.raises(StoreError, match="exists and is not empty") as err:  # anything else is not a claim
+        check_new_store(str(tmp_path / "other"))
+    assert not isinstance(err.value, StoreClaimedError)
+
+
 def test_an_s3_store_is_claimed_once(monkeypatch: pytest.MonkeyPatch) -> None:
     """On S3 the claim is a conditional PUT (If-None-Match: *): the second claim of one URL is refused."""
     pytest.importorskip("s3fs")
