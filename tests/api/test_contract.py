@@ -127,9 +127,10 @@ def test_health_answers_while_a_large_body_is_validated(store, tmp_path):
     body = json.dumps({"target": {"model": "tabulated", "samples": samples}, "k": 1}).encode()
     assert len(body) > 4 * 2**20
     tries = []
-    with gamut_client(store, tmp_path) as c:
+    with gamut_client(store, tmp_path) as c, httpx.Client(base_url=str(c.base_url), timeout=30) as probe:
         assert c.post("/v1/match", json={"target": polyjet_entry(30.0, 0.4), "k": 1}).status_code == 200  # gamut read
-        for _ in range(2):  # a second try only where the first waited too long (below)
+        assert probe.get("/health").status_code == 200  # the probe's client is made and connected before the body
+        for _ in range(3):  # another try only where this one waited too long or probed too little (below)
             done: list[float] = []
 
             def big(done: list[float] = done) -> None:
@@ -141,17 +142,16 @@ def test_health_answers_while_a_large_body_is_validated(store, tmp_path):
             thread = threading.Thread(target=big)
             thread.start()
             waits = []
-            with httpx.Client(base_url=str(c.base_url), timeout=30) as probe:
-                time.sleep(0.1)  # the body is on its way (the request takes about 1 s: enough probes after it)
-                while thread.is_alive() and len(waits) < 200:
-                    start = time.perf_counter()
-                    assert probe.get("/health").status_code == 200
-                    waits.append(time.perf_counter() - start)
-                    time.sleep(0.02)
+            time.sleep(0.1)  # the body is on its way (the request takes about 1 s: enough probes after it)
+            while thread.is_alive() and len(waits) < 200:
+                start = time.perf_counter()
+                assert probe.get("/health").status_code == 200
+                waits.append(time.perf_counter() - start)
+                time.sleep(0.02)
             thread.join()
-            assert done and len(waits) >= 3, (done, len(waits))
-            tries.append((max(waits), done[0]))
-            if max(waits) < min(1.0, max(0.6, done[0] / 3)):
+            assert done, "the large request did not finish"
+            tries.append((max(waits, default=0.0), len(waits), done[0]))
+            if len(waits) >= 3 and max(waits) < min(1.0, max(0.6, done[0] / 3)):
                 break
     # what is left is one JSON parse of the body (orjson: under 0.1 s for 4.5 MB on an idle core, the GIL held);
     # validating on the loop, as before, held it for most of the request's time. The bound is 1 s, not 0.5 s: with
@@ -160,9 +160,10 @@ def test_health_answers_while_a_large_body_is_validated(store, tmp_path):
     # A third of the request's time, but not under 0.6 s: once the match got fast (the request in 0.9-1.0 s) a
     # third of it, 0.30 s, was within the single parse's own wait under load (0.33 s and 0.51 s seen; 2 runs in 10
     # failed so, also at 369fdf8); validating on the loop holds it for the parse and the validation, 0.4-0.5 s of
-    # CPU on an idle core for this body, more under load. Two tries: on a loaded CI machine one wait of the parse
-    # alone reached 0.72 s of a 2.06 s request; a loop blocked by the validation waits that long on every try
-    assert any(w < min(1.0, max(0.6, d / 3)) for w, d in tries), tries
+    # CPU on an idle core for this body, more under load. Up to three tries: on a loaded CI machine one wait of the
+    # parse alone reached 0.72 s of a 2.06 s request, and a try whose request ended after two probes shows too little;
+    # a loop blocked by the validation waits that long on every try
+    assert any(n >= 3 and w < min(1.0, max(0.6, d / 3)) for w, n, d in tries), tries
 
 
 def test_a_match_body_over_its_limit_is_413(store, tmp_path):
