@@ -33,8 +33,9 @@ one too), one table per chunk, ``shard`` tables per shard; tables not computed y
 
 A new store is claimed before anything else is written to it
 (:func:`claim_store`): the group's ``zarr.json`` is created with
-exclusive-create semantics (``O_EXCL`` on a local folder, a conditional
-``PUT`` with ``If-None-Match: *`` on S3), so of two sweeps started into one
+exclusive-create semantics (on a local folder written whole beside it and
+hard-linked in, which fails where it exists; a conditional ``PUT`` with
+``If-None-Match: *`` on S3), so of two sweeps started into one
 new store exactly one claims it and the other is refused with
 :class:`StoreClaimedError`; the group attribute ``claim`` keeps who made it.
 
@@ -62,6 +63,7 @@ import json
 import os
 import re
 import socket
+import threading
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -173,7 +175,7 @@ def check_new_store(location: str) -> None:
         raise StoreError(f"{location} already holds a Zarr group{hint}; choose another --store")
     if not is_url(location):
         path = local_path(location)
-        if path.is_dir() and [p.name for p in path.iterdir()] == ["zarr.json"]:  # a claim being written (claim_store)
+        if path.is_dir() and [p.name for p in path.iterdir()] == ["zarr.json"]:  # a claim being written elsewhere
             raise StoreClaimedError(f"{location} was claimed by {_claimant(None)} (or its zarr.json is unreadable); "
                                     "choose another --store")
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
@@ -230,15 +232,19 @@ def claim_store(location: str, spec: SweepSpec) -> None:
             raise StoreError(f"cannot claim {location}: {exc} (s3:// needs pip install 'gamut[s3]')") from exc
         return
     path = local_path(location)
+    # written whole beside the store, then linked in: the link fails where zarr.json exists, and no reader ever sees
+    # a claim created but not yet written
+    staged = path.parent / f".{path.name}.claim-{os.getpid()}-{threading.get_ident()}"
     try:
         path.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path / "zarr.json", os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        staged.write_bytes(data)
+        os.link(staged, path / "zarr.json")
     except FileExistsError:
         raise _claimed(location) from None
     except OSError as exc:
         raise StoreError(f"cannot claim {location}: {exc.strerror or exc}") from exc
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
+    finally:
+        staged.unlink(missing_ok=True)
 
 
 def _claimed(location: str) -> StoreClaimedError:

@@ -87,6 +87,7 @@ def test_two_sweeps_into_one_new_store_one_wins_the_other_is_refused(tmp_path: P
         assert [(r.id, r.spec_hash, r.status) for r in rows] == [(outcome.sweep_id, spec.spec_hash, "completed")]
         tables = np.asarray(zarr.open_group(store, mode="r")["dlp_noise"][...])
         assert np.all(np.isfinite(tables))
+        assert not list(tmp_path.glob(".*.claim-*"))  # neither claim left its staged copy beside the store
 
 
 def test_a_claim_without_a_sweep_is_named_and_a_refused_recording_leaves_no_row(tmp_path: Path) -> None:
