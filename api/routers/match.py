@@ -62,34 +62,40 @@ def match_out(match: Match, gamut: Gamut, recipe_id: str) -> MatchOut:
     return MatchOut.model_construct(**d, predicted=predicted)
 
 
-def match_json(match: Match, gamut: Gamut, recipe_id: str, predicted: bool = True) -> dict[str, Any]:
+def match_json(match: Match, gamut: Gamut, recipe_id: str, predicted: bool = True, *,
+               encoded_grid: bool = False) -> dict[str, Any]:
     """Return one match of ``POST /v1/match`` as :class:`MatchOut` lays it out, its arrays as numpy (for orjson).
 
-    ``predicted``: include the predicted table (the request's field of that name).
+    ``predicted``: include the predicted table (the request's field of that name). ``encoded_grid``: its ``wo`` and
+    ``wo_solid_angle`` as the grid's JSON fragments (:func:`grid_json`, for ``orjson.dumps``), not as arrays.
     """
-    grid = gamut.grid
     params = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v)) for k, v in match.params.items()}
     out = {"rank": int(match.rank), "printer": str(match.printer), "family": str(match.family),
            "profile": str(match.profile), "params": params, "error": float(match.error), "metric": str(match.metric),
            "recipe_id": recipe_id, "limits": [str(x) for x in match.limits]}
     if predicted:
-        out["predicted"] = {"wi": np.ascontiguousarray(match.wi_dir, float),
-                            "wo": np.ascontiguousarray(grid.centres, float),
-                            "wo_solid_angle": np.full(grid.size, float(grid.solid_angle)),
+        wo, solid_angle = grid_json(gamut.grid) if encoded_grid else grid_arrays(gamut.grid)
+        out["predicted"] = {"wi": np.ascontiguousarray(match.wi_dir, float), "wo": wo, "wo_solid_angle": solid_angle,
                             "brdf": np.ascontiguousarray(match.table, float)}
     return out
 
 
+def grid_arrays(grid: HemisphereGrid) -> tuple[np.ndarray, np.ndarray]:
+    """Return the predicted table's ``wo`` (n_wo, 3) and ``wo_solid_angle`` (n_wo,) [sr] on ``grid``."""
+    return np.ascontiguousarray(grid.centres, float), np.full(grid.size, float(grid.solid_angle))
+
+
 @lru_cache(maxsize=8)
 def grid_json(grid: HemisphereGrid) -> tuple[orjson.Fragment, orjson.Fragment]:
-    """Return the predicted table's ``wo`` and ``wo_solid_angle`` on ``grid`` as JSON, encoded once.
+    """Return :func:`grid_arrays` as JSON, encoded once.
 
     Every match on the grid has the same: on a 64 x 64 grid at 6 incidences they are 16,384 of a match's 40,960
     numbers. Spliced in as fragments (the same bytes), a five-match answer of the ``small`` preset (3.2 MB) is
     encoded in 1.9 ms instead of 4.3 ms.
     """
-    return (orjson.Fragment(orjson.dumps(np.ascontiguousarray(grid.centres, float), option=orjson.OPT_SERIALIZE_NUMPY)),
-            orjson.Fragment(orjson.dumps(np.full(grid.size, float(grid.solid_angle)), option=orjson.OPT_SERIALIZE_NUMPY)))
+    wo, solid_angle = grid_arrays(grid)
+    return (orjson.Fragment(orjson.dumps(wo, option=orjson.OPT_SERIALIZE_NUMPY)),
+            orjson.Fragment(orjson.dumps(solid_angle, option=orjson.OPT_SERIALIZE_NUMPY)))
 
 
 def _invalid(exc: ValidationError, *prefix: str | int, offset: int = 0) -> RequestValidationError:
@@ -145,11 +151,7 @@ def answer(body: bytes, service: MatchService, recipes: RecipeStore) -> bytes:
     spec = service.spec()
     ids = recipes.issue_many([(m.printer, m.family, m.params, recipe_options(m.printer, m.family, m.params, spec))
                               for m in found])
-    matches = [match_json(m, gamut, rid, query.predicted) for m, rid in zip(found, ids, strict=True)]
-    if query.predicted:
-        wo, solid_angle = grid_json(gamut.grid)
-        for d in matches:
-            d["predicted"].update(wo=wo, wo_solid_angle=solid_angle)
+    matches = [match_json(m, gamut, rid, query.predicted, encoded_grid=True) for m, rid in zip(found, ids, strict=True)]
     # orjson writes the float64 arrays directly (non-finite values as null, as pydantic would)
     out = orjson.dumps({"matches": matches}, option=orjson.OPT_SERIALIZE_NUMPY)
     if key is not None:
