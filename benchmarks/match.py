@@ -1,6 +1,6 @@
 """In-process matching at the scale of a real gamut: latency, memory, accuracy against the exact search, and a baseline.
 
-    python benchmarks/match.py [--sizes 345,1e4] [--queries 60] [--accuracy 200] [--baseline 369fdf8]
+    python benchmarks/match.py [--sizes 345,1e4] [--queries 60] [--accuracy 200] [--lobe-accuracy 10] [--baseline 369fdf8]
                                [--small /tmp/small.zarr] [--write-store PATH --store-size 1e4]
 
 Gamuts: :mod:`benchmarks.synthetic_gamut` (the ``default`` preset's shape: 64 x
@@ -19,12 +19,18 @@ reductions it holds, and the process's RSS growth), then p50 / p99 of
   glossy lobe parsed by :func:`gamut.io.read_brdf`) prepared once, the
   parsing and the preparation timed apart, then matched;
 
-for k = 1 and k = 5. ``--baseline COMMIT`` runs the same queries in a
+for k = 1 and k = 5. The isotropic queries' lobe tables
+(:class:`gamut.match.lobe_tables.LobeTables`) are integrated before the
+timing, and the time that took is printed apart: a long-running service
+has them. ``--baseline COMMIT`` runs the same queries in a
 subprocess with the matcher of that commit (a ``git worktree`` in a temporary
 folder, removed afterwards) on the same gamut, where it finishes. Accuracy:
 on ``--accuracy`` targets at the smallest size, the reduced search against
-``Matcher(index="exact")`` (every setting solved exactly): recall@1 (same
-family and grid axes, alpha within 1e-3) and the error ratio.
+``Matcher(index="exact", lobe_tables=False)`` (every setting solved exactly,
+every target integrated by its quadrature): recall@1 (same family and grid
+axes, alpha within 1e-3) and the error ratio; and on ``--lobe-accuracy``
+shapes per lobe, the interpolated lobe tables and the quadrature against
+tables integrated to 1e-10 of the incident power.
 
 ``--write-store PATH`` writes a synthetic gamut of ``--store-size`` tables as
 a Zarr gamut store (:mod:`workers.store`'s format, through its writer) that
@@ -148,6 +154,16 @@ def run_size(n: int, args: argparse.Namespace, folder: Path) -> dict:
     queries = targets(args.queries, 11)
     for q in queries[:3]:
         matcher.match(q, k=5)  # warm-up: reach, caches
+    lobes = matcher.lobe_tables
+    if lobes is not None:  # the nodes the queries' isotropic lobes need, integrated before the timing (module docstring)
+        before_nodes = lobes.n_nodes
+        t0 = time.perf_counter()
+        for q in queries:
+            lobes.table(q)
+        built = lobes.n_nodes - before_nodes
+        t_lobes = time.perf_counter() - t0
+        print(f"lobe tables: {built} nodes integrated for the queries in {t_lobes:.1f} s "
+              f"({1e3 * t_lobes / max(built, 1):.0f} ms a node); {lobes.n_nodes} held, {lobes.nbytes / 2**20:.1f} MiB")
     res = time_queries(matcher, queries[3:], (1, 5))
     for name, ms in res.items():
         print(f"  {name:<16} {percentiles(ms)}", flush=True)
@@ -242,7 +258,7 @@ def accuracy(n_targets: int) -> None:
     from gamut.match.gamut import Matcher
 
     gamut = synthetic_gamut(345)
-    fast, exact = Matcher(gamut), Matcher(gamut, index="exact")
+    fast, exact = Matcher(gamut), Matcher(gamut, index="exact", lobe_tables=False)
     hits, ratios, dalpha = 0, [], []
     t_exact = []
     for t in targets(n_targets, 99):
@@ -257,8 +273,8 @@ def accuracy(n_targets: int) -> None:
         hits += same
         ratios.append(a.error / b.error if b.error > 0 else 1.0)
     r = np.asarray(ratios)
-    print(f"\n== accuracy on {n_targets} analytic targets, synthetic 345-table gamut, k = 1: reduced vs exact search "
-          f"(exact: {np.median(t_exact) * 1e3:.0f} ms a query)")
+    print(f"\n== accuracy on {n_targets} analytic targets, synthetic 345-table gamut, k = 1: reduced search with lobe "
+          f"tables vs the exact search with every target integrated (exact: {np.median(t_exact) * 1e3:.0f} ms a query)")
     print(f"  recall@1 {hits / n_targets:.4f} (same family and grid axes, alpha within 1e-3); error ratio reduced/exact: "
           f"median {np.median(r):.6f}, max {r.max():.6f}, share within 1 % {np.mean(r <= 1.01):.4f}; "
           f"|d alpha| median {np.median(dalpha) if dalpha else 0:.2e}, max {max(dalpha) if dalpha else 0:.2e}")
@@ -283,6 +299,46 @@ def accuracy(n_targets: int) -> None:
             count += 1
             bad += not (best.family == fam.family and best.params == fam.params(pos) and best.error < 1e-6)
     print(f"  self-match: {count - bad} of {count} sampled entries come back as themselves (error < 1e-6)")
+
+
+def lobe_accuracy(n_shapes: int) -> None:
+    """Interpolated lobe tables and the per-target quadrature against tables integrated to 1e-10 of the power."""
+    from benchmarks.synthetic_gamut import synthetic_gamut
+    from gamut.match.gamut import Matcher
+    from gamut.match.lobe_tables import LobeTables
+    from gamut.match.metrics import distance
+    from gamut.match.quadrature import target_table
+    from gamut.match.targets import BlinnPhongTarget, MicrofacetTarget
+
+    gamut = synthetic_gamut(345)
+    wi, grid = Matcher(gamut, lobe_tables=False)._wi_union, gamut.grid
+    lobes = LobeTables(wi, grid)
+    rng = np.random.default_rng(5)
+    print(f"\n== lobe tables on the gamut's {len(wi)} incidences x {grid.size} bins: log-metric distance to a 1e-10 "
+          f"reference as a fraction of the table's size, {n_shapes} shapes per lobe across the valid range, kd = 0.02")
+    for name in ("blinn-phong", "ggx", "beckmann"):
+        rel_i, rel_q, t_i, t_q = [], [], [], []
+        for _ in range(n_shapes):
+            if name == "blinn-phong":
+                t = BlinnPhongTarget(0.02, 0.5, float(10 ** rng.uniform(0.0, 5.0)))
+            else:
+                t = MicrofacetTarget.isotropic(name, 0.02, 0.8, float(10 ** rng.uniform(np.log10(0.002), 0.0)))
+            lobes.table(t)  # its nodes, integrated before the timing
+            t0 = time.perf_counter()
+            got = lobes.table(t)
+            t1 = time.perf_counter()
+            quad = target_table(t, wi, grid)
+            t2 = time.perf_counter()
+            ref = target_table(t, wi, grid, power_tolerance=1e-10, refine_budget=1 << 20)
+            size = distance(ref, 0.0 * ref, wi, grid)
+            rel_i.append(distance(np.asarray(got), ref, wi, grid) / size)
+            rel_q.append(distance(quad, ref, wi, grid) / size)
+            t_i.append(t1 - t0)
+            t_q.append(t2 - t1)
+        print(f"  {name:<12} interpolated: max {max(rel_i):.1e} median {np.median(rel_i):.1e}, "
+              f"{1e3 * np.median(t_i):.2f} ms | quadrature: max {max(rel_q):.1e} median {np.median(rel_q):.1e}, "
+              f"{1e3 * np.median(t_q):.2f} ms")
+    print(f"  {lobes.n_nodes} nodes held, {lobes.nbytes / 2**20:.1f} MiB")
 
 
 def write_store(path: str, n: int) -> None:
@@ -312,6 +368,8 @@ def main() -> None:
     parser.add_argument("--sizes", default="345,1e4", help="synthetic gamut sizes in tables, e.g. 345,1e4,1e5")
     parser.add_argument("--queries", type=int, default=60, help="analytic queries per size")
     parser.add_argument("--accuracy", type=int, default=200, help="targets of the accuracy check (0: skip)")
+    parser.add_argument("--lobe-accuracy", type=int, default=10,
+                        help="shapes per lobe of the lobe tables' accuracy check (0: skip)")
     parser.add_argument("--baseline", default="369fdf8", help="commit whose matcher is the baseline ('' to skip)")
     parser.add_argument("--baseline-queries", type=int, default=15)
     parser.add_argument("--baseline-max", type=float, default=1e4, help="largest size the baseline runs on")
@@ -340,6 +398,8 @@ def main() -> None:
                 print(f"  {name:<16} {percentiles(ms)}", flush=True)
         for n in sizes:
             results[n] = run_size(n, args, Path(tmp))
+    if args.lobe_accuracy:
+        lobe_accuracy(args.lobe_accuracy)
     if args.accuracy:
         accuracy(args.accuracy)
     print("\n== growth: p50 of a repeated k=5 match and reductions held, per size")

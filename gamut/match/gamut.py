@@ -17,7 +17,8 @@ Algorithm of :meth:`Matcher.match`
    :data:`TARGET_CACHE` prepared targets, keyed by the target, which is
    hashable: frozen dataclasses compare by value, function and tabulated
    targets by identity): its table on each distinct incidence set
-   (:func:`gamut.match.quadrature.target_table`), per family its metric map,
+   (:func:`gamut.match.quadrature.target_table`, or for an isotropic analytic target interpolated from the
+   unit lobes' tables of :class:`gamut.match.lobe_tables.LobeTables`), per family its metric map,
    weights and reduced coordinates, and per printer the reach reasons
    (:func:`gamut.match.limits.reach_reasons`).
 2. Every setting of every eligible family is scored in the reduced space
@@ -75,6 +76,7 @@ import numpy as np
 from gamut.errors import GamutError, InvalidParameterError
 from gamut.match.density import TIE, TIE_ABSOLUTE, refine_segment, solve_densities, solve_density, solve_density_albedo
 from gamut.match.limits import GamutReach, IncidenceStats, gamut_reach, incidence_stats, outside_reason, reach_reasons
+from gamut.match.lobe_tables import LobeTables
 from gamut.match.metrics import distances, get_metric, metric_weights
 from gamut.match.quadrature import target_mask, target_table
 from gamut.match.reduced import Reduction, reduce_family
@@ -417,9 +419,13 @@ class Matcher:
         ``auto``: the reduced search of the module docstring. ``exact``: every setting of every family solved with
         the exact metric (:func:`~gamut.match.density.solve_densities`), the reference the reduced search is
         measured against; its cost grows with every table's bins.
+    lobe_tables : bool
+        Isotropic analytic targets' tables interpolated from unit tables integrated once per matcher
+        (:class:`~gamut.match.lobe_tables.LobeTables`: a tenth of the quadrature's time, and closer to the exact
+        integral than it); ``False``: every target integrated by :func:`~gamut.match.quadrature.target_table`.
     """
 
-    def __init__(self, gamut: Gamut, metric: str = "log", index: str = "auto") -> None:
+    def __init__(self, gamut: Gamut, metric: str = "log", index: str = "auto", lobe_tables: bool = True) -> None:
         if not isinstance(gamut, Gamut):
             raise InvalidParameterError("gamut", f"must be a Gamut, got {type(gamut).__name__}")
         get_metric(metric)
@@ -444,6 +450,7 @@ class Matcher:
         splits = np.cumsum([len(w) for w in self._wi_sets.values()])[:-1]
         self._wi_picks = dict(zip(self._wi_sets, np.split(np.asarray(inverse).ravel(), splits), strict=True))
         self._cos: dict[tuple[int, type], np.ndarray] = {}  # _cosines (a dict's item assignment is atomic)
+        self.lobe_tables = LobeTables(self._wi_union, gamut.grid) if lobe_tables else None
         self.reductions(metric)
 
     # -- state built once ------------------------------------------------------------------------------------------
@@ -542,7 +549,9 @@ class Matcher:
         """
         grid = self.gamut.grid
         if not isinstance(target, TabulatedTarget):  # known in every bin (target_mask)
-            y = target_table(target, self._wi_union, grid)
+            y = self.lobe_tables.table(target) if self.lobe_tables is not None else None
+            if y is None:  # anisotropic, a function, or lobe tables off
+                y = target_table(target, self._wi_union, grid)
             return {key: (np.asarray(y[pick]), None) for key, pick in self._wi_picks.items()}
         rows = {key: (target_table(target, w, grid), target_mask(target, w, grid)) for key, w in self._wi_sets.items()}
         return {key: (y, None if m.all() else m.astype(float)) for key, (y, m) in rows.items()}

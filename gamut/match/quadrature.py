@@ -68,7 +68,8 @@ def _lobe_cells(target: AnalyticTarget, grid: HemisphereGrid, cos_theta_i: float
     return SAMPLES_PER_WIDTH * math.sqrt(grid.solid_angle) / (target.lobe_width * max(cos_theta_i, 0.1))
 
 
-def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub: int | None = None) -> FloatArray:
+def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub: int | None = None,
+                 power_tolerance: float | None = None, refine_budget: int | None = None) -> FloatArray:
     """Evaluate ``target`` as the cosine-weighted bin averages a gamut stores, (n_wi, n_wo) [1/sr].
 
     Parameters
@@ -83,6 +84,11 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
         Coarser quadrature order, sub-cells per bin side, in [1, 32], for
         analytic targets (default: :func:`quadrature_order`); ignored for
         tabulated ones.
+    power_tolerance : float, optional
+        The refinement's tolerance, a fraction of the row's specular power (default :data:`POWER_TOLERANCE`, 1e-6).
+    refine_budget : int, optional
+        Evaluations per bin the refinement may spend (default :data:`REFINE_BUDGET`, 256); raise it with a tighter
+        tolerance.
 
     Returns
     -------
@@ -169,6 +175,12 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
     if lobe_aware:  # a lobe at least a bin wide is sampled by one sub-cell per bin: no bin needs a higher start
         narrow = [_lobe_cells(target, grid, float(v[2])) > 1.0 for v in w]
         orders = np.where(narrow, orders, 1)
+    tolerance = (POWER_TOLERANCE if power_tolerance is None else power_tolerance,
+                 REFINE_BUDGET if refine_budget is None else refine_budget)
+    if not (isinstance(tolerance[0], float) and math.isfinite(tolerance[0]) and tolerance[0] > 0.0):
+        raise InvalidParameterError("power_tolerance", f"must be a float > 0, got {power_tolerance!r}")
+    if not (isinstance(tolerance[1], int) and tolerance[1] >= 0):
+        raise InvalidParameterError("refine_budget", f"must be an integer >= 0, got {refine_budget!r}")
     group = symmetry_group(target)
     rows = np.empty((len(w), grid.size))
     copy_of: dict[int, tuple[int, int]] = {}  # incidence -> (the incidence it is an image of, the element mapping it)
@@ -185,9 +197,9 @@ def target_table(target: Target, wi_dir: ArrayLike, grid: HemisphereGrid, *, sub
         if len(stabiliser) > 1:
             fundamental, expand = symmetry_domain(grid.n, stabiliser)
             copies = np.bincount(expand, minlength=len(fundamental))  # bins each fundamental one stands for
-            rows[chosen] = _specular_rows(target, w[chosen], grid, k, fundamental, near, copies)[:, expand]
+            rows[chosen] = _specular_rows(target, w[chosen], grid, k, fundamental, near, copies, tolerance)[:, expand]
         else:
-            rows[chosen] = _specular_rows(target, w[chosen], grid, k, None, near)
+            rows[chosen] = _specular_rows(target, w[chosen], grid, k, None, near, None, tolerance)
     for row, (j, g) in copy_of.items():  # f(g wi, wo) = f(wi, g^-1 wo): bin b of this row is bin P_g^-1(b) of row j
         rows[row] = rows[j][bin_permutation(grid.n, INVERSE[g])]
     return np.asarray(target.kd / np.pi + rows)
@@ -270,6 +282,32 @@ def symmetry_domain(n: int, elements: tuple[int, ...]) -> tuple[NDArray[np.int64
     return fundamental, expand
 
 
+def symmetry_layout(wi_dir: ArrayLike, grid: HemisphereGrid, group: tuple[int, ...]) -> tuple[NDArray[np.int64],
+                                                                                                NDArray[np.int64]]:
+    """Return where a table of a target with the symmetries ``group`` repeats itself: ``(distinct, index)``.
+
+    ``distinct`` (d,): positions in the flattened (n_wi, n_wo) table of the values :func:`target_table` integrates
+    for such a target (one bin of each orbit of each integrated incidence); ``index`` (n_wi n_wo,): for every
+    position of the table, the position in ``distinct`` it is a copy of, so that
+    ``table.ravel() == table.ravel()[distinct][index]`` exactly. At the ``default`` preset's 16 incidences an
+    isotropic target's table (group: all of :data:`SQUARE_SYMMETRIES`) has 21,168 distinct values of 65,536.
+    """
+    w = _check_directions(wi_dir)
+    n_wo = grid.size
+    rows: dict[int, NDArray[np.int64]] = {}  # each incidence's row as positions in the flattened table
+    distinct: list[NDArray[np.int64]] = []
+    for row, (j, how) in enumerate(_incidence_plan(w.tobytes(), group)):
+        if j >= 0:  # as in target_table: bin b of this row is bin P_g^-1(b) of row j
+            rows[row] = rows[j][bin_permutation(grid.n, INVERSE[how[0]])]
+            continue
+        fundamental, expand = symmetry_domain(grid.n, how) if len(how) > 1 else (np.arange(n_wo), np.arange(n_wo))
+        rows[row] = row * n_wo + np.asarray(fundamental)[expand]
+        distinct.append(row * n_wo + np.asarray(fundamental))
+    positions = np.concatenate(distinct)
+    full = np.concatenate([rows[r] for r in range(len(w))])  # every position's source position
+    return positions, np.searchsorted(positions, full)
+
+
 @lru_cache(maxsize=16)
 def bin_reach(n: int) -> float:
     """Largest angle between a bin's centre and one of its corners on an ``n x n`` grid [rad]."""
@@ -311,13 +349,14 @@ def _near_lobe(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, bi
 
 def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid, sub: int,
                    only: NDArray[np.int64] | None = None, near_orders: NDArray[np.int64] | None = None,
-                   copies: NDArray[np.int64] | None = None) -> FloatArray:
+                   copies: NDArray[np.int64] | None = None, tolerance: tuple[float, int] | None = None) -> FloatArray:
     """Bin averages of ``target.specular(wi, .)`` for each of ``wis`` (m, 3), (m, n_wo) [1/sr] (:func:`target_table`).
 
     ``sub``: the starting order of every bin. ``only``: the bins to integrate (default all), giving (m, len(only));
     ``copies``: how many bins of the row each of them stands for (mirror images), for the row's power.
     ``near_orders`` (m,): the starting order of the bins near each incidence's lobe (:func:`_near_lobe`), where it
     exceeds ``sub``, and the outermost ring of bins starts at 2 or more (None: every bin starts at ``sub``).
+    ``tolerance``: ``(power tolerance, refinement budget)`` (default :data:`POWER_TOLERANCE`, :data:`REFINE_BUDGET`).
 
     The first two orders cover every bin of several incidences at once (what depends on ``wo`` alone, e.g. a
     microfacet lobe's ``G1(wo)``, is then evaluated once for all of them); the bins near the lobe and each
@@ -374,10 +413,11 @@ def _specular_rows(target: AnalyticTarget, wis: FloatArray, grid: HemisphereGrid
     # tables, linear in alpha, need for an entry to match itself), and a non-physical scale (values of 1e30) does
     # not flag every bin down to the finest order
     power = np.abs(out) @ (psa if copies is None else psa * copies)
-    tol = POWER_TOLERANCE * np.maximum(POWER_FLOOR, power)[:, None]
+    power_tolerance, refine_budget = (POWER_TOLERANCE, REFINE_BUDGET) if tolerance is None else tolerance
+    tol = power_tolerance * np.maximum(POWER_FLOOR, power)[:, None]
     rows, cols = np.nonzero(np.abs(out - fine_all) * psa > tol)  # cols: positions in bins_all
     coarse, previous, k = fine_all[rows, cols], out[rows, cols], order[rows, cols]
-    budget = REFINE_BUDGET * out.size  # evaluations the refinement may spend, whatever the function
+    budget = refine_budget * out.size  # evaluations the refinement may spend, whatever the function
     while len(cols):
         keep = 2 * k <= MAX_ORDER
         rows, cols, coarse, previous, k = rows[keep], cols[keep], coarse[keep], previous[keep], 2 * k[keep]

@@ -154,10 +154,15 @@ def test_k_results_are_sorted_distinct_and_their_errors_are_the_metric():
     assert errors == sorted(errors)
     assert len({distinct_key(m) for m in results}) == 12
     assert {m.family for m in results} == {"polyjet_isotropic", "polyjet_anisotropic", "dlp_noise"}
+    # the target's tables as the matcher evaluates it (interpolated from its lobe tables: Blinn-Phong is isotropic)
+    prepared = matcher().prepare(target)
+    names = [f.family for f in matcher().gamut.families]
     for m in results:  # the error is the exact metric of the predicted table, on the family's incidences
         assert m.table.shape == (len(m.wi_dir), GRID.size)
-        assert m.error == pytest.approx(distance(m.table, target_table(target, m.wi_dir, GRID), m.wi_dir, GRID), rel=1e-9,
-                                        abs=1e-12)
+        y = prepared.families[names.index(m.family)].table  # type: ignore[union-attr]
+        assert m.error == pytest.approx(distance(m.table, y, m.wi_dir, GRID), rel=1e-9, abs=1e-12)
+        # and that table is the target's integral, to the quadrature's accuracy
+        assert distance(y, target_table(target, m.wi_dir, GRID), m.wi_dir, GRID) < 1e-4 * distance(y, 0.0 * y, m.wi_dir, GRID)
         for name, (lo, hi) in m.grid_neighbours.items():
             assert lo <= m.params[name] <= hi
     assert matcher().match(target, k=1)[0].params == results[0].params
