@@ -22,7 +22,8 @@ A node is integrated the first time a target needs it (a cold region costs up to
 and kept: on the ``default`` preset's 16 incidences a node holds 21,168 values (83 kB), and the three lobes without
 Fresnel factor have 253 nodes in all (121 over the exponents' five decades, 66 over ``alpha``'s), 21 MB once every
 one is integrated; every lobe (Ashikhmin-Shirley too) with and without Schlick's factor (two unit tables) over its
-whole range, 1,122 nodes, 93 MB: the bound per matcher. An interpolated table costs about 0.25 ms there, against 5-9 ms for its quadrature.
+whole range, 1,122 nodes, 93 MB: the bound per matcher. An interpolated table costs about 0.2 ms there, against
+5-9 ms for its quadrature.
 
 Accuracy. Against tables integrated to a tolerance of 1e-10 of the incident power, the log-metric distance of the
 interpolated tables, over ten shapes per lobe drawn across the valid range (``kd = 0.02``), is at most, as a fraction
