@@ -271,29 +271,28 @@ def _violations(stats: IncidenceStats, fam: FamilyReach, known: np.ndarray, prin
     for i, v in enumerate(fam.wi_dir):
         if not known[i]:
             continue
-        at = _deg(v)
         alb, (alb_lo, alb_hi) = float(stats.albedo[i]), fam.albedo[i]
         if alb < alb_lo * (1.0 - MARGIN):
             note("dark", alb_lo / max(alb, 1e-300),
-                 f"too dark: the target's albedo {alb:.3g} at {at} is below the darkest entry of {where}, {alb_lo:.3g}")
+                 f"too dark: the target's albedo {alb:.3g} at {_deg(v)} is below the darkest entry of {where}, {alb_lo:.3g}")
         if alb > alb_hi * (1.0 + MARGIN):
             note("bright", alb / alb_hi,
-                 f"too bright: the target's albedo {alb:.3g} at {at} is above the brightest entry of {where}, {alb_hi:.3g}")
+                 f"too bright: the target's albedo {alb:.3g} at {_deg(v)} is above the brightest entry of {where}, {alb_hi:.3g}")
         sh, (sh_lo, sh_hi) = float(stats.sharpness[i]), fam.sharpness[i]
         if math.isfinite(sh) and sh > sh_hi * (1.0 + MARGIN):
             note("specular", sh / sh_hi,
-                 f"too specular: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {at}, exceeds the sharpest lobe "
+                 f"too specular: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {_deg(v)}, exceeds the sharpest lobe "
                  f"{where} reaches, {sh_hi:.3g} 1/sr")
         if math.isfinite(sh) and sh < sh_lo * (1.0 - MARGIN):
             note("diffuse", sh_lo / sh,
-                 f"too diffuse: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {at}, is below the flattest "
+                 f"too diffuse: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {_deg(v)}, is below the flattest "
                  f"entry of {where}, {sh_lo:.3g} 1/sr")
         an, (an_lo, an_hi) = float(stats.anisotropy[i]), fam.anisotropy[i]
         normal = float(v[2]) >= math.cos(math.radians(NORMAL_INCIDENCE_DEG))
         if (normal and math.isfinite(an) and math.isfinite(an_lo)
                 and (an > an_hi * ANISOTROPY_MARGIN or an < an_lo / ANISOTROPY_MARGIN)):
             note("anisotropy", max(an / an_hi, an_lo / an),
-                 f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an:.3g} at {at}, lies outside the "
+                 f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an:.3g} at {_deg(v)}, lies outside the "
                  f"range of {where}, [{an_lo:.3g}, {an_hi:.3g}]")
     return worst
 
