@@ -78,8 +78,8 @@ from gamut.match.density import TIE, TIE_ABSOLUTE, refine_segment, solve_densiti
 from gamut.match.limits import GamutReach, IncidenceStats, gamut_reach, incidence_stats, outside_reason, reach_reasons
 from gamut.match.lobe_tables import LobeTables
 from gamut.match.metrics import distances, get_metric, metric_weights
-from gamut.match.quadrature import target_mask, target_table
-from gamut.match.reduced import Reduction, reduce_family
+from gamut.match.quadrature import ALL_SYMMETRIES, symmetry_group, symmetry_layout, target_mask, target_table
+from gamut.match.reduced import FoldedBasis, Reduction, reduce_family
 from gamut.match.targets import TabulatedTarget, Target
 from gamut.ndf.base import FloatArray
 from gamut.simulate.bins import HemisphereGrid
@@ -451,6 +451,7 @@ class Matcher:
         self._wi_picks = dict(zip(self._wi_sets, np.split(np.asarray(inverse).ravel(), splits), strict=True))
         self._cos: dict[tuple[int, type], np.ndarray] = {}  # _cosines (a dict's item assignment is atomic)
         self.lobe_tables = LobeTables(self._wi_union, gamut.grid) if lobe_tables else None
+        self._folded: dict[tuple[str, int], FoldedBasis] = {}  # (metric, family) -> its basis for isotropic targets
         self.reductions(metric)
 
     # -- state built once ------------------------------------------------------------------------------------------
@@ -502,6 +503,7 @@ class Matcher:
         reductions = self.reductions(metric)
         grid = self.gamut.grid
         tables = self._target_tables(target)
+        isotropic = symmetry_group(target) == ALL_SYMMETRIES
         # what depends on the incidence set alone (and the tables' dtype) is computed once per set: families on the
         # same incidences (three of the default preset's five) share the target's features, weights and g(target)
         per_set: dict[bytes, tuple[FloatArray, FloatArray, FloatArray, float]] = {}
@@ -519,7 +521,8 @@ class Matcher:
                 feat = (g * np.sqrt(w0)).ravel()  # unmasked features: the reduced space's
                 per_set[key] = (w, g, feat, float(np.sqrt(np.sum(w * g * g))))
             w, g, feat, size = per_set[key]
-            z, e = red.project(feat)
+            # an isotropic analytic target's table (and features) repeats its values by the grid's symmetries
+            z, e = red.project_folded(feat, self._folded_basis(metric, i)) if isotropic else red.project(feat)
             # g(target) as the exact stage computes g(table), in the family's precision (its tables': float32 from a
             # store): an entry's own distance is then 0
             t = np.float64 if fam.tables.dtype == np.float64 else np.float32
@@ -540,6 +543,20 @@ class Matcher:
             reasons[printer] = reach_reasons([tables[key][0] for key in keys], reach, grid, [tables[key][1] for key in keys],
                                              stats=[stats[key] for key in keys])
         return PreparedTarget(target, metric, tuple(fams), reasons, reductions)
+
+    def _folded_basis(self, metric: str, i: int) -> FoldedBasis:
+        """Family ``i``'s basis folded for isotropic targets (:meth:`~gamut.match.reduced.Reduction.fold`), built once."""
+        found = self._folded.get((metric, i))
+        if found is not None:
+            return found
+        red = self.reductions(metric)[i]
+        if red is None:  # pragma: no cover - prepare folds only families with a reduction
+            raise InvalidParameterError("family", "has no computed table")
+        with self._lock:
+            if (metric, i) not in self._folded:
+                layout = symmetry_layout(self.gamut.families[i].wi_dir, self.gamut.grid, ALL_SYMMETRIES)
+                self._folded[metric, i] = red.fold(*layout)
+            return self._folded[metric, i]
 
     def _target_tables(self, target: Target) -> dict[bytes, tuple[FloatArray, FloatArray | None]]:
         """Return the target's table and mask (None: every bin) on each distinct incidence set of the gamut.

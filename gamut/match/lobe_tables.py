@@ -69,8 +69,6 @@ LOG_FLOOR = 1e-30
 #: the specular weights ``ks`` of the unit tables: ``1/2`` (a valid weight for every lobe, the Blinn-Phong lobe's
 #: albedo being up to 1.075) and, with Schlick's factor, 0
 UNIT_KS = 0.5
-#: the symmetries of every target here (all of quadrature.SQUARE_SYMMETRIES: the lobes are isotropic)
-ISOTROPIC = tuple(range(8))
 
 
 #: the targets with a one-parameter isotropic lobe (when :func:`shape_of` says so)
@@ -124,7 +122,7 @@ class LobeTables:
         self.wi_dir = np.array(wi_dir, float)
         self.grid = grid
         # the nodes keep only the values an isotropic target's table does not repeat by the grid's symmetries
-        self._distinct, self._index = quadrature.symmetry_layout(self.wi_dir, grid, ISOTROPIC)
+        self._distinct, self._index = quadrature.symmetry_layout(self.wi_dir, grid, quadrature.ALL_SYMMETRIES)
         self._nodes: dict[tuple[tuple[str, str], float, int], np.ndarray] = {}  # (kind, unit ks, node) -> logs
         self._lock = threading.Lock()
 

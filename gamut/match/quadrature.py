@@ -236,6 +236,8 @@ def _incidence_plan(wi_key: bytes, group: tuple[int, ...]) -> tuple[tuple[int, t
 #: concentric map commutes with each, so each maps the grid's bins (and their sub-cells) onto bins.
 SQUARE_SYMMETRIES = tuple(np.array([[a, b, 0.0], [c, d, 0.0], [0.0, 0.0, 1.0]]) for a, b, c, d in (
     (1, 0, 0, 1), (0, -1, 1, 0), (-1, 0, 0, -1), (0, 1, -1, 0), (-1, 0, 0, 1), (1, 0, 0, -1), (0, 1, 1, 0), (0, -1, -1, 0)))
+#: all eight: the symmetries of an isotropic target
+ALL_SYMMETRIES = tuple(range(8))
 #: each element's inverse (its position in SQUARE_SYMMETRIES)
 INVERSE = (0, 3, 2, 1, 4, 5, 6, 7)
 #: the mirrors in x and y (and the rotation by 180 degrees they compose to): what an analytic target even in x and y keeps
@@ -252,7 +254,7 @@ def symmetry_group(target: Target) -> tuple[int, ...]:
     """
     if not getattr(target, "mirror_symmetric", False):
         return (0,)
-    return tuple(range(8)) if getattr(target, "rotation_invariant", False) else MIRRORS
+    return ALL_SYMMETRIES if getattr(target, "rotation_invariant", False) else MIRRORS
 
 
 @lru_cache(maxsize=64)

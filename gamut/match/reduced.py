@@ -49,6 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gamut.errors import InvalidParameterError
 from gamut.match.index import fit_pca
 from gamut.match.metrics import feature_map
 from gamut.ndf.base import FloatArray
@@ -157,6 +158,42 @@ class Reduction:
             return z, float(np.linalg.norm(x - z.astype(np.float32) @ self.basis))
         return z, float(np.sqrt(e2))
 
+    def fold(self, distinct: np.ndarray, index: np.ndarray) -> FoldedBasis:
+        """Return the basis folded onto a symmetric target's distinct feature values (:class:`FoldedBasis`).
+
+        ``distinct`` (d,), ``index`` (D,): :func:`gamut.match.quadrature.symmetry_layout` of the family's incidences
+        (the features repeat the table's values, every bin carrying the same metric weight).
+        """
+        index = np.asarray(index, np.int64)
+        if index.shape != self.mean.shape or len(distinct) == 0 or index.max() >= len(distinct):
+            raise InvalidParameterError("index", f"must lay out the {len(self.mean)} features onto the distinct values, "
+                                                 f"got {index.shape} into {len(distinct)}")
+        order = np.argsort(index, kind="stable")
+        starts = np.searchsorted(index[order], np.arange(len(distinct)))
+        counts = np.diff(np.append(starts, len(index)))
+        basis = np.add.reduceat(self.basis[:, order].astype(float), starts, axis=1)  # V S: the copies' columns summed
+        mean = self.mean.astype(float)
+        mean_sym = np.add.reduceat(mean[order], starts) / counts  # mu averaged over each value's copies
+        return FoldedBasis(np.asarray(distinct, np.int64), np.ascontiguousarray(basis, np.float32),
+                           mean_sym.astype(np.float32), self.basis.astype(float) @ (mean - mean_sym[index]))
+
+    def project_folded(self, features: np.ndarray, folded: FoldedBasis) -> tuple[FloatArray, float]:
+        """:meth:`project` for features that repeat their distinct values as ``folded``'s layout says, reading less.
+
+        ``z_y = V S (F_c - mu_c) - V (mu - S mu_c)``, ``F_c`` the distinct values, ``mu_c`` the mean averaged over
+        each value's copies: the product reads ``d`` of every basis row's ``D`` values (21,168 of 65,536 at the
+        ``default`` preset's 16 incidences), and its argument is centred as :meth:`project`'s is.
+        """
+        f = np.asarray(features, np.float32)
+        x = f - self.mean
+        z = (folded.basis @ (f[folded.distinct] - folded.mean)).astype(float) - folded.mean_rest
+        x64 = x.astype(float)
+        xx = float(x64 @ x64)
+        e2 = xx - float(z @ z)
+        if e2 < 1e-3 * xx:  # as in project: near the subspace, reconstruct
+            return z, float(np.linalg.norm(x - z.astype(np.float32) @ self.basis))
+        return z, float(np.sqrt(e2))
+
     def scores(self, z: FloatArray, e: float, quad: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Score every table and segment for a target at ``(z, e)`` (module docstring).
 
@@ -199,6 +236,33 @@ class Reduction:
         """Return ``A = V diag(m W / W_0) V^T`` (r, r) for the masked weights ``m W`` (D,), normalised to sum 1."""
         scale = np.asarray(mask_weights, float) * len(self.mean)  # W_0 = 1 / D
         return np.asarray((self.basis * scale.astype(np.float32)) @ self.basis.T, float)
+
+
+@dataclass(frozen=True, eq=False)
+class FoldedBasis:
+    """A :class:`Reduction`'s basis for targets whose features repeat their values by the grid's symmetries.
+
+    Attributes
+    ----------
+    distinct : (d,) int64
+        Positions of the distinct feature values (``symmetry_layout``'s).
+    basis : (r, d) float32
+        ``V S``: each basis row summed over the copies of every distinct value.
+    mean : (d,) float32
+        The features' mean averaged over each value's copies, ``mu_c``.
+    mean_rest : (r,) float64
+        ``V (mu - S mu_c)``, what of the mean the average leaves out, projected.
+    """
+
+    distinct: np.ndarray
+    basis: np.ndarray
+    mean: np.ndarray
+    mean_rest: FloatArray
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held [bytes]."""
+        return int(self.distinct.nbytes + self.basis.nbytes + self.mean.nbytes + self.mean_rest.nbytes)
 
 
 def reduce_family(tables: np.ndarray, wi_dir: FloatArray, grid: HemisphereGrid, metric: str, axis_names: tuple[str, ...],
