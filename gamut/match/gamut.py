@@ -46,8 +46,13 @@ Algorithm of :meth:`Matcher.match`
 alpha axis): the reference the reduced search is measured against.
 
 Cost. Step 0 reads every table once (the tables may be a memory map).
-Step 1 costs the target's quadrature and one projection per family
-(``O(r D)``, ``D`` = incidences x bins). Step 2 is ``O((N + S) r)`` for
+Step 1 costs the target's quadrature (or, for an isotropic analytic
+target, its interpolation from the lobe tables) and one projection per
+family (``O(r D)``, ``D`` = incidences x bins; for an isotropic target,
+whose table repeats its values by the grid's symmetries, ``O(r d)`` with
+the family's basis folded onto the ``d`` distinct values,
+:meth:`~gamut.match.reduced.Reduction.fold`: a third of ``D`` on the
+``default`` preset's anisotropic incidences). Step 2 is ``O((N + S) r)`` for
 ``N`` tables and ``S`` segments, ``r`` <= :data:`gamut.match.reduced.RANK`.
 Step 3 is a few passes over ``D`` values per evaluated setting, whatever
 the gamut's size. A reduced score is not a bound: a setting ranked beyond
