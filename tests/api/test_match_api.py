@@ -277,6 +277,8 @@ def test_uploads_being_prepared_hold_no_match(store, tmp_path):
     service = app.state.services.matching
     with serve(app) as client:
         assert match(client, polyjet_entry(30.0, 0.4))  # the matcher is built
+        for i in range(5):  # and the lobe tables' nodes of the timed targets (the same m, other weights) integrated
+            assert match(client, polyjet_entry(20.0 + i, 0.9))
         statuses: list[int] = []
 
         def upload() -> None:
