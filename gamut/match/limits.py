@@ -259,41 +259,43 @@ def _deg(w: FloatArray) -> str:
 def _violations(stats: IncidenceStats, fam: FamilyReach, known: np.ndarray, printer: str) -> dict[str, tuple[float, str]]:
     """Return the worst violation of each reason over one family's incidences: key -> (excess factor > 1, message).
 
-    ``stats``: the target's :func:`incidence_stats` on the family's incidences.
+    ``stats``: the target's :func:`incidence_stats` on the family's incidences. Each reason's test runs on every
+    incidence at once; of the incidences where it holds, the first with the largest excess is quoted.
     """
+    alb, sh, an = (np.asarray(v, float) for v in (stats.albedo, stats.sharpness, stats.anisotropy))
+    (alb_lo, alb_hi), (sh_lo, sh_hi), (an_lo, an_hi) = fam.albedo.T, fam.sharpness.T, fam.anisotropy.T
+    normal = fam.wi_dir[:, 2] >= math.cos(math.radians(NORMAL_INCIDENCE_DEG))
+    with np.errstate(divide="ignore", invalid="ignore"):  # NaN ranges and statistics compare False: no reason
+        tests = {
+            "dark": (alb < alb_lo * (1.0 - MARGIN), alb_lo / np.maximum(alb, 1e-300)),
+            "bright": (alb > alb_hi * (1.0 + MARGIN), alb / alb_hi),
+            "specular": (np.isfinite(sh) & (sh > sh_hi * (1.0 + MARGIN)), sh / sh_hi),
+            "diffuse": (np.isfinite(sh) & (sh < sh_lo * (1.0 - MARGIN)), sh_lo / sh),
+            "anisotropy": (normal & np.isfinite(an) & np.isfinite(an_lo)
+                           & ((an > an_hi * ANISOTROPY_MARGIN) | (an < an_lo / ANISOTROPY_MARGIN)),
+                           np.maximum(an / an_hi, an_lo / an)),
+        }
     worst: dict[str, tuple[float, str]] = {}
-
-    def note(key: str, excess: float, message: str) -> None:
-        if key not in worst or excess > worst[key][0]:
-            worst[key] = (excess, message)
-
     where = f"the {printer} gamut ({fam.family})"
-    for i, v in enumerate(fam.wi_dir):
-        if not known[i]:
+    for key, (holds, excess) in tests.items():
+        holds = holds & known
+        if not holds.any():
             continue
-        alb, (alb_lo, alb_hi) = float(stats.albedo[i]), fam.albedo[i]
-        if alb < alb_lo * (1.0 - MARGIN):
-            note("dark", alb_lo / max(alb, 1e-300),
-                 f"too dark: the target's albedo {alb:.3g} at {_deg(v)} is below the darkest entry of {where}, {alb_lo:.3g}")
-        if alb > alb_hi * (1.0 + MARGIN):
-            note("bright", alb / alb_hi,
-                 f"too bright: the target's albedo {alb:.3g} at {_deg(v)} is above the brightest entry of {where}, {alb_hi:.3g}")
-        sh, (sh_lo, sh_hi) = float(stats.sharpness[i]), fam.sharpness[i]
-        if math.isfinite(sh) and sh > sh_hi * (1.0 + MARGIN):
-            note("specular", sh / sh_hi,
-                 f"too specular: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {_deg(v)}, exceeds the sharpest lobe "
-                 f"{where} reaches, {sh_hi:.3g} 1/sr")
-        if math.isfinite(sh) and sh < sh_lo * (1.0 - MARGIN):
-            note("diffuse", sh_lo / sh,
-                 f"too diffuse: the target's peak f cos per unit albedo, {sh:.3g} 1/sr at {_deg(v)}, is below the flattest "
-                 f"entry of {where}, {sh_lo:.3g} 1/sr")
-        an, (an_lo, an_hi) = float(stats.anisotropy[i]), fam.anisotropy[i]
-        normal = float(v[2]) >= math.cos(math.radians(NORMAL_INCIDENCE_DEG))
-        if (normal and math.isfinite(an) and math.isfinite(an_lo)
-                and (an > an_hi * ANISOTROPY_MARGIN or an < an_lo / ANISOTROPY_MARGIN)):
-            note("anisotropy", max(an / an_hi, an_lo / an),
-                 f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an:.3g} at {_deg(v)}, lies outside the "
-                 f"range of {where}, [{an_lo:.3g}, {an_hi:.3g}]")
+        i = int(np.argmax(np.where(holds, excess, -np.inf)))
+        at = _deg(fam.wi_dir[i])
+        message = {
+            "dark": f"too dark: the target's albedo {alb[i]:.3g} at {at} is below the darkest entry of {where}, "
+                    f"{alb_lo[i]:.3g}",
+            "bright": f"too bright: the target's albedo {alb[i]:.3g} at {at} is above the brightest entry of {where}, "
+                      f"{alb_hi[i]:.3g}",
+            "specular": f"too specular: the target's peak f cos per unit albedo, {sh[i]:.3g} 1/sr at {at}, exceeds the "
+                        f"sharpest lobe {where} reaches, {sh_hi[i]:.3g} 1/sr",
+            "diffuse": f"too diffuse: the target's peak f cos per unit albedo, {sh[i]:.3g} 1/sr at {at}, is below the "
+                       f"flattest entry of {where}, {sh_lo[i]:.3g} 1/sr",
+            "anisotropy": f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an[i]:.3g} at {at}, lies "
+                          f"outside the range of {where}, [{an_lo[i]:.3g}, {an_hi[i]:.3g}]",
+        }[key]
+        worst[key] = (float(excess[i]), message)
     return worst
 
 
