@@ -132,3 +132,21 @@ def test_an_isotropic_target_is_never_anisotropy_beyond_the_gamut():
     assert "anisotropy beyond the gamut" not in kinds(explain_limits([target], reach, GRID, error=0.0, target_size=1.0))
     wide = target_table(AshikhminShirleyTarget(KD_BASE * 0.4, 0.6 * KS, 2.0, 200.0), WI, GRID)  # ratio ~4 at 0 deg
     assert "anisotropy beyond the gamut" in kinds(explain_limits([wide], reach, GRID, error=0.0, target_size=1.0))
+
+
+def test_a_reason_quotes_the_incidence_it_holds_at_most_and_skips_unknown_and_undefined_ones():
+    """Too dark at 0, 30 and 60 degrees by 2x, 4x and 4x: the message quotes 30 degrees (the first of the worst);
+    60 degrees alone when 30 is not known; a range no table defines (NaN) and a statistic none can (NaN) say nothing."""
+    from gamut.match.limits import FamilyReach, IncidenceStats, _violations
+    from gamut.simulate import incidence_directions
+
+    wi = incidence_directions([0.0, 30.0, 60.0])
+    ranges = np.array([[0.2, 0.5]] * 3)
+    fam = FamilyReach("f", wi, ranges, np.array([[1.0, 2.0], [1.0, 2.0], [np.nan, np.nan]]), ranges, 4)
+    stats = IncidenceStats(np.array([0.1, 0.05, 0.05]), np.ones(3), np.array([5.0, np.nan, 9.0]), np.full(3, np.nan))
+    worst = _violations(stats, fam, np.ones(3, bool), "polyjet")
+    assert worst["dark"][0] == pytest.approx(4.0) and "theta_i = 30 deg" in worst["dark"][1]
+    assert "theta_i = 60 deg" in _violations(stats, fam, np.array([True, False, True]), "polyjet")["dark"][1]
+    # too specular at 0 degrees only: 30 has no statistic, 60 no range
+    assert worst["specular"][0] == pytest.approx(2.5) and "theta_i = 0 deg" in worst["specular"][1]
+    assert set(worst) == {"dark", "specular"}
