@@ -79,7 +79,7 @@ from typing import Any
 import numpy as np
 
 from gamut.errors import GamutError, InvalidParameterError
-from gamut.match.density import TIE, TIE_ABSOLUTE, refine_segment, solve_densities, solve_density, solve_density_albedo
+from gamut.match.density import refine_segment, solve_densities, solve_density, solve_density_albedo
 from gamut.match.limits import GamutReach, IncidenceStats, gamut_reach, incidence_stats, outside_reason, reach_reasons
 from gamut.match.lobe_tables import LobeTables
 from gamut.match.metrics import distances, get_metric, metric_weights
@@ -370,35 +370,6 @@ class _Candidate:
         return self.table() if callable(self.table) else self.table
 
 
-def _first_min(values: FloatArray, starts: np.ndarray) -> tuple[FloatArray, np.ndarray]:
-    """Per run ``values[starts[g]:starts[g + 1]]`` (each non-empty): its minimum and the first index holding it."""
-    best = np.minimum.reduceat(values, starts[:-1])
-    counts = np.diff(starts)
-    hit = np.flatnonzero(values == np.repeat(best, counts))
-    run = np.repeat(np.arange(len(counts)), counts)[hit]
-    return best, hit[np.searchsorted(run, np.arange(len(counts)))]
-
-
-def _group_best(red: Reduction, point: FloatArray, seg: FloatArray, t: FloatArray
-                ) -> tuple[FloatArray, np.ndarray, FloatArray]:
-    """Each setting's best reduced score, where it lies (segment index, or ``-1 - row`` at a table) and its ``t``.
-
-    A table wins a tie with a segment (within :data:`~gamut.match.density.TIE`), the lower alpha a tie of tables.
-    """
-    by_group, starts = red.by_group
-    score, first = _first_min(point[by_group], starts)
-    score = score.copy()
-    where = -1 - by_group[first].astype(np.int64)
-    t_out = np.zeros(len(score))
-    if len(seg):
-        groups, seg_starts = red.segment_runs  # segments are stored group by group
-        best, first = _first_min(seg, seg_starts)
-        better = best < score[groups] * (1.0 - TIE) - TIE_ABSOLUTE
-        groups, first = groups[better], first[better]
-        score[groups], where[groups], t_out[groups] = seg[first], first, t[first]
-    return score, where, t_out
-
-
 #: extra candidates per query evaluated with the exact metric beyond the k asked, at least (module docstring)
 REFINE_EXTRA = 3
 #: and at least this multiple of k
@@ -652,7 +623,7 @@ class Matcher:
             red, ft = reductions[i], prepared.families[i]
             if red is None or ft is None:  # pragma: no cover - eligible families have both
                 continue
-            score, where, t = _group_best(red, *red.scores(ft.z, ft.e, ft.quad))
+            score, where, t = red.setting_scores(ft.z, ft.e, ft.quad)
             top = np.arange(len(score)) if len(score) <= n_refine else np.argpartition(score, n_refine)[:n_refine]
             for g in top[np.lexsort((top, score[top]))]:
                 scored.append((float(score[g]), i, int(g), int(where[g]), float(t[g])))

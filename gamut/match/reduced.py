@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gamut.errors import InvalidParameterError
+from gamut.match.density import TIE, TIE_ABSOLUTE
 from gamut.match.index import fit_pca
 from gamut.match.metrics import feature_map
 from gamut.ndf.base import FloatArray
@@ -232,10 +233,39 @@ class Reduction:
         segment = pca + (1.0 - t) ** 2 * q_lo + t * t * q_hi + e * e
         return point + res * res + e * e, segment, t
 
+    def setting_scores(self, z: FloatArray, e: float, quad: FloatArray | None = None
+                       ) -> tuple[FloatArray, np.ndarray, FloatArray]:
+        """Each setting's best :meth:`scores`: its score, where it lies (segment index, or ``-1 - row`` at a table), its ``t``.
+
+        A table wins a tie with a segment (within :data:`~gamut.match.density.TIE`), the lower alpha a tie of tables.
+        """
+        point, seg, t = self.scores(z, e, quad)
+        by_group, starts = self.by_group
+        score, first = _first_min(point[by_group], starts)
+        score = score.copy()
+        where = -1 - by_group[first].astype(np.int64)
+        t_out = np.zeros(len(score))
+        if len(seg):
+            groups, seg_starts = self.segment_runs  # segments are stored group by group
+            best, first = _first_min(seg, seg_starts)
+            better = best < score[groups] * (1.0 - TIE) - TIE_ABSOLUTE
+            groups, first = groups[better], first[better]
+            score[groups], where[groups], t_out[groups] = seg[first], first, t[first]
+        return score, where, t_out
+
     def masked_form(self, mask_weights: FloatArray) -> FloatArray:
         """Return ``A = V diag(m W / W_0) V^T`` (r, r) for the masked weights ``m W`` (D,), normalised to sum 1."""
         scale = np.asarray(mask_weights, float) * len(self.mean)  # W_0 = 1 / D
         return np.asarray((self.basis * scale.astype(np.float32)) @ self.basis.T, float)
+
+
+def _first_min(values: FloatArray, starts: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+    """Per run ``values[starts[g]:starts[g + 1]]`` (each non-empty): its minimum and the first index holding it."""
+    best = np.minimum.reduceat(values, starts[:-1])
+    counts = np.diff(starts)
+    hit = np.flatnonzero(values == np.repeat(best, counts))
+    run = np.repeat(np.arange(len(counts)), counts)[hit]
+    return best, hit[np.searchsorted(run, np.arange(len(counts)))]
 
 
 @dataclass(frozen=True, eq=False)
