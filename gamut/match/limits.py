@@ -275,27 +275,25 @@ def _violations(stats: IncidenceStats, fam: FamilyReach, known: np.ndarray, prin
                            & ((an > an_hi * ANISOTROPY_MARGIN) | (an < an_lo / ANISOTROPY_MARGIN)),
                            np.maximum(an / an_hi, an_lo / an)),
         }
-    worst: dict[str, tuple[float, str]] = {}
     where = f"the {printer} gamut ({fam.family})"
+    messages = {  # formatted for the one incidence quoted, ``at`` its angles
+        "dark": lambda i, at: (f"too dark: the target's albedo {alb[i]:.3g} at {at} is below the darkest entry of "
+                               f"{where}, {alb_lo[i]:.3g}"),
+        "bright": lambda i, at: (f"too bright: the target's albedo {alb[i]:.3g} at {at} is above the brightest entry of "
+                                 f"{where}, {alb_hi[i]:.3g}"),
+        "specular": lambda i, at: (f"too specular: the target's peak f cos per unit albedo, {sh[i]:.3g} 1/sr at {at}, "
+                                   f"exceeds the sharpest lobe {where} reaches, {sh_hi[i]:.3g} 1/sr"),
+        "diffuse": lambda i, at: (f"too diffuse: the target's peak f cos per unit albedo, {sh[i]:.3g} 1/sr at {at}, is "
+                                  f"below the flattest entry of {where}, {sh_lo[i]:.3g} 1/sr"),
+        "anisotropy": lambda i, at: (f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an[i]:.3g} at "
+                                     f"{at}, lies outside the range of {where}, [{an_lo[i]:.3g}, {an_hi[i]:.3g}]"),
+    }
+    worst: dict[str, tuple[float, str]] = {}
     for key, (holds, excess) in tests.items():
         holds = holds & known
-        if not holds.any():
-            continue
-        i = int(np.argmax(np.where(holds, excess, -np.inf)))
-        at = _deg(fam.wi_dir[i])
-        message = {
-            "dark": f"too dark: the target's albedo {alb[i]:.3g} at {at} is below the darkest entry of {where}, "
-                    f"{alb_lo[i]:.3g}",
-            "bright": f"too bright: the target's albedo {alb[i]:.3g} at {at} is above the brightest entry of {where}, "
-                      f"{alb_hi[i]:.3g}",
-            "specular": f"too specular: the target's peak f cos per unit albedo, {sh[i]:.3g} 1/sr at {at}, exceeds the "
-                        f"sharpest lobe {where} reaches, {sh_hi[i]:.3g} 1/sr",
-            "diffuse": f"too diffuse: the target's peak f cos per unit albedo, {sh[i]:.3g} 1/sr at {at}, is below the "
-                       f"flattest entry of {where}, {sh_lo[i]:.3g} 1/sr",
-            "anisotropy": f"anisotropy beyond the gamut: the target's lobe width ratio u/v, {an[i]:.3g} at {at}, lies "
-                          f"outside the range of {where}, [{an_lo[i]:.3g}, {an_hi[i]:.3g}]",
-        }[key]
-        worst[key] = (float(excess[i]), message)
+        if holds.any():
+            i = int(np.argmax(np.where(holds, excess, -np.inf)))
+            worst[key] = (float(excess[i]), messages[key](i, _deg(fam.wi_dir[i])))
     return worst
 
 
