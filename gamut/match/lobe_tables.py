@@ -18,7 +18,7 @@ decade over the target's whole valid range, by :func:`~gamut.match.quadrature.ta
 tolerance than a target's own quadrature (:data:`NODE_TOLERANCE`), and kept as ``ln(T + LOG_FLOOR)`` in float32, only
 the values the grid's symmetries do not repeat (:func:`~gamut.match.quadrature.symmetry_layout`); a target's table
 is the four-point Lagrange (cubic) interpolation of the four nodes around ``ln p``, exponentiated and expanded.
-A node is integrated the first time a target needs it (a cold region costs up to four quadratures, 5-150 ms each)
+A node is integrated the first time a target needs it (a cold region costs up to four quadratures, 6-100 ms each)
 and kept: on the ``default`` preset's 16 incidences a node holds 21,168 values (83 kB), and the three lobes without
 Fresnel factor have 253 nodes in all (121 over the exponents' five decades, 66 over ``alpha``'s), 21 MB once every
 one is integrated; every lobe (Ashikhmin-Shirley too) with and without Schlick's factor (two unit tables) over its
